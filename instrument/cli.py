@@ -1,0 +1,239 @@
+"""The ``angvel`` command.
+
+Subcommands are thin: they parse, validate, call the library and print a summary. Every
+error the library raises on bad input (an :class:`AngvelError`) ends the command with a
+one-line message and exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+from pathlib import Path
+from typing import Sequence
+
+import numpy as np
+
+from instrument import __version__
+from instrument.errors import AngvelError, ParameterError
+
+UNITS_HELP = """\
+units and conventions:
+  lengths      px of the simulation (DMD) grid; the paper's pitch is 7.637 µm/px
+  angles       rad, counter-clockwise from +x (x right, y up, origin on the beam axis)
+  Ω (omega)    rad/s; positive = counter-clockwise orbit
+  time         s; sample rates in Hz
+  signals      V at the detector output; the simulator's collected power is in
+               px² × relative intensity (beam peak = 1), scaled by the scene's detector gain
+"""
+
+
+def _float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value
+
+
+def _sparkline(values: np.ndarray, width: int = 64) -> str:
+    """A one-line picture of a burst for the terminal."""
+    if values.size == 0:
+        return ""
+    bars = " ▁▂▃▄▅▆▇█"
+    edges = np.linspace(0, values.size, min(width, values.size) + 1).astype(int)
+    cols = np.array([values[a:b].max() for a, b in zip(edges[:-1], edges[1:])])
+    lo, hi = float(values.min()), float(values.max())
+    if hi <= lo:
+        return bars[1] * cols.size
+    idx = np.clip(((cols - lo) / (hi - lo) * (len(bars) - 1)).round().astype(int), 0, len(bars) - 1)
+    return "".join(bars[i] for i in idx)
+
+
+def _rng(seed: int | None) -> np.random.Generator:
+    return np.random.default_rng(seed)
+
+
+def _scene_with_overrides(args: argparse.Namespace):
+    from instrument.sim.scene import load_scene
+
+    scene = load_scene(args.scene)
+    if getattr(args, "fs", None) is not None:
+        scene = scene.with_fs(args.fs)
+    if getattr(args, "noise_std", None) is not None:
+        if args.noise_std < 0:
+            raise ParameterError(f"--noise-std must be >= 0, got {args.noise_std}")
+        scene = scene.with_detector(noise_std=args.noise_std)
+    if getattr(args, "pixel_snap", False):
+        from dataclasses import replace
+
+        scene = replace(scene, pixel_snap=True)
+    return scene
+
+
+def cmd_simulate_burst(args: argparse.Namespace) -> int:
+    from instrument.sim.simulator import Simulator
+    from instrument.sim.trajectory import ArcTrajectory
+
+    scene = _scene_with_overrides(args)
+    trajectory = ArcTrajectory(R=args.R, D=args.D, phi=args.phi, omega=args.omega)
+    transit = Simulator(scene).transit(trajectory, rng=_rng(args.seed))
+    out = Path(args.out)
+    np.save(out, transit.signal.astype(np.float64))
+    noise = scene.detector.noise_std
+    print(f"scene {scene.name}: {scene.beam.describe()}, r = {scene.particle.radius:g} px, fs = {scene.fs:g} Hz")
+    print(
+        f"orbit R = {args.R:g} px, centre (D, φ) = ({args.D:g} px, {args.phi:g} rad), "
+        f"Ω = {args.omega:g} rad/s ({'ccw' if args.omega > 0 else 'cw'}), speed {trajectory.speed:.4g} px/s"
+    )
+    full = " (orbit never leaves the grid: one revolution)" if transit.grid_pass.full_orbit else ""
+    print(
+        f"transit: {transit.n_samples} samples, {transit.duration * 1e3:.4g} ms on the grid{full}; "
+        f"peak collected power {transit.peak:.4g} px²"
+        + (f", peak SNR {transit.peak * scene.detector.gain / noise:.3g} (noise std {noise:g} V)" if noise > 0 else ", noise-free")
+    )
+    if transit.empty:
+        print(f"warning: {transit.reason}")
+    print(f"  {_sparkline(transit.signal)}")
+    print(f"wrote {out} (float64, {transit.n_samples} samples, V)")
+    return 0
+
+
+def cmd_simulate_stream(args: argparse.Namespace) -> int:
+    from instrument.sim.stream import FlowStream, write_truth_csv
+
+    if args.n_bursts < 0:
+        raise ParameterError(f"--n-bursts must be >= 0, got {args.n_bursts}")
+    scene = _scene_with_overrides(args)
+    stream = FlowStream(scene, _rng(args.seed), n_transits=args.n_bursts, rate_hz=args.rate)
+    signal = stream.read_to_end()
+    out = Path(args.out)
+    stem = out.name[:-4] if out.name.endswith(".npy") else out.name
+    truth_path = out.with_name(stem + ".truth.csv")
+    meta_path = out.with_name(stem + ".json")
+    np.save(out, signal)
+    write_truth_csv(stream.truth, truth_path)
+    meta = {
+        "angvel_version": __version__,
+        "scene": scene.name,
+        "scene_hash": scene.content_hash(),
+        "scene_parameters": scene.to_dict(),
+        "fs_hz": scene.fs,
+        "seed": args.seed,
+        "n_transits": len(stream.truth),
+        "n_samples": int(signal.size),
+        "rate_hz": stream.rate_hz,
+        "mean_transit_s": stream.mean_transit_s,
+        "min_gap_s": stream.min_gap_s,
+        "units": "V",
+        "truth_file": truth_path.name,
+    }
+    meta_path.write_text(json.dumps(meta, indent=2) + "\n")
+    dur = signal.size / scene.fs
+    print(
+        f"stream: {len(stream.truth)} transits in {signal.size} samples ({dur:.4g} s at {scene.fs:g} Hz), "
+        f"mean transit {stream.mean_transit_s * 1e3:.3g} ms, min gap {stream.min_gap_s * 1e3:.3g} ms"
+    )
+    print(f"wrote {out}, {truth_path}, {meta_path}")
+    return 0
+
+
+def cmd_scene_list(args: argparse.Namespace) -> int:
+    from instrument.sim.scene import builtin_scene_names, load_scene
+
+    for name in builtin_scene_names():
+        print(f"{name:12s} {load_scene(name).description}")
+    return 0
+
+
+def cmd_scene_show(args: argparse.Namespace) -> int:
+    from instrument.sim.scene import load_scene
+
+    scene = load_scene(args.scene)
+    print(json.dumps(scene.to_dict(), indent=2))
+    print(f"content hash: {scene.content_hash()}")
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The argument parser of the ``angvel`` command."""
+    parser = argparse.ArgumentParser(
+        prog="angvel",
+        description="Angular velocimetry with structured light: simulate, detect, fit and estimate Ω.",
+        epilog=UNITS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    parser.add_argument("--version", action="version", version=f"angvel {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+    sim = sub.add_parser(
+        "simulate", help="simulate bursts and streams (paper Sec. 2)", epilog=UNITS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    simsub = sim.add_subparsers(dest="what", metavar="WHAT", required=True)
+
+    def common(p: argparse.ArgumentParser) -> None:
+        p.add_argument("--scene", default="paper", help="built-in scene name or scene .toml file (default: paper)")
+        p.add_argument("--noise-std", type=_float, default=None, metavar="V",
+                       help="white-noise std at the detector, V (default: the scene's)")
+        p.add_argument("--fs", type=_float, default=None, metavar="HZ", help="sample rate, Hz (default: the scene's)")
+        p.add_argument("--seed", type=int, default=None, help="seed of the random generator (noise, orbits)")
+        p.add_argument("--pixel-snap", action="store_true",
+                       help="round the particle centre to whole pixels, as a DMD video does")
+
+    burst = simsub.add_parser(
+        "burst", help="one transit on a circular orbit", epilog=UNITS_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    common(burst)
+    burst.add_argument("--R", type=_float, required=True, metavar="PX", help="orbit radius, px")
+    burst.add_argument("--D", type=_float, required=True, metavar="PX", help="orbit centre distance from the beam axis, px")
+    burst.add_argument("--phi", type=_float, required=True, metavar="RAD", help="orbit centre angle, rad")
+    burst.add_argument("--omega", type=_float, required=True, metavar="RAD/S",
+                       help="angular velocity, rad/s (> 0 counter-clockwise)")
+    burst.add_argument("--out", required=True, help="output .npy (float64 samples, V)")
+    burst.set_defaults(func=cmd_simulate_burst)
+
+    stream = simsub.add_parser(
+        "stream", help="a continuous signal with a flow of particles, and its truth table",
+        epilog=UNITS_HELP + "\noutputs: OUT (.npy signal, V), OUT.truth.csv (one row per transit; "
+        "see docs/formats.md), OUT.json (metadata)\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    common(stream)
+    stream.add_argument("--n-bursts", type=int, required=True, help="number of transits")
+    stream.add_argument("--rate", type=_float, default=None, metavar="HZ",
+                        help="mean particle arrival rate, 1/s (default: the scene's flow.rate_hz)")
+    stream.add_argument("--out", required=True, help="output .npy")
+    stream.set_defaults(func=cmd_simulate_stream)
+
+    scene = sub.add_parser("scene", help="list or show scenes")
+    scenesub = scene.add_subparsers(dest="what", metavar="WHAT", required=True)
+    sl = scenesub.add_parser("list", help="list the built-in scenes")
+    sl.set_defaults(func=cmd_scene_list)
+    ss = scenesub.add_parser("show", help="print a scene's parameters and hash")
+    ss.add_argument("scene", help="built-in scene name or .toml file")
+    ss.set_defaults(func=cmd_scene_show)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``angvel`` console script; returns the exit status."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except AngvelError as exc:
+        print(f"angvel: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"angvel: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,386 @@
+"""Scenes: what is simulated, as data (TOML).
+
+A scene names the beam, the grid, the particle, the sampling, the detector, the training
+ranges of the regressor and the particle flow of a stream. Loading validates every key:
+unknown keys, wrong types and out-of-range values raise :class:`SceneError` naming the key.
+Built-in scenes live in ``instrument/sim/scenes/*.toml`` (``paper`` is the paper's scene).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tomllib
+from dataclasses import dataclass, field, replace
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from instrument.errors import AngvelError, ParameterError, SceneError
+from instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
+from instrument.sim.detector import DetectorModel, LowPass
+from instrument.sim.grid import Grid
+from instrument.sim.particle import Particle
+
+DIRECTIONS = ("ccw", "cw", "both")
+
+
+@dataclass(frozen=True)
+class TrainingRanges:
+    """Ranges the regressor is trained over (paper Sec. 4.2).
+
+    D, R: px; omega: rad/s (magnitudes, > 0); phi: rad; direction: "ccw", "cw" or "both";
+    constrain_R: also require D − r_p − r < R < D + r_p + r (Sec. 2); critical_radius: R_c, px
+    (Sec. 6.1), above which an estimate is ambiguous.
+    """
+
+    D: tuple[float, float] = (300.0, 700.0)
+    R: tuple[float, float] = (100.0, 920.0)
+    omega: tuple[float, float] = (50.0, 1040.0)
+    phi: tuple[float, float] = (math.pi / 8, 3 * math.pi / 8)
+    direction: str = "ccw"
+    constrain_R: bool = True
+    critical_radius: float = 1000.0
+
+
+@dataclass(frozen=True)
+class FlowSettings:
+    """A stream's particle flow: Poisson arrivals at ``rate_hz`` (1/s) with gaps of at least
+    ``min_gap_fraction`` × the mean transit time between transits."""
+
+    rate_hz: float = 20.0
+    min_gap_fraction: float = 0.5
+
+
+@dataclass(frozen=True)
+class Scene:
+    """Everything the simulator needs to produce bursts. See the module docstring."""
+
+    name: str
+    beam: Beam
+    grid: Grid
+    particle: Particle
+    fs: float
+    detector: DetectorModel
+    training: TrainingRanges = field(default_factory=TrainingRanges)
+    flow: FlowSettings = field(default_factory=FlowSettings)
+    pixel_snap: bool = False
+    description: str = ""
+
+    def with_detector(self, **changes: Any) -> "Scene":
+        """A copy with detector parameters changed (e.g. ``noise_std=0``)."""
+        return replace(self, detector=replace(self.detector, **changes))
+
+    def with_fs(self, fs: float) -> "Scene":
+        """A copy sampled at ``fs`` Hz."""
+        if not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
+            raise ParameterError(f"fs must be a finite rate > 0 Hz, got {fs!r}")
+        return replace(self, fs=float(fs))
+
+    def to_dict(self) -> dict:
+        """The scene as the plain dict a TOML scene file holds."""
+        t = self.training
+        return {
+            "name": self.name,
+            "description": self.description,
+            "beam": self.beam.describe(),
+            "grid": {
+                "width": self.grid.width,
+                "height": self.grid.height,
+                "pixel_pitch_um": self.grid.pixel_pitch_um,
+            },
+            "particle": {"radius": self.particle.radius, "kernel": self.particle.kernel},
+            "sampling": {"fs": self.fs, "pixel_snap": self.pixel_snap},
+            "detector": self.detector.describe(),
+            "training": {
+                "D": list(t.D),
+                "R": list(t.R),
+                "omega": list(t.omega),
+                "phi": list(t.phi),
+                "direction": t.direction,
+                "constrain_R": t.constrain_R,
+                "critical_radius": t.critical_radius,
+            },
+            "flow": {"rate_hz": self.flow.rate_hz, "min_gap_fraction": self.flow.min_gap_fraction},
+        }
+
+    def content_hash(self) -> str:
+        """SHA-256 over the scene's physics (beam, grid, particle, sampling, detector,
+        training ranges); an image beam enters by the digest of its pixels."""
+        d = self.to_dict()
+        d.pop("name")
+        d.pop("description")
+        d.pop("flow")
+        d["beam_key"] = repr(self.beam.cache_key())
+        blob = json.dumps(d, sort_keys=True, separators=(",", ":")).encode()
+        return hashlib.sha256(blob).hexdigest()
+
+
+# --- loading -------------------------------------------------------------------------------
+
+_SCHEMA: dict[str, set[str] | None] = {
+    "": {"name", "description", "beam", "grid", "particle", "sampling", "detector", "training", "flow"},
+    "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale"},
+    "grid": {"width", "height", "pixel_pitch_um"},
+    "particle": {"radius", "kernel"},
+    "sampling": {"fs", "pixel_snap"},
+    "detector": {
+        "gain", "offset", "noise_std", "shot_counts_per_unit", "lowpass", "adc_bits", "adc_range",
+    },
+    "detector.lowpass": {"kind", "cutoff_hz", "order"},
+    "training": {"D", "R", "omega", "phi", "direction", "constrain_R", "critical_radius"},
+    "flow": {"rate_hz", "min_gap_fraction"},
+}
+
+_BEAM_KEYS = {
+    "petal": ({"l", "w0"}, {"p", "phase"}),
+    "ring": ({"l", "w0"}, {"p"}),
+    "fringe": ({"fringe_spacing", "w0"}, {"angle"}),
+    "image": ({"path"}, {"scale"}),
+}
+
+
+def _check_keys(table: dict, where: str) -> None:
+    allowed = _SCHEMA[where]
+    label = where or "scene"
+    for key in table:
+        if allowed is not None and key not in allowed:
+            raise SceneError(f"unknown key {label + '.' if where else ''}{key!r} in {label}; allowed: {sorted(allowed)}")
+
+
+def _table(d: dict, key: str) -> dict:
+    value = d.get(key, {})
+    if not isinstance(value, dict):
+        raise SceneError(f"scene.{key} must be a table, got {value!r}")
+    return value
+
+
+def _number(table: dict, key: str, where: str, default: Any = None) -> Any:
+    value = table.get(key, default)
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise SceneError(f"{where}.{key} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise SceneError(f"{where}.{key} must be finite, got {value!r}")
+    return value
+
+
+def _pair(table: dict, key: str, where: str, default: tuple[float, float]) -> tuple[float, float]:
+    value = table.get(key, default)
+    if (
+        not isinstance(value, (list, tuple))
+        or len(value) != 2
+        or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+    ):
+        raise SceneError(f"{where}.{key} must be a [low, high] pair of numbers, got {value!r}")
+    lo, hi = float(value[0]), float(value[1])
+    if not (math.isfinite(lo) and math.isfinite(hi)) or lo > hi:
+        raise SceneError(f"{where}.{key} must be finite with low <= high, got {value!r}")
+    return lo, hi
+
+
+def _beam_from(table: dict, base_dir: Path | None) -> Beam:
+    kind = table.get("kind")
+    if kind not in _BEAM_KEYS:
+        raise SceneError(f"beam.kind must be one of {sorted(_BEAM_KEYS)}, got {kind!r}")
+    required, optional = _BEAM_KEYS[kind]
+    for key in table:
+        if key != "kind" and key not in required | optional:
+            raise SceneError(f"unknown key beam.{key!r} for beam.kind = {kind!r}")
+    for key in required:
+        if key not in table:
+            raise SceneError(f"beam.{key} is required for beam.kind = {kind!r}")
+    if kind == "petal":
+        return PetalBeam(
+            l=table["l"],
+            p=table.get("p", 0),
+            w0=_number(table, "w0", "beam"),
+            phase=_number(table, "phase", "beam", 0.0),
+        )
+    if kind == "ring":
+        return RingBeam(l=table["l"], p=table.get("p", 0), w0=_number(table, "w0", "beam"))
+    if kind == "fringe":
+        return FringeBeam(
+            fringe_spacing=_number(table, "fringe_spacing", "beam"),
+            angle=_number(table, "angle", "beam", 0.0),
+            w0=_number(table, "w0", "beam"),
+        )
+    path = Path(str(table["path"]))
+    if not path.is_absolute() and base_dir is not None:
+        path = base_dir / path
+    try:
+        image = np.load(path, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise SceneError(f"beam.path {str(path)!r} could not be read as a .npy image: {exc}") from exc
+    return ImageBeam(image=image, scale=_number(table, "scale", "beam", 1.0), source=str(path))
+
+
+def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
+    """Build and validate a :class:`Scene` from a dict shaped like a scene file.
+
+    base_dir: where relative paths (an image beam's ``path``) are resolved.
+    Raises SceneError naming the key for any unknown key, wrong type or bad value.
+    """
+    if not isinstance(d, dict):
+        raise SceneError(f"a scene must be a table, got {type(d).__name__}")
+    _check_keys(d, "")
+    for sub in ("beam", "grid", "particle", "sampling", "detector", "training", "flow"):
+        _check_keys(_table(d, sub), sub)
+    det_t = _table(d, "detector")
+    if "lowpass" in det_t:
+        _check_keys(_table(det_t, "lowpass"), "detector.lowpass")
+    name = d.get("name", "unnamed")
+    if not isinstance(name, str) or not name:
+        raise SceneError(f"scene.name must be a non-empty string, got {name!r}")
+    try:
+        if "beam" not in d:
+            raise SceneError("scene.beam is required")
+        beam = _beam_from(_table(d, "beam"), base_dir)
+        part_t = _table(d, "particle")
+        particle = Particle(
+            radius=_number(part_t, "radius", "particle", 20.0),
+            kernel=part_t.get("kernel", "area"),
+        )
+        grid_t = _table(d, "grid")
+        if grid_t:
+            for key in ("width", "height"):
+                if key not in grid_t:
+                    raise SceneError(f"grid.{key} is required when [grid] is given")
+            grid = Grid(
+                width=_number(grid_t, "width", "grid"),
+                height=_number(grid_t, "height", "grid"),
+                pixel_pitch_um=_number(grid_t, "pixel_pitch_um", "grid", 7.637),
+            )
+        else:
+            # Sized to what the scene needs: the lit disc plus the particle, on both sides.
+            side = 2 * int(math.ceil(beam.extent() + particle.radius)) + 3
+            grid = Grid(width=side, height=side)
+        samp_t = _table(d, "sampling")
+        fs = _number(samp_t, "fs", "sampling", 100_000.0)
+        if fs <= 0:
+            raise SceneError(f"sampling.fs must be > 0 Hz, got {fs!r}")
+        snap = samp_t.get("pixel_snap", False)
+        if not isinstance(snap, bool):
+            raise SceneError(f"sampling.pixel_snap must be true or false, got {snap!r}")
+        lowpass = None
+        if "lowpass" in det_t:
+            lp = _table(det_t, "lowpass")
+            lowpass = LowPass(
+                kind=lp.get("kind"),
+                cutoff_hz=_number(lp, "cutoff_hz", "detector.lowpass"),
+                order=lp.get("order", 1),
+            )
+        adc_range = det_t.get("adc_range")
+        if adc_range is not None:
+            adc_range = _pair(det_t, "adc_range", "detector", (0.0, 1.0))
+        detector = DetectorModel(
+            gain=_number(det_t, "gain", "detector", 1.0),
+            offset=_number(det_t, "offset", "detector", 0.0),
+            noise_std=_number(det_t, "noise_std", "detector", 0.0),
+            shot_counts_per_unit=_number(det_t, "shot_counts_per_unit", "detector"),
+            lowpass=lowpass,
+            adc_bits=det_t.get("adc_bits"),
+            adc_range=adc_range,
+        )
+        if lowpass is not None:
+            lowpass.sos(fs)  # the cutoff must lie below Nyquist
+        training = _training_from(_table(d, "training"), beam, particle)
+        flow_t = _table(d, "flow")
+        flow = FlowSettings(
+            rate_hz=_number(flow_t, "rate_hz", "flow", 20.0),
+            min_gap_fraction=_number(flow_t, "min_gap_fraction", "flow", 0.5),
+        )
+        if flow.rate_hz <= 0:
+            raise SceneError(f"flow.rate_hz must be > 0, got {flow.rate_hz!r}")
+        if flow.min_gap_fraction < 0:
+            raise SceneError(f"flow.min_gap_fraction must be >= 0, got {flow.min_gap_fraction!r}")
+        description = d.get("description", "")
+        if not isinstance(description, str):
+            raise SceneError(f"scene.description must be a string, got {description!r}")
+    except SceneError:
+        raise
+    except AngvelError as exc:
+        raise SceneError(f"scene {name!r}: {exc}") from exc
+    return Scene(
+        name=name,
+        beam=beam,
+        grid=grid,
+        particle=particle,
+        fs=float(fs),
+        detector=detector,
+        training=training,
+        flow=flow,
+        pixel_snap=snap,
+        description=description,
+    )
+
+
+def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
+    D = _pair(t, "D", "training", (300.0, 700.0))
+    R = _pair(t, "R", "training", (100.0, 920.0))
+    omega = _pair(t, "omega", "training", (50.0, 1040.0))
+    phi = _pair(t, "phi", "training", (math.pi / 8, 3 * math.pi / 8))
+    if D[0] < 0:
+        raise SceneError(f"training.D must be >= 0 px, got {list(D)!r}")
+    if R[0] <= 0:
+        raise SceneError(f"training.R must be > 0 px, got {list(R)!r}")
+    if omega[0] <= 0:
+        raise SceneError(f"training.omega must be > 0 rad/s (magnitudes; see direction), got {list(omega)!r}")
+    direction = t.get("direction", "ccw")
+    if direction not in DIRECTIONS:
+        raise SceneError(f"training.direction must be one of {DIRECTIONS}, got {direction!r}")
+    is_lg = hasattr(beam, "petal_radius")
+    constrain = t.get("constrain_R", is_lg)
+    if not isinstance(constrain, bool):
+        raise SceneError(f"training.constrain_R must be true or false, got {constrain!r}")
+    if constrain and not is_lg:
+        raise SceneError("training.constrain_R needs an LG beam (petal or ring) to define r_p")
+    rc = _number(t, "critical_radius", "training", 1000.0)
+    if rc <= 0:
+        raise SceneError(f"training.critical_radius must be > 0 px, got {rc!r}")
+    return TrainingRanges(D=D, R=R, omega=omega, phi=phi, direction=direction,
+                          constrain_R=constrain, critical_radius=float(rc))
+
+
+def builtin_scene_names() -> list[str]:
+    """Names of the scenes shipped with angvel."""
+    folder = resources.files("instrument.sim") / "scenes"
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
+
+
+def load_scene(name_or_path: str | Path) -> Scene:
+    """Load a built-in scene by name (e.g. ``"paper"``) or a scene TOML file by path.
+
+    Raises SceneError for an unknown name, an unreadable file, invalid TOML or invalid content.
+    """
+    text: str
+    base_dir: Path | None
+    candidate = Path(name_or_path)
+    if isinstance(name_or_path, str) and name_or_path in builtin_scene_names():
+        text = (resources.files("instrument.sim") / "scenes" / f"{name_or_path}.toml").read_text()
+        base_dir = None
+        where = f"built-in scene {name_or_path!r}"
+    elif candidate.suffix == ".toml" or candidate.exists():
+        try:
+            text = candidate.read_text()
+        except OSError as exc:
+            raise SceneError(f"scene file {str(candidate)!r} could not be read: {exc}") from exc
+        base_dir = candidate.parent
+        where = f"scene file {str(candidate)!r}"
+    else:
+        raise SceneError(
+            f"unknown scene {str(name_or_path)!r}: not a built-in ({', '.join(builtin_scene_names())}) "
+            "and not a .toml file"
+        )
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{where} is not valid TOML: {exc}") from exc
+    try:
+        return scene_from_dict(data, base_dir)
+    except SceneError as exc:
+        raise SceneError(f"{where}: {exc}") from exc
