@@ -142,6 +142,68 @@ def cmd_simulate_stream(args: argparse.Namespace) -> int:
     return 0
 
 
+def _load_signal(path: str) -> np.ndarray:
+    p = Path(path)
+    if not p.exists():
+        raise ParameterError(f"input {path!r} does not exist")
+    if p.suffix != ".npy":
+        raise ParameterError(f"input {path!r}: expected a .npy signal (recordings come with the acquisition part)")
+    try:
+        return np.load(p, allow_pickle=False)
+    except (OSError, ValueError) as exc:
+        raise ParameterError(f"input {path!r} could not be read as .npy: {exc}") from exc
+
+
+def _sidecar_fs(path: str) -> float | None:
+    p = Path(path)
+    meta = p.with_name(p.name[:-4] + ".json") if p.name.endswith(".npy") else None
+    if meta is not None and meta.exists():
+        try:
+            return float(json.loads(meta.read_text())["fs_hz"])
+        except (KeyError, ValueError, TypeError, json.JSONDecodeError):
+            return None
+    return None
+
+
+def cmd_analyze(args: argparse.Namespace) -> int:
+    from instrument.signal.analysis import AnalysisSummary, analyze_signal, check_signal
+    from instrument.signal.detector import DetectorSettings
+    from instrument.signal.features import FeatureSchema
+    from instrument.signal.presets import get_preset
+    from instrument.sim.scene import load_scene
+
+    signal = _load_signal(args.input)
+    fs = args.fs if args.fs is not None else _sidecar_fs(args.input)
+    if fs is None:
+        raise ParameterError(f"--fs is required for {args.input!r} (no sidecar .json with fs_hz)")
+    signal, fs = check_signal(signal, fs)
+    preset = get_preset(args.preset)
+    scene = load_scene(args.scene)
+    settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed)
+    schema = FeatureSchema(slots=2 * abs(scene.beam.l))
+    out = Path(args.out)
+    summary = AnalysisSummary()
+    bar = None
+    if not args.quiet and signal.size >= 1_000_000:
+        from tqdm import tqdm
+
+        bar = tqdm(total=signal.size, unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
+    with open(out, "w") as fh:
+        for res in analyze_signal(signal, settings, schema, preset, progress=bar.update if bar else None):
+            rec = res.to_json(fs)
+            rec["schema"] = schema.id
+            fh.write(json.dumps(rec) + "\n")
+            summary.add([res])
+    if bar is not None:
+        bar.close()
+    rejected = ", ".join(f"{k}: {v}" for k, v in sorted((summary.reasons or {}).items())) or "none"
+    print(
+        f"{summary.n_bursts} bursts in {signal.size / fs:.4g} s of signal; {summary.n_accepted} accepted "
+        f"({100 * summary.acceptance:.1f} %), preset {preset.name}; rejected: {rejected}; wrote {out}"
+    )
+    return 0
+
+
 def cmd_scene_list(args: argparse.Namespace) -> int:
     from instrument.sim.scene import builtin_scene_names, load_scene
 
@@ -210,6 +272,28 @@ def build_parser() -> argparse.ArgumentParser:
                         help="mean particle arrival rate, 1/s (default: the scene's flow.rate_hz)")
     stream.add_argument("--out", required=True, help="output .npy")
     stream.set_defaults(func=cmd_simulate_stream)
+
+    from instrument.signal.presets import PRESETS, describe_presets
+
+    analyze = sub.add_parser(
+        "analyze", help="detect, fit and parameterize the bursts of a recorded signal (paper Sec. 4.1)",
+        epilog=UNITS_HELP + "\nfitter presets (speed vs accuracy):\n" + describe_presets() + "\n"
+        "\noutput: one JSON line per detected burst: start/stop (sample indices, tails included), "
+        "core_start/core_stop,\n  accepted, reason, n_gaussians, r2, fit parameters (V, s), features "
+        "(schema angvel.features.v1)\n",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    analyze.add_argument("input", help="1-D .npy signal, V")
+    analyze.add_argument("--fs", type=_float, default=None, metavar="HZ",
+                         help="sample rate, Hz (default: fs_hz of a sidecar INPUT.json, as `simulate stream` writes)")
+    analyze.add_argument("--preset", default="balanced", choices=list(PRESETS), help="fitter preset (default: balanced)")
+    analyze.add_argument("--scene", default="paper", help="scene the detector is tuned to (beam l, particle, ranges)")
+    analyze.add_argument("--model", default="none", choices=["none"],
+                         help="Ω regressor: 'none' stops after the fit")
+    analyze.add_argument("--seed", type=int, default=0, help="seed of the random tails")
+    analyze.add_argument("--quiet", action="store_true", help="no progress bar")
+    analyze.add_argument("--out", required=True, help="output .jsonl")
+    analyze.set_defaults(func=cmd_analyze)
 
     scene = sub.add_parser("scene", help="list or show scenes")
     scenesub = scene.add_subparsers(dest="what", metavar="WHAT", required=True)

@@ -23,3 +23,10 @@ def paper_sim(quiet_paper_scene: Scene) -> Simulator:
     sim = Simulator(quiet_paper_scene)
     sim.field  # build once
     return sim
+
+
+@pytest.fixture(scope="session")
+def paper_detector_settings(paper_scene):
+    from instrument.signal.detector import DetectorSettings
+
+    return DetectorSettings.for_scene(paper_scene)

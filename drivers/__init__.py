@@ -1,0 +1,1 @@
+"""Hardware drivers: one abstract base per device kind, real drivers and simulated devices."""

@@ -1,0 +1,168 @@
+"""Detect → fit → features: the one code path that live data, recordings and simulated
+streams go through (DESIGN.md, "Data flow"). The regressor stage is added by
+:mod:`instrument.regress` when a model is given."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+from typing import Callable, Iterable, Iterator
+
+import numpy as np
+
+from instrument.errors import ParameterError
+from instrument.signal.detector import Burst, BurstDetector, DetectorSettings
+from instrument.signal.features import FeatureSchema, feature_vector
+from instrument.signal.fitter import GaussianFit, fit_burst
+from instrument.signal.presets import FitPreset
+
+
+@dataclass(frozen=True, eq=False)
+class BurstResult:
+    """A detected burst and what the fitter made of it.
+
+    accepted / reason: the detector's or the fitter's verdict; fit: the first
+    parameterization (None when the detector rejected the burst); features: its feature
+    vector, or None; reparam_features: feature vectors of the further parameterizations
+    (different random tails) that were accepted.
+    """
+
+    burst: Burst
+    fit: GaussianFit | None
+    features: np.ndarray | None
+    reparam_features: tuple[np.ndarray, ...] = ()
+
+    @property
+    def accepted(self) -> bool:
+        return self.features is not None
+
+    @property
+    def reason(self) -> str:
+        if self.burst.reason:
+            return self.burst.reason
+        return self.fit.reason if self.fit is not None else ""
+
+    def to_json(self, fs: float) -> dict:
+        """One JSON-ready record (sample indices, verdict, fit parameters, features)."""
+        b, f = self.burst, self.fit
+        rec: dict = {
+            "start": b.start,
+            "stop": b.stop,
+            "core_start": b.core_start,
+            "core_stop": b.core_stop,
+            "t_start_s": b.start / fs,
+            "accepted": self.accepted,
+            "reason": self.reason,
+            "noise_level": b.noise_level,
+            "noise_sigma": b.noise_sigma,
+            "n_gaussians": f.n_gaussians if f else 0,
+            "r2": f.r2 if f else None,
+        }
+        if f is not None and f.n_gaussians:
+            rec["fit"] = {
+                "offset_V": f.offset,
+                "amplitude_V": f.amplitude.tolist(),
+                "centre_s": f.centre.tolist(),
+                "width_s": f.width.tolist(),
+                "peak_snr": f.peak_snr,
+                "converged_to_noise": f.converged_to_noise,
+                "nfev": f.nfev,
+            }
+        rec["features"] = self.features.tolist() if self.features is not None else None
+        if self.reparam_features:
+            rec["features_reparam"] = [v.tolist() for v in self.reparam_features]
+        return rec
+
+
+def analyze_burst(burst: Burst, fs: float, schema: FeatureSchema, preset: FitPreset, seed: int = 0) -> BurstResult:
+    """Fit one detected burst (with ``preset.n_reparam`` parameterizations) and build features.
+
+    Extra parameterizations draw their tails from a generator seeded by (seed, core start),
+    so the result is reproducible.
+    """
+    if not burst.ok:
+        return BurstResult(burst, None, None)
+    fit = fit_burst(burst.samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
+    feats = None
+    if fit.accepted:
+        try:
+            feats = feature_vector(fit, schema)
+        except ParameterError as exc:
+            fit = replace(fit, accepted=False, reason=f"non-finite features ({exc})")
+    extra = []
+    if preset.n_reparam > 1:
+        rng = np.random.default_rng([seed, burst.core_start, 1])
+        for _ in range(preset.n_reparam - 1):
+            _, _, samples = burst.with_tails(rng)
+            f2 = fit_burst(samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
+            if f2.accepted:
+                try:
+                    extra.append(feature_vector(f2, schema))
+                except ParameterError:
+                    pass  # that parameterization is simply not counted
+    return BurstResult(burst, fit, feats, tuple(extra))
+
+
+def check_signal(signal: np.ndarray, fs: float) -> tuple[np.ndarray, float]:
+    """Validate a 1-D signal and its sample rate; returns (float64 view, fs).
+
+    Raises ParameterError naming the bad shape or value.
+    """
+    if not isinstance(fs, (int, float)) or isinstance(fs, bool) or not math.isfinite(fs) or fs <= 0:
+        raise ParameterError(f"fs must be a finite sample rate > 0 Hz, got {fs!r}")
+    x = np.asarray(signal)
+    if x.ndim != 1:
+        raise ParameterError(f"signal must be a 1-D array of samples, got shape {x.shape}")
+    if not np.issubdtype(x.dtype, np.number) or np.iscomplexobj(x):
+        raise ParameterError(f"signal must hold real numbers, got dtype {x.dtype}")
+    return x.astype(np.float64, copy=False), float(fs)
+
+
+def analyze_signal(
+    signal: np.ndarray,
+    settings: DetectorSettings,
+    schema: FeatureSchema,
+    preset: FitPreset,
+    chunk: int = 1 << 18,
+    progress: Callable[[int], None] | None = None,
+) -> Iterator[BurstResult]:
+    """Detect and parameterize every burst of a whole signal, in order of time.
+
+    The signal is streamed through :class:`BurstDetector` in chunks (results are identical to
+    one batch call); ``progress`` is called with the number of samples consumed per chunk.
+    """
+    x, fs = check_signal(signal, settings.fs)
+    det = BurstDetector(settings)
+    for a in range(0, x.size, chunk):
+        block = x[a : a + chunk]
+        for burst in det.push(block):
+            yield analyze_burst(burst, fs, schema, preset, settings.tail_seed)
+        if progress is not None:
+            progress(block.size)
+    for burst in det.finish():
+        yield analyze_burst(burst, fs, schema, preset, settings.tail_seed)
+
+
+@dataclass
+class AnalysisSummary:
+    """Counts over a set of results."""
+
+    n_bursts: int = 0
+    n_accepted: int = 0
+    reasons: dict | None = None
+
+    def add(self, results: Iterable[BurstResult]) -> "AnalysisSummary":
+        reasons = self.reasons if self.reasons is not None else {}
+        for r in results:
+            self.n_bursts += 1
+            if r.accepted:
+                self.n_accepted += 1
+            else:
+                reasons[r.reason] = reasons.get(r.reason, 0) + 1
+        self.reasons = reasons
+        return self
+
+    @property
+    def acceptance(self) -> float:
+        """Accepted fraction of detected bursts (0 when none were detected)."""
+        return self.n_accepted / self.n_bursts if self.n_bursts else 0.0

@@ -1,0 +1,306 @@
+"""The real LightCrafter 4500 driver (pyusb transport + controller + adapter), unmodified,
+against the simulated DLPC350 backend: end to end, faults, and bad input."""
+
+from __future__ import annotations
+
+import errno
+
+import numpy as np
+import pytest
+import usb.core
+
+from instrument.errors import AngvelError
+from instrument.sim.grid import Grid
+from instrument.sim.trajectory import ArcTrajectory
+
+from drivers.dmd import commands as c
+from drivers.dmd.base import DmdState
+from drivers.dmd.clock import ManualClock
+from drivers.dmd.emulator import EmulatorBehaviour
+from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+from drivers.dmd.errors import (
+    DmdDisconnectedError,
+    DmdNackError,
+    DmdNotFoundError,
+    DmdParameterError,
+    DmdStateError,
+    DmdTimeoutError,
+    DmdUsbError,
+    DmdValidationError,
+)
+from drivers.dmd.lightcrafter import LightCrafter4500
+from drivers.dmd.protocol import MessageAssembler
+from drivers.dmd.render import DiscTransit
+from drivers.dmd.sequence import PatternSequence
+from drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
+from drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
+
+
+@pytest.fixture
+def clock():
+    return ManualClock()
+
+
+@pytest.fixture
+def backend(clock):
+    return SimulatedDlpc350Backend(clock=clock, behaviour=EmulatorBehaviour(validation_busy_s=0.2))
+
+
+@pytest.fixture
+def dmd(backend, clock):
+    d = LightCrafter4500(
+        backend=backend, clock=clock, settings=UsbSettings(timeout_ms=500, retries=2)
+    )
+    d.open()
+    yield d
+    d.close()
+
+
+@pytest.fixture(scope="module")
+def video():
+    # The paper's validation geometry (Fig. 3): R = 1200 px, D = 1250 px, φ = 0, Ω = 654 rad/s.
+    tr = DiscTransit(
+        ArcTrajectory(R=1200, D=1250, phi=0.0, omega=654.0), 20.0, 100e3, Grid(986, 616)
+    )
+    return make_video(tr)
+
+
+def sent_messages(backend):
+    asm = MessageAssembler()
+    out = []
+    for direction, report in backend.wire_log:
+        if direction == "out":
+            m = asm.feed(report)
+            if m is not None:
+                out.append(m)
+    return out
+
+
+def test_upload_end_to_end(dmd, backend, video):
+    status = dmd.upload(video)
+    assert status.running and dmd.state is DmdState.RUNNING
+    assert status.display_mode == c.DisplayMode.PATTERN and status.validation.ok
+    # The device holds exactly what the video asked for, read back over USB.
+    ctl = dmd.controller
+    assert ctl.pattern_lut() == video.sequence.entries
+    assert ctl.exposure_period() == c.ExposurePeriod(694, 694)
+    assert ctl.pattern_config() == c.PatternConfig(24, True, 24, 1)
+    assert ctl.trigger_mode() == c.TriggerMode.VSYNC
+    assert ctl.pattern_source() == c.PatternSource.VIDEO_PORT
+    assert ctl.input_source() == c.InputSourceSetting(c.InputSource.PARALLEL, c.PortWidth.BITS_24)
+    assert ctl.main_status().sequencer_running
+    # Order on the wire: LUT data, then validation, then start.
+    ops = [m.opcode for m in sent_messages(backend) if not m.flags.read]
+    assert ops.index(c.Opcode.MAILBOX_DATA) < ops.index(c.Opcode.VALIDATE)
+    assert ops.index(c.Opcode.VALIDATE) < len(ops) - 1 - ops[::-1].index(
+        c.Opcode.SEQUENCE_START_STOP
+    )
+    # Every video frame, shown through the device's video port, becomes the right mirrors.
+    for i in range(video.n_video_frames):
+        states = backend.device.mirror_states(video.video_frame(i))
+        for k in range(min(24, video.n_binary_frames - 24 * i)):
+            assert np.array_equal(states[k].image, video.rendered.binary_frame(24 * i + k))
+    dmd.pause()
+    assert dmd.status().sequence == c.SequenceAction.PAUSE
+    assert dmd.start().running
+    dmd.stop()
+    assert not dmd.status().main.sequencer_running and dmd.state is DmdState.CONFIGURED
+
+
+def test_hold_mode_upload(dmd, video):
+    hold = make_video(video.rendered.transit, Playback(mode=PlaybackMode.HOLD))
+    status = dmd.upload(hold)
+    assert status.running
+    assert dmd.controller.pattern_config().lut_entries == 1
+    assert dmd.controller.exposure_period().exposure_us > 16_000
+
+
+def test_begin_upload_returns_a_future(dmd, video):
+    fut = dmd.begin_upload(video)
+    assert fut.result(timeout=10).running
+
+
+def test_open_detaches_usbhid_and_close_gives_it_back(backend, clock):
+    dev = LightCrafter4500(backend=backend, clock=clock)
+    dev.open()
+    assert backend._kernel_drivers == set()
+    dev.close()
+    assert backend._kernel_drivers == {0, 1}
+
+
+def test_open_wakes_a_device_in_standby(backend, clock):
+    backend.device.state.power = 1
+    with LightCrafter4500(backend=backend, clock=clock) as dev:
+        assert dev.controller.power_mode() == c.PowerMode.NORMAL
+    assert clock.now() >= 2.0  # waited for the wake
+
+
+def test_illegal_exposure_is_decoded_from_the_device_validation(dmd, video, backend):
+    # Sent as it is (host check off), so that the DLPC350 itself judges 200 µs at 1 bit.
+    bad = PatternSequence(video.sequence.entries, c.ExposurePeriod(200, 200))
+    dmd.controller.apply_sequence(bad, check=False)
+    with pytest.raises(
+        DmdValidationError, match="exposure or frame period invalid.*exposure 200 µs"
+    ) as e:
+        dmd.controller.validate()
+    assert e.value.result.exposure_period_invalid and not e.value.result.pattern_number_invalid
+    with pytest.raises(DmdNackError, match="SEQUENCE_START_STOP"):
+        dmd.controller.set_sequence(c.SequenceAction.START)  # the device will not start it
+
+
+def test_warning_only_validation_still_starts(dmd, video):
+    # 600 µs in a 694 µs period: the device warns (gap < 230 µs) but accepts.
+    seq = PatternSequence(
+        tuple(
+            c.PatternLutEntry(
+                e.trigger, e.pattern_number, 1, 7, black_fill=True, buffer_swap=e.buffer_swap
+            )
+            for e in video.sequence.entries
+        ),
+        c.ExposurePeriod(600, 694),
+    )
+    dmd.controller.apply_sequence(seq, check=False)
+    result = dmd.controller.validate()
+    assert result.ok and result.period_gap_short
+    dmd.controller.set_sequence(c.SequenceAction.START)
+    assert dmd.controller.main_status().sequencer_running
+
+
+def test_forbidden_exposure_refused_before_anything_is_sent(dmd, video, backend):
+    bad = DmdVideo(
+        video.rendered,
+        video.playback,
+        PatternSequence(video.sequence.entries, c.ExposurePeriod(600, 694)),
+    )
+    before = len(backend.wire_log)
+    with pytest.raises(DmdParameterError, match="frame period − exposure = 94 µs"):
+        dmd.upload(bad)
+    with pytest.raises(DmdParameterError, match="needs black fill"):
+        dmd.begin_upload(bad)
+    assert len(backend.wire_log) == before
+
+
+def test_timeout_gives_a_clear_error_with_the_usb_cause(dmd, backend, clock):
+    backend.drop_replies(10)
+    t0 = clock.now()
+    with pytest.raises(
+        DmdTimeoutError, match=r"read MAIN_STATUS \(0x1A0C\): no reply after 3 attempt"
+    ) as e:
+        dmd.controller.main_status()
+    assert isinstance(e.value.__cause__, DmdTimeoutError)
+    assert isinstance(e.value.__cause__.__cause__, usb.core.USBTimeoutError)
+    assert "endpoint 0x81" in str(e.value.__cause__)
+    assert clock.now() - t0 >= 3 * 0.5  # three reads of 500 ms each
+
+
+def test_retry_recovers_and_drops_the_late_reply(dmd, backend):
+    n = len(backend.device.history)
+    backend.inject_read_timeouts(1)  # the reply stays queued and arrives late
+    assert dmd.controller.display_mode() == c.DisplayMode.VIDEO
+    assert len(backend.device.history) == n + 2  # asked twice
+    assert backend.device.pending_reports == 0  # the stale reply was read and discarded
+    assert dmd.controller.hardware_status().healthy  # and the next exchange is in step
+
+
+def test_mailbox_data_is_not_resent_after_a_timeout(dmd, backend, video):
+    dmd.controller.open_mailbox(c.MailboxTarget.PATTERN_LUT)
+    backend.drop_replies(1)
+    with pytest.raises(DmdTimeoutError, match="1 attempt"):
+        dmd.controller.write_mailbox(c.encode_pattern_lut(video.sequence.entries))
+    assert sum(m.opcode == c.Opcode.MAILBOX_DATA for m, _ in backend.device.history) == 1
+
+
+def test_nack_gives_a_clear_error(dmd, backend):
+    backend.force_nack(c.Opcode.DISPLAY_MODE)
+    with pytest.raises(
+        DmdNackError, match=r"refused write DISPLAY_MODE \(0x1A1B\).*payload 01"
+    ) as e:
+        dmd.controller.set_display_mode(c.DisplayMode.PATTERN)
+    assert e.value.opcode == 0x1A1B
+
+
+def test_nack_during_upload_marks_the_device_failed(dmd, backend, video):
+    backend.force_nack(c.Opcode.PATTERN_CONFIG)
+    with pytest.raises(DmdNackError, match="PATTERN_CONFIG"):
+        dmd.upload(video)
+    assert dmd.state is DmdState.FAILED
+
+
+def test_disconnect_is_reported_and_close_still_works(dmd, backend):
+    backend.disconnect()
+    with pytest.raises(DmdDisconnectedError, match="gone"):
+        dmd.status()
+    assert dmd.state is DmdState.FAILED
+    dmd.close()
+    assert dmd.state is DmdState.CLOSED
+    backend.reconnect()
+    dmd.open()
+    assert dmd.status().hardware.healthy
+
+
+def test_absent_device_names_the_ids(clock):
+    backend = SimulatedDlpc350Backend(clock=clock)
+    backend.disconnect()
+    with pytest.raises(DmdNotFoundError, match="VID 0x0451 PID 0x6401"):
+        LightCrafter4500(backend=backend, clock=clock).open()
+
+
+def test_resource_busy_explained_when_usbhid_is_not_detached(clock):
+    backend = SimulatedDlpc350Backend(clock=clock)
+    t = Dlpc350UsbTransport(UsbSettings(detach_interfaces=()), backend, clock)
+    with pytest.raises(DmdUsbError, match="Resource busy.*usbhid") as e:
+        t.open()
+    assert e.value.__cause__.errno == errno.EBUSY
+    assert not t.is_open
+
+
+def test_operations_need_an_open_device(backend, clock, video):
+    dev = LightCrafter4500(backend=backend, clock=clock)
+    with pytest.raises(DmdStateError, match="closed"):
+        dev.upload(video)
+    with pytest.raises(DmdStateError, match="not open"):
+        dev.controller.main_status()
+
+
+def test_all_errors_are_angvel_errors():
+    for cls in (
+        DmdTimeoutError,
+        DmdNackError,
+        DmdNotFoundError,
+        DmdValidationError,
+        DmdParameterError,
+    ):
+        assert issubclass(cls, AngvelError)
+
+
+def test_software_reset_then_reopen_finds_the_rebooted_device(dmd, backend, clock, video):
+    dmd.upload(video)
+    dmd.controller.software_reset()  # no acknowledgement; the device drops off the bus
+    with pytest.raises(DmdDisconnectedError):
+        dmd.status()
+    dmd.close()
+    with pytest.raises(DmdNotFoundError):
+        dmd.open()  # still rebooting
+    clock.sleep(backend.device.behaviour.reboot_s)
+    dmd.open()  # re-enumerated: usbhid detached again, configuration set again
+    status = dmd.status()
+    assert status.display_mode == c.DisplayMode.VIDEO and not status.main.sequencer_running
+
+
+def test_bench_check_runs_on_the_emulator(capsys):
+    from drivers.dmd.usb_transport import _bench_check
+
+    assert _bench_check(["--emulator"]) == 0
+    out = capsys.readouterr().out
+    assert "version:" in out and "3.0.0" in out and "display mode: VIDEO" in out
+
+
+def test_exposure_command_applies_the_device_rules_when_given_a_bit_depth(dmd, backend):
+    before = len(backend.wire_log)
+    with pytest.raises(DmdParameterError, match="below the DLPC350 minimum of 8333 µs for 8-bit"):
+        dmd.controller.set_exposure_period(c.ExposurePeriod(5000, 5000), bit_depth=8)
+    with pytest.raises(DmdParameterError, match="gap of at least 230 µs"):
+        dmd.controller.set_exposure_period(c.ExposurePeriod(1000, 1100), bit_depth=1)
+    assert len(backend.wire_log) == before
+    dmd.controller.set_exposure_period(c.ExposurePeriod(1000, 1230), bit_depth=1)
+    assert dmd.controller.exposure_period() == c.ExposurePeriod(1000, 1230)

@@ -1,0 +1,221 @@
+"""The multi-Gaussian fitter (paper Sec. 4.1.2) and the feature vector."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from instrument.errors import AngvelError, ParameterError
+from instrument.signal import fitter as F
+from instrument.signal.analysis import analyze_burst
+from instrument.signal.detector import detect_bursts
+from instrument.signal.features import FeatureSchema, feature_vector
+from instrument.signal.fitter import fit_burst
+from instrument.signal.presets import PRESETS, get_preset
+from instrument.sim.detector import DetectorModel
+from instrument.sim.sampler import sample_orbits
+from instrument.sim.simulator import Simulator
+from instrument.sim.stream import FlowStream
+from instrument.sim.trajectory import ArcTrajectory
+
+BAL = PRESETS["balanced"]
+SCHEMA = FeatureSchema(8)
+
+
+def gaussians(t, h, amps, mus, sigmas):
+    y = np.full_like(t, h, dtype=float)
+    for a, m, s in zip(amps, mus, sigmas):
+        y += a * np.exp(-(((t - m) / s) ** 2))
+    return y
+
+
+@pytest.mark.parametrize("preset", list(PRESETS))
+def test_recovers_a_known_sum_of_gaussians(preset):
+    fs = 1e5
+    t = np.arange(600) / fs
+    amps, mus, sigmas = [1.0, 0.6, 0.35], [1.5e-3, 2.6e-3, 4.0e-3], [3e-4, 2.5e-4, 4e-4]
+    y = gaussians(t, 0.0, amps, mus, sigmas) + np.random.default_rng(1).normal(0, 0.002, t.size)
+    fit = fit_burst(y, fs, 0.0, 0.002, 8, get_preset(preset))
+    assert fit.accepted and fit.r2 > 0.999
+    assert fit.n_gaussians >= 3
+    big = np.argsort(np.abs(fit.amplitude))[::-1][:3]
+    np.testing.assert_allclose(np.sort(fit.centre[big]), mus, rtol=0.02)
+    np.testing.assert_allclose(fit.model(t), gaussians(t, 0.0, amps, mus, sigmas), atol=0.02)
+
+
+def _paper_bursts(scene, n, seed, noise=2.0):
+    sim = Simulator(scene.with_detector(noise_std=noise))
+    orbits = sample_orbits(scene, n, np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 1)
+    out = []
+    for tr in orbits.trajectories():
+        out.append((tr, sim.transit(tr, rng=rng)))
+    return out
+
+
+def test_acceptance_over_the_training_ranges(paper_scene, paper_detector_settings):
+    """Paper Sec. 4.1.2: about 80 % of bursts gave a converged fit; the floor is 80 %."""
+    stream = FlowStream(paper_scene, np.random.default_rng(21), n_transits=300)
+    bursts = detect_bursts(stream.read_to_end(), paper_detector_settings)
+    results = [analyze_burst(b, paper_scene.fs, SCHEMA, BAL) for b in bursts]
+    accepted = sum(r.accepted for r in results)
+    assert accepted / len(results) >= 0.8
+    for r in results:
+        if r.accepted:
+            assert r.fit.r2 > 0.9 and r.fit.n_gaussians <= 8
+            assert np.all(np.isfinite(r.features))
+
+
+@pytest.mark.parametrize("scale,offset", [(1e-3, 0.0), (4096 / 5.0, 2048.0), (1.0, -3.0)])
+def test_result_does_not_depend_on_signal_units(paper_scene, scale, offset):
+    (_, tr), = _paper_bursts(paper_scene, 1, seed=5)
+    y = tr.signal
+    ref = fit_burst(y, 1e5, 0.0, 2.0, 8, BAL)
+    got = fit_burst(y * scale + offset, 1e5, offset, 2.0 * scale, 8, BAL)
+    assert ref.accepted and got.accepted
+    np.testing.assert_allclose(feature_vector(got, SCHEMA), feature_vector(ref, SCHEMA), rtol=1e-6, atol=1e-9)
+    np.testing.assert_allclose(got.amplitude, ref.amplitude * scale, rtol=1e-6)
+
+
+@pytest.mark.parametrize("n", [25, 30, 40, 50])
+def test_bursts_of_25_to_50_samples(n):
+    fs = 1e5
+    t = np.arange(n, dtype=float)
+    y = gaussians(t, 0.0, [1.0, 0.5], [n * 0.35, n * 0.65], [n / 10, n / 12])
+    y += np.random.default_rng(n).normal(0, 0.01, n)
+    fit = fit_burst(y, fs, 0.0, 0.01, 8, BAL)
+    assert fit.reason in ("", F.REASON_R2, F.REASON_R2_MAXG) or fit.reason.startswith(F.REASON_NO_CONVERGENCE)
+    assert fit.accepted  # these are clean enough to pass
+    assert np.all(np.isfinite(fit.amplitude)) and np.all(np.isfinite(fit.centre))
+
+
+def test_fewer_points_than_parameters_is_rejected():
+    fit = fit_burst(np.ones(24), 1e5, 0.0, 0.1, 8, BAL)
+    assert not fit.accepted and fit.reason.startswith(F.REASON_TOO_FEW)
+
+
+def test_burst_of_1e5_samples(quiet_paper_scene):
+    # a slow particle sampled fast: the preset averages it down, the result stays in seconds
+    sim = Simulator(quiet_paper_scene.with_fs(1e6))
+    tr = sim.transit(ArcTrajectory(R=400, D=340.3, phi=-0.178, omega=15.0), noise=False)
+    assert tr.n_samples > 100_000
+    fit = fit_burst(tr.signal, 1e6, 0.0, 0.0, 8, BAL)
+    assert fit.accepted and fit.r2 > 0.95
+    assert fit.centre.max() < tr.duration and fit.duration > 0
+
+
+def test_noise_free_burst_does_not_divide_by_zero(paper_scene):
+    (_, tr), = _paper_bursts(paper_scene, 1, seed=8, noise=0.0)
+    fit = fit_burst(tr.signal, 1e5, 0.0, 0.0, 8, BAL)
+    assert fit.accepted
+    assert math.isfinite(fit.peak_snr) and fit.peak_snr > 1e4
+    assert np.all(np.isfinite(feature_vector(fit, SCHEMA)))
+
+
+def test_peak_snr_of_2_gives_a_result_or_a_reason(paper_scene):
+    for tr_, tr in _paper_bursts(paper_scene, 10, seed=9, noise=0.0):
+        y = tr.signal + np.random.default_rng(3).normal(0, tr.peak / 2.0, tr.n_samples)
+        fit = fit_burst(y, 1e5, 0.0, tr.peak / 2.0, 8, BAL)
+        assert fit.accepted or fit.reason
+        if fit.accepted:
+            assert np.all(np.isfinite(feature_vector(fit, SCHEMA)))
+
+
+def test_clipped_burst(paper_scene):
+    (_, tr), = _paper_bursts(paper_scene, 1, seed=10, noise=0.0)
+    det = DetectorModel(noise_std=2.0, adc_bits=12, adc_range=(0.0, 0.5 * tr.peak))
+    state = det.new_state(1e5)
+    y = det.apply(tr.power, 1e5, np.random.default_rng(0), state)
+    assert state.clipped > 10
+    fit = fit_burst(y, 1e5, 0.0, 2.0, 8, BAL)
+    assert fit.accepted or fit.reason
+    assert np.all(np.isfinite(fit.amplitude))
+
+
+@pytest.mark.parametrize(
+    "y,reason",
+    [
+        (np.full(200, 3.0), F.REASON_NO_SIGNAL),
+        (np.empty(0), F.REASON_TOO_FEW),
+        (np.array([1.0]), F.REASON_TOO_FEW),
+        (np.full(200, np.nan), F.REASON_NONFINITE),
+    ],
+    ids=["constant", "empty", "single", "all-nan"],
+)
+def test_degenerate_bursts_are_rejected_with_a_reason(y, reason):
+    fit = fit_burst(y, 1e5, 3.0 if reason == F.REASON_NO_SIGNAL else 0.0, 0.1, 8, BAL)
+    assert not fit.accepted and fit.reason.startswith(reason)
+
+
+@pytest.mark.parametrize("scale", [1e-9, 1e9])
+def test_extreme_amplitudes_and_float32(paper_scene, scale):
+    (_, tr), = _paper_bursts(paper_scene, 1, seed=12)
+    ref = fit_burst(tr.signal, 1e5, 0.0, 2.0, 8, BAL)
+    got = fit_burst(tr.signal * scale, 1e5, 0.0, 2.0 * scale, 8, BAL)
+    np.testing.assert_allclose(feature_vector(got, SCHEMA), feature_vector(ref, SCHEMA), rtol=1e-6, atol=1e-9)
+    f32 = fit_burst(tr.signal.astype(np.float32), 1e5, 0.0, 2.0, 8, BAL)
+    assert f32.accepted and abs(f32.r2 - ref.r2) < 1e-3
+
+
+def test_feature_schema():
+    assert len(SCHEMA) == 29 and len(SCHEMA.names) == 29 and len(set(SCHEMA.names)) == 29
+    assert SCHEMA.id == "angvel.features.v1/8"
+    assert len(FeatureSchema(20)) == 65
+    with pytest.raises(ParameterError):
+        FeatureSchema(0)
+
+
+def test_feature_vector_layout():
+    fs = 1e5
+    t = np.arange(400) / fs
+    y = gaussians(t, 0.0, [0.5, 1.0], [1e-3, 2.5e-3], [2e-4, 3e-4])
+    fit = fit_burst(y, fs, 0.0, 0.0, 8, BAL)
+    v = feature_vector(fit, SCHEMA)
+    names = SCHEMA.names
+    k = fit.n_gaussians
+    amps = v[names.index("amplitude_1") : names.index("amplitude_8") + 1]
+    assert amps.max() == pytest.approx(1.0) and np.all(amps[k:] == 0)
+    offs = v[names.index("centre_offset_2") : names.index("centre_offset_8") + 1]
+    assert np.all(offs[: k - 1] >= 0) and np.all(offs[k - 1 :] == 0)
+    assert v[names.index("n_gaussians_first")] == fit.n_gaussians_first
+    rejected = fit_burst(np.ones(5), fs, 0.0, 0.0, 8, BAL)
+    with pytest.raises(ParameterError, match="rejected"):
+        feature_vector(rejected, SCHEMA)
+
+
+def test_reparameterizations_use_other_tails(paper_scene, paper_detector_settings):
+    stream = FlowStream(paper_scene, np.random.default_rng(31), n_transits=5)
+    bursts = [b for b in detect_bursts(stream.read_to_end(), paper_detector_settings) if b.ok]
+    res = analyze_burst(bursts[0], paper_scene.fs, SCHEMA, PRESETS["accurate"])
+    assert res.accepted and 1 <= len(res.reparam_features) <= 2
+    assert not np.array_equal(res.reparam_features[0], res.features)
+
+
+def test_unknown_preset():
+    with pytest.raises(ParameterError, match="known: fast, balanced, accurate"):
+        get_preset("fastest")
+
+
+@settings(max_examples=80, deadline=None)
+@given(
+    st.lists(
+        st.one_of(st.floats(min_value=-1e12, max_value=1e12), st.sampled_from([np.nan, np.inf, -np.inf])),
+        min_size=0,
+        max_size=400,
+    ),
+    st.floats(min_value=-10, max_value=10),
+    st.floats(min_value=0, max_value=10),
+)
+def test_fuzz_fitter_never_raises(values, level, sigma):
+    y = np.array(values, dtype=np.float64)
+    with np.errstate(all="ignore"):
+        fit = fit_burst(y, 1e5, level, sigma, 8, PRESETS["fast"])
+    if fit.accepted:
+        assert fit.r2 > 0.9
+        assert np.all(np.isfinite(fit.amplitude)) and np.all(np.isfinite(fit.centre)) and np.all(np.isfinite(fit.width))
+    else:
+        assert fit.reason
