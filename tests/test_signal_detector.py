@@ -223,7 +223,8 @@ def test_memory_stays_bounded_on_a_long_stream(paper_scene, paper_detector_setti
     st.sampled_from([1.0, 1e-6, 1e6]),
 )
 def test_fuzz_detector_raises_only_project_errors(paper_detector_settings, values, scale):
-    x = np.array(values, dtype=np.float64) * scale if values else np.empty(0)
+    with np.errstate(over="ignore", invalid="ignore"):  # the scaling itself may overflow to inf
+        x = np.array(values, dtype=np.float64) * scale if values else np.empty(0)
     try:
         with np.errstate(all="ignore"):
             bursts = detect_bursts(x, paper_detector_settings)

@@ -113,8 +113,9 @@ class _VarPro:
         wb[:, :k] = self.sw[:, None] * phi
         wb[:, k] = self.sw
         gram = wb.T @ wb
-        # A whisper of ridge keeps coinciding Gaussians solvable; it is far below any real term.
-        gram.flat[:: k + 2] += 1e-13 * np.trace(gram) + 1e-300
+        # A little ridge (1e-6 of the trace) keeps coinciding Gaussians solvable and stops
+        # pairs of huge cancelling amplitudes; it biases real amplitudes by ~1e-6.
+        gram.flat[:: k + 2] += 1e-6 * np.trace(gram) + 1e-300
         try:
             self._cho = linalg.cho_factor(gram, check_finite=False)
             c = linalg.cho_solve(self._cho, wb.T @ self.swy, check_finite=False)
@@ -245,6 +246,7 @@ def fit_burst(
     added: list[float] = []
     nfev = 0
     drops = 0
+    warm = preset.warm_start
     converged = False
     while True:
         k = len(mu)
@@ -256,14 +258,25 @@ def fit_burst(
         if not res.ok or not np.all(np.isfinite(res.x)):
             return _rejected(REASON_NO_CONVERGENCE, t0, nfev=nfev)
         theta = res.x
-        outside = (theta[:k] < -0.25 * n) | (theta[:k] > 1.25 * n)
+        problem._solve(theta)
+        width = np.exp(np.clip(theta[k:], -30.0, 30.0))
+        # Degenerate Gaussians carry no information about the burst: one that wandered off
+        # it, one wider than the burst (it only mimics the offset), one narrower than a
+        # third of a point, or one of a cancelling pair with an amplitude far above the peak.
+        outside = (
+            (theta[:k] < -0.25 * n)
+            | (theta[:k] > 1.25 * n)
+            | (width > 2.0 * n)
+            | (width < 0.3)
+            | (np.abs(problem.c[:k]) > 5.0)
+        )
         if outside.any():
-            # A Gaussian that wanders off the burst carries no information: drop it and refit.
             drops += 1
-            if drops > 2 or outside.all():
-                return _rejected(f"{REASON_NO_CONVERGENCE} (Gaussians leave the burst)", t0, nfev=nfev)
+            if drops > 3 or outside.all():
+                return _rejected(f"{REASON_NO_CONVERGENCE} (degenerate Gaussians)", t0, nfev=nfev)
             mu = list(theta[:k][~outside])
             log_sg = list(theta[k:][~outside])
+            warm = True  # the seeds may hold the dropped Gaussian: go on from this fit
             continue
         problem._solve(theta)
         resid = y - problem.model()
@@ -285,7 +298,7 @@ def fit_burst(
             if all(abs(idx - q) >= 2 * width0 for q in new_mu):
                 new_mu.append(float(idx))
         added += new_mu
-        if preset.warm_start:
+        if warm:
             mu = list(theta[:k]) + new_mu
             log_sg = list(theta[k:]) + [math.log(width0)] * len(new_mu)
         else:  # the paper: restart from the peak seeds plus every residual Gaussian so far

@@ -1,0 +1,70 @@
+"""DAQ drivers: one abstract base (:class:`~drivers.daq.base.DaqDriver`), real drivers and
+simulated devices, picked by a short name from a rig configuration.
+
+    >>> from drivers.daq import create_driver
+    >>> daq = create_driver("sim-serial", seed=1, paced=False)
+
+Names: "serial" (our protocol over pyserial), "usb-bulk" (the same frames over a vendor-class
+USB bulk endpoint, pyusb), "nidaqmx" (NI-DAQmx, optional extra ``ni``), "sim-serial" (the
+serial driver with its own simulated device on a pty).
+"""
+
+from __future__ import annotations
+
+import inspect
+from collections.abc import Mapping
+from types import MappingProxyType
+from typing import Any
+
+from drivers.daq.base import DaqBlock, DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, DaqState, LostRange
+from drivers.daq.errors import DaqDriverError
+
+__all__ = [
+    "DaqBlock",
+    "DaqConfig",
+    "DaqConstraints",
+    "DaqDriver",
+    "DaqIdentity",
+    "DaqState",
+    "LostRange",
+    "create_driver",
+    "driver_registry",
+]
+
+
+def driver_registry() -> Mapping[str, type[DaqDriver]]:
+    """Short name → driver class, built from the classes' ``name`` attributes (read-only)."""
+    from drivers.daq.nidaqmx_driver import NiDaqmxDriver
+    from drivers.daq.serial_driver import SerialDaqDriver
+    from drivers.daq.sim.pty import SimSerialDaqDriver
+    from drivers.daq.usb_bulk import UsbBulkDaqDriver
+
+    classes: tuple[type[DaqDriver], ...] = (
+        SerialDaqDriver,
+        UsbBulkDaqDriver,
+        NiDaqmxDriver,
+        SimSerialDaqDriver,
+    )
+    return MappingProxyType({cls.name: cls for cls in classes})
+
+
+def create_driver(name: str, **options: Any) -> DaqDriver:
+    """A new, closed driver for registry ``name`` with keyword ``options`` (from the rig config).
+
+    Raises DaqDriverError naming an unknown driver (and listing the known ones) or options the
+    driver does not take.
+    """
+    registry = driver_registry()
+    try:
+        cls = registry[name]
+    except KeyError:
+        raise DaqDriverError(f"unknown DAQ driver {name!r}; known: {', '.join(sorted(registry))}") from None
+    params = inspect.signature(cls.__init__).parameters
+    unknown = sorted(set(options) - set(params) - {"self"})
+    if unknown:
+        accepted = ", ".join(p for p in params if p != "self")
+        raise DaqDriverError(f"DAQ driver {name!r} takes no option(s) {unknown}; it takes: {accepted}")
+    try:
+        return cls(**options)
+    except TypeError as exc:
+        raise DaqDriverError(f"DAQ driver {name!r}: {exc}") from None
