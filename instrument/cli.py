@@ -181,19 +181,46 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed)
     schema = FeatureSchema(slots=2 * abs(scene.beam.l))
+    from instrument.regress.runtime import resolve_model
+
+    model = resolve_model(args.model)
+    if model is not None:
+        model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)
     out = Path(args.out)
     summary = AnalysisSummary()
+    omegas: list[float] = []
     bar = None
     if not args.quiet and signal.size >= 1_000_000:
         from tqdm import tqdm
 
         bar = tqdm(total=signal.size, unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
-    with open(out, "w") as fh:
-        for res in analyze_signal(signal, settings, schema, preset, progress=bar.update if bar else None):
-            rec = res.to_json(fs)
+
+    def flush(batch: list, fh) -> None:
+        accepted = [r for r in batch if r.accepted]
+        estimates = {}
+        if model is not None and accepted:
+            sets = [np.vstack([r.features, *r.reparam_features]) for r in accepted]
+            n = [r.burst.core_stop - r.burst.core_start for r in accepted]
+            estimates = dict(zip(map(id, accepted), model.estimate(sets, n)))
+        for r in batch:
+            rec = r.to_json(fs)
             rec["schema"] = schema.id
+            if model is not None:
+                e = estimates.get(id(r))
+                rec.update(e.to_json() if e else {"omega": None, "omega_std": None, "R": None, "flags": []})
+                if e and not e.flags:
+                    omegas.append(e.omega)
             fh.write(json.dumps(rec) + "\n")
-            summary.add([res])
+        summary.add(batch)
+        batch.clear()
+
+    with open(out, "w") as fh:
+        batch: list = []
+        for res in analyze_signal(signal, settings, schema, preset, progress=bar.update if bar else None):
+            batch.append(res)
+            if len(batch) >= 256:
+                flush(batch, fh)
+        flush(batch, fh)
     if bar is not None:
         bar.close()
     rejected = ", ".join(f"{k}: {v}" for k, v in sorted((summary.reasons or {}).items())) or "none"
@@ -201,7 +228,23 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         f"{summary.n_bursts} bursts in {signal.size / fs:.4g} s of signal; {summary.n_accepted} accepted "
         f"({100 * summary.acceptance:.1f} %), preset {preset.name}; rejected: {rejected}; wrote {out}"
     )
+    if model is not None:
+        print(_omega_summary(omegas, model.name))
     return 0
+
+
+def _omega_summary(omegas: list[float], name: str) -> str:
+    """Mean Ω with a 95 % Student-t confidence interval (paper Sec. 5), over unflagged estimates."""
+    from scipy import stats
+
+    if not omegas:
+        return f"model {name}: no unflagged Ω estimate"
+    v = np.asarray(omegas)
+    if v.size < 2:
+        return f"model {name}: 1 estimate, Ω = {v[0]:.1f} rad/s"
+    half = stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
+    return (f"model {name}: {v.size} unflagged estimates, mean Ω = {v.mean():.1f} ± {half:.1f} rad/s "
+            f"(95 % Student-t), spread {v.std(ddof=1):.1f} rad/s")
 
 
 def cmd_scene_list(args: argparse.Namespace) -> int:
@@ -288,12 +331,16 @@ def build_parser() -> argparse.ArgumentParser:
                          help="sample rate, Hz (default: fs_hz of a sidecar INPUT.json, as `simulate stream` writes)")
     analyze.add_argument("--preset", default="balanced", choices=list(PRESETS), help="fitter preset (default: balanced)")
     analyze.add_argument("--scene", default="paper", help="scene the detector is tuned to (beam l, particle, ranges)")
-    analyze.add_argument("--model", default="none", choices=["none"],
-                         help="Ω regressor: 'none' stops after the fit")
+    analyze.add_argument("--model", default="default",
+                         help="Ω regressor: default | paper-mlp | FILE.onnx | none (stop after the fit)")
     analyze.add_argument("--seed", type=int, default=0, help="seed of the random tails")
     analyze.add_argument("--quiet", action="store_true", help="no progress bar")
     analyze.add_argument("--out", required=True, help="output .jsonl")
     analyze.set_defaults(func=cmd_analyze)
+
+    from instrument.regress.commands import add_subcommands as add_regress
+
+    add_regress(sub, _float)
 
     scene = sub.add_parser("scene", help="list or show scenes")
     scenesub = scene.add_subparsers(dest="what", metavar="WHAT", required=True)

@@ -1,0 +1,1 @@
+"""The Ω regressor (paper Sec. 4.2): training sets, training (optional torch), ONNX inference."""

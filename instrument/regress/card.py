@@ -1,0 +1,68 @@
+"""Model cards: the JSON beside each ONNX model (what it was trained on, how to trust it)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.metadata
+import json
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from instrument import __version__
+from instrument.regress.dataset import TrainingSet
+from instrument.signal.features import FeatureSchema
+
+
+def software_versions() -> dict:
+    """Versions of the packages that made a model."""
+    out = {"angvel": __version__, "python": platform.python_version()}
+    for pkg in ("numpy", "scipy", "torch", "onnx", "onnxruntime"):
+        try:
+            out[pkg] = importlib.metadata.version(pkg)
+        except importlib.metadata.PackageNotFoundError:
+            pass
+    return out
+
+
+def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, dataset_path: str) -> dict:
+    """The model card of a model trained on ``ts``."""
+    schema = FeatureSchema(slots=(ts.features.shape[1] - 5) // 3)
+    names = schema.names
+    col = {n: ts.features[:, i] for i, n in enumerate(names)}
+    q = lambda v: [float(np.quantile(v, 0.001)), float(np.quantile(v, 0.999))]  # noqa: E731
+    scene = ts.scene
+    card = {
+        "name": name,
+        "created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+        "command": command,
+        "schema": ts.schema,
+        "feature_names": names,
+        "scene": {"name": scene.get("name"), "hash": ts.scene_hash, "parameters": scene},
+        "training_ranges": {k: scene["training"][k] for k in ("omega", "R", "D", "phi")},
+        "critical_radius": scene["training"]["critical_radius"],
+        "feature_ranges": {
+            "duration_10_90": q(col["duration_10_90"]),
+            "peak_snr": q(col["peak_snr"]),
+            "n_samples": q(ts.core_samples),
+        },
+        "dataset": {
+            "file": Path(dataset_path).name,
+            "spec": ts.spec,
+            "n_transits": ts.n_transits,
+            "n_parameterizations": int(ts.features.shape[0]),
+            "fit_acceptance": ts.acceptance,
+        },
+        "software": software_versions(),
+        "metrics": {},
+    }
+    card.update(train_card)
+    return card
+
+
+def write_card(card: dict, model_path: Path) -> Path:
+    """Write the card beside ``model_path`` (same name, .json)."""
+    p = model_path.with_suffix(".json")
+    p.write_text(json.dumps(card, indent=2) + "\n")
+    return p

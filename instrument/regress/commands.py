@@ -1,0 +1,137 @@
+"""The ``angvel dataset``, ``angvel train`` and ``angvel evaluate`` commands."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import shlex
+import sys
+from pathlib import Path
+
+
+def cmd_dataset(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+
+    spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam)
+    bar = tqdm(total=spec.n_bursts, unit="burst", desc="dataset", file=sys.stderr, disable=args.quiet)
+    last = [0]
+
+    def progress(done: int, seconds: float) -> None:
+        bar.update(done - last[0])
+        last[0] = done
+
+    build_dataset(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    bar.close()
+    ts = load_dataset(args.out)
+    reasons: dict[str, int] = {}
+    for s in ts.status:
+        if s:
+            reasons[s] = reasons.get(s, 0) + 1
+    print(
+        f"{ts.n_transits} transits, {ts.features.shape[0]} parameterizations, fit acceptance "
+        f"{100 * ts.acceptance:.1f} %; rejected: {reasons or 'none'}; wrote {args.out}"
+    )
+    return 0
+
+
+def cmd_train(args: argparse.Namespace) -> int:
+    import onnx
+
+    from instrument.regress.card import make_card, write_card
+    from instrument.regress.dataset import load_dataset
+    from instrument.regress.train import train_model
+
+    ts = load_dataset(args.dataset)
+    res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
+                      members=args.members, log=None if args.quiet else lambda s: print(s, file=sys.stderr))
+    out = Path(args.out)
+    command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[0].endswith("angvel") else args.command_line
+    card = make_card(args.name or out.stem, ts, res.card, command, args.dataset)
+    onnx.save(res.onnx_model, out)
+    write_card(card, out)
+    print(f"trained {args.arch} on {ts.features.shape[0]} parameterizations in {res.card['train_seconds']:.0f} s; wrote {out} and its card")
+    return 0
+
+
+def cmd_evaluate(args: argparse.Namespace) -> int:
+    from instrument.regress.card import write_card
+    from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+    from instrument.regress.errors import ModelMismatchError
+    from instrument.regress.evaluate import evaluate_model, format_table, write_report
+    from instrument.regress.runtime import resolve_model
+    from instrument.sim.scene import load_scene
+
+    model = resolve_model(args.model)
+    if model is None:
+        raise ModelMismatchError("--model none cannot be evaluated")
+    scene = load_scene(args.scene)
+    from instrument.signal.features import FeatureSchema
+
+    model.check_compatible(FeatureSchema(2 * abs(scene.beam.l)).id, scene.content_hash(), scene.name)
+    train_spec = model.card.get("dataset", {}).get("spec", {})
+    if train_spec.get("seed") == args.seed:
+        raise ModelMismatchError(f"--seed {args.seed} is the seed the model was trained on; use a fresh one")
+    lo, hi = scene.training.omega
+    mlo, mhi = model.card["training_ranges"]["omega"]
+    if lo < mlo or hi > mhi:
+        raise ModelMismatchError(
+            f"the model was trained on Ω in [{mlo}, {mhi}] rad/s, which does not cover the evaluation range [{lo}, {hi}]"
+        )
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = out / f"heldout_seed{args.seed}.h5"
+    build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, model.card["dataset"]["spec"]["preset"],
+                              model.card["dataset"]["spec"]["n_reparam"]), data, workers=args.workers)
+    ts = load_dataset(data)
+    report = evaluate_model(model, ts)
+    report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
+    rj, png = write_report(report, out)
+    print(format_table(report))
+    print(f"wrote {rj}" + (f" and {png}" if png else " (no figure: matplotlib is not installed)"))
+    if args.update_card:
+        model.card["metrics"] = {k: v for k, v in report.items() if k != "bins"}
+        write_card(model.card, model.path)
+        print(f"updated the metrics in {model.path.with_suffix('.json')}")
+    return 0
+
+
+def add_subcommands(sub, float_type) -> None:
+    """Register dataset, train and evaluate on the ``angvel`` subparsers."""
+    from instrument.signal.presets import PRESETS
+
+    d = sub.add_parser("dataset", help="simulate and parameterize a training set (paper Sec. 4.2)")
+    d.add_argument("--scene", default="paper")
+    d.add_argument("--n-bursts", type=int, required=True, help="number of simulated transits")
+    d.add_argument("--seed", type=int, required=True)
+    d.add_argument("--out", required=True, help="output .h5 (resumed if it exists with the same options)")
+    d.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
+    d.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 ('dist' extra)")
+    d.add_argument("--preset", default="balanced", choices=list(PRESETS))
+    d.add_argument("--reparam", type=int, default=3, help="parameterizations per burst with different tails (paper: 3)")
+    d.add_argument("--chunk-size", type=int, default=250, help="transits per seeded chunk")
+    d.add_argument("--quiet", action="store_true")
+    d.set_defaults(func=cmd_dataset)
+
+    t = sub.add_parser("train", help="train an Ω regressor and export it to ONNX ('train' extra)")
+    t.add_argument("dataset", help="training set .h5 from `angvel dataset`")
+    t.add_argument("--arch", choices=["paper", "default"], required=True)
+    t.add_argument("--out", required=True, help="output .onnx (the model card is written beside it)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--max-epochs", type=int, default=200)
+    t.add_argument("--patience", type=int, default=10)
+    t.add_argument("--members", type=int, default=5, help="ensemble members (default arch)")
+    t.add_argument("--name", default=None)
+    t.add_argument("--quiet", action="store_true")
+    t.set_defaults(func=cmd_train, command_line="angvel train …")
+
+    e = sub.add_parser("evaluate", help="reproduce paper Fig. 5 on a fresh held-out set")
+    e.add_argument("--model", default="default", help="default | paper-mlp | FILE.onnx")
+    e.add_argument("--scene", default="paper")
+    e.add_argument("--n-bursts", type=int, default=3000)
+    e.add_argument("--seed", type=int, required=True, help="a seed never used for training")
+    e.add_argument("--out", required=True, help="output folder (report.json, fig5.png, the held-out set)")
+    e.add_argument("--workers", type=int, default=None)
+    e.add_argument("--update-card", action="store_true", help="store the metrics in the model card")
+    e.set_defaults(func=cmd_evaluate)

@@ -1,0 +1,374 @@
+"""Training sets: simulated transits through the same detector and fitter as live data.
+
+A set of N transits is split in chunks of ``chunk_size``; chunk k draws everything from a
+generator seeded by SeedSequence([seed, k]), so the content does not depend on how many
+workers (local processes or a Dask cluster) computed it, or in which order. Each chunk is a
+paper-scene flow (:class:`FlowStream`) run through :func:`detect_bursts`; every detected burst
+is parameterized up to ``n_reparam`` times with different random tails (the paper's
+augmentation, Sec. 4.2). The HDF5 file holds one group per chunk, written when the chunk is
+complete, so an interrupted run resumes where it stopped.
+
+Layout of ``train.h5``::
+
+    /                 attrs: spec (JSON), schema, scene_hash, angvel_version
+    /chunks/00012/    attrs: complete
+        features      (m, 29) float64   one row per accepted parameterization
+        transit       (m,) int64        transit index within the chunk
+        reparam       (m,) int64        0 = the detector's own tails
+        omega, R, D, phi   (n,) float64 truth per transit (rad/s, px, px, rad)
+        status        (n,) str          "" (≥ 1 accepted parameterization) or why not
+        core_samples  (n,) int64        samples in the detected burst core (0 if none)
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from instrument import __version__
+from instrument.regress.errors import DatasetError
+from instrument.signal.analysis import analyze_burst
+from instrument.signal.detector import DetectorSettings, detect_bursts
+from instrument.signal.features import FeatureSchema, feature_vector
+from instrument.signal.fitter import fit_burst
+from instrument.signal.presets import get_preset
+from instrument.sim.scene import Scene, load_scene
+from instrument.sim.stream import FlowStream
+
+
+@dataclass(frozen=True)
+class DatasetSpec:
+    """What a training set is made of. scene: built-in name or TOML path; n_bursts: transits;
+    seed: master seed; chunk_size: transits per chunk; preset: fitter preset; n_reparam:
+    parameterizations per burst (paper: up to 3)."""
+
+    scene: str
+    n_bursts: int
+    seed: int
+    chunk_size: int = 250
+    preset: str = "balanced"
+    n_reparam: int = 3
+
+    def __post_init__(self) -> None:
+        if self.n_bursts < 1:
+            raise DatasetError(f"n_bursts must be >= 1, got {self.n_bursts}")
+        if self.chunk_size < 1:
+            raise DatasetError(f"chunk_size must be >= 1, got {self.chunk_size}")
+        if not 1 <= self.n_reparam <= 10:
+            raise DatasetError(f"n_reparam must be in 1..10, got {self.n_reparam}")
+        get_preset(self.preset)
+
+    @property
+    def n_chunks(self) -> int:
+        return math.ceil(self.n_bursts / self.chunk_size)
+
+    def chunk_transits(self, k: int) -> int:
+        return min(self.chunk_size, self.n_bursts - k * self.chunk_size)
+
+
+@dataclass
+class ChunkResult:
+    """One chunk's rows and truth (see the module docstring for the fields)."""
+
+    index: int
+    features: np.ndarray
+    transit: np.ndarray
+    reparam: np.ndarray
+    omega: np.ndarray
+    R: np.ndarray
+    D: np.ndarray
+    phi: np.ndarray
+    status: list[str]
+    core_samples: np.ndarray
+    seconds: float = 0.0
+
+
+def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, k: int) -> ChunkResult:
+    """Simulate, detect and parameterize chunk ``k`` of ``spec`` (pure function of its inputs)."""
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k]))
+    stream_rng, tail_rng = rng.spawn(2)
+    n = spec.chunk_transits(k)
+    stream = FlowStream(scene, stream_rng, n_transits=n)
+    signal = stream.read_to_end()
+    bursts = detect_bursts(signal, settings)
+    schema = FeatureSchema(2 * abs(scene.beam.l))
+    preset = get_preset(spec.preset)
+    truth = stream.truth
+    starts = np.array([t.start for t in truth])
+    # Which transit does each burst core overlap most?
+    owners: dict[int, list[int]] = {}
+    for i, b in enumerate(bursts):
+        lo = max(0, int(np.searchsorted(starts, b.core_start, side="right")) - 1)
+        best, best_overlap = None, 0
+        for j in range(lo, min(lo + 3, n)):
+            ov = min(b.core_stop, truth[j].stop) - max(b.core_start, truth[j].start)
+            if ov > best_overlap:
+                best, best_overlap = j, ov
+        if best is not None:
+            owners.setdefault(best, []).append(i)
+    rows, tr_idx, rp_idx = [], [], []
+    status = []
+    core = np.zeros(n, dtype=np.int64)
+    for j in range(n):
+        idx = owners.get(j, [])
+        if not idx:
+            status.append("not detected")
+            continue
+        if len(idx) > 1:
+            status.append("split by the detector")
+            continue
+        b = bursts[idx[0]]
+        core[j] = b.core_stop - b.core_start
+        others = [t for t in truth if b.core_start < t.stop and b.core_stop > t.start and t.index != j]
+        if others:
+            status.append("merged with another transit")
+            continue
+        if not b.ok:
+            status.append(b.reason)
+            continue
+        first = analyze_burst(b, scene.fs, schema, preset, settings.tail_seed)
+        got = 0
+        if first.accepted:
+            rows.append(first.features)
+            tr_idx.append(j)
+            rp_idx.append(0)
+            got += 1
+        reason = first.reason
+        for r in range(1, spec.n_reparam):
+            _, _, samples = b.with_tails(tail_rng)
+            fit = fit_burst(samples, scene.fs, b.noise_level, b.noise_sigma, schema.slots, preset)
+            if fit.accepted:
+                rows.append(feature_vector(fit, schema))
+                tr_idx.append(j)
+                rp_idx.append(r)
+                got += 1
+        status.append("" if got else reason or "no accepted parameterization")
+    width = len(schema)
+    return ChunkResult(
+        index=k,
+        features=np.array(rows, dtype=np.float64).reshape(-1, width),
+        transit=np.array(tr_idx, dtype=np.int64),
+        reparam=np.array(rp_idx, dtype=np.int64),
+        omega=np.array([t.omega for t in truth]),
+        R=np.array([t.R for t in truth]),
+        D=np.array([t.D for t in truth]),
+        phi=np.array([t.phi for t in truth]),
+        status=status,
+        core_samples=core,
+        seconds=time.perf_counter() - t0,
+    )
+
+
+def _spec_json(spec: DatasetSpec, scene: Scene) -> str:
+    return json.dumps({"spec": asdict(spec), "scene_hash": scene.content_hash()}, sort_keys=True)
+
+
+def _completed_chunks(h5, spec_json: str) -> set[int]:
+    stored = h5.attrs.get("spec")
+    if stored is not None and stored != spec_json:
+        raise DatasetError(
+            f"{h5.filename} was made with another specification ({stored}); "
+            "use a new --out or the same options to resume"
+        )
+    done = set()
+    if "chunks" in h5:
+        for name, grp in h5["chunks"].items():
+            if grp.attrs.get("complete", False):
+                done.add(int(name))
+    return done
+
+
+def _write_chunk(h5, res: ChunkResult) -> None:
+    import h5py
+
+    grp_name = f"chunks/{res.index:05d}"
+    if grp_name in h5:
+        del h5[grp_name]  # an incomplete group from an interrupted run
+    g = h5.create_group(grp_name)
+    for name in ("features", "transit", "reparam", "omega", "R", "D", "phi", "core_samples"):
+        g.create_dataset(name, data=getattr(res, name))
+    g.create_dataset("status", data=np.array(res.status, dtype=object), dtype=h5py.string_dtype())
+    g.attrs["complete"] = True
+    h5.flush()
+
+
+def build_dataset(
+    spec: DatasetSpec,
+    out: str | os.PathLike,
+    workers: int | None = None,
+    scheduler: str | None = None,
+    progress: Callable[[int, float], None] | None = None,
+) -> Path:
+    """Create (or resume) the training set ``out`` for ``spec``.
+
+    workers: local processes (default: all cores; 1 runs in this process); scheduler: a Dask
+    distributed scheduler address (``tcp://host:8786``) or a ``distributed.Client``, instead
+    of local processes. progress(transits_done, seconds) is called after each chunk.
+    Raises DatasetError for a file made with another specification.
+    """
+    import h5py
+
+    scene = load_scene(spec.scene)
+    settings = DetectorSettings.for_scene(scene)
+    out = Path(out)
+    spec_json = _spec_json(spec, scene)
+    with h5py.File(out, "a") as h5:
+        done = _completed_chunks(h5, spec_json)
+        h5.attrs["spec"] = spec_json
+        h5.attrs["schema"] = FeatureSchema(2 * abs(scene.beam.l)).id
+        h5.attrs["scene_hash"] = scene.content_hash()
+        h5.attrs["scene"] = json.dumps(scene.to_dict())
+        h5.attrs["angvel_version"] = __version__
+        todo = [k for k in range(spec.n_chunks) if k not in done]
+        t0 = time.perf_counter()
+        n_done = sum(spec.chunk_transits(k) for k in done)
+        if progress is not None:
+            progress(n_done, 0.0)
+
+        def finished(res: ChunkResult) -> None:
+            nonlocal n_done
+            _write_chunk(h5, res)
+            n_done += spec.chunk_transits(res.index)
+            if progress is not None:
+                progress(n_done, time.perf_counter() - t0)
+
+        if scheduler is not None:
+            _run_dask(scheduler, scene, settings, spec, todo, finished)
+        elif workers == 1 or len(todo) <= 1:
+            for k in todo:
+                finished(simulate_chunk(scene, settings, spec, k))
+        else:
+            n_workers = workers or os.cpu_count() or 1
+            with ProcessPoolExecutor(max_workers=n_workers) as pool:
+                pending = set()
+                queue = list(todo)
+                # Keep a bounded number of chunks in flight so results are written as they come.
+                while queue or pending:
+                    while queue and len(pending) < 2 * n_workers:
+                        pending.add(pool.submit(simulate_chunk, scene, settings, spec, queue.pop(0)))
+                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
+                    for fut in ready:
+                        finished(fut.result())
+    return out
+
+
+def _run_dask(scheduler, scene, settings, spec, todo, finished) -> None:
+    try:
+        from distributed import Client, as_completed
+    except ImportError as exc:  # pragma: no cover - depends on the extra
+        raise DatasetError("--scheduler needs the 'dist' extra: pip install 'angvel[dist]'") from exc
+    own = not hasattr(scheduler, "submit")
+    client = Client(scheduler) if own else scheduler
+    try:
+        futures = [client.submit(simulate_chunk, scene, settings, spec, k, pure=False) for k in todo]
+        for fut in as_completed(futures):
+            finished(fut.result())
+    finally:
+        if own:
+            client.close()
+
+
+@dataclass
+class TrainingSet:
+    """A training set loaded in memory: one row per accepted parameterization.
+
+    features (m, F); omega, R, D, phi: truth of the row's transit; burst: a global transit
+    id (chunk · chunk_size + transit); reparam: parameterization number; core_samples:
+    samples in the row's burst core; status: per
+    transit; schema: feature schema id; spec: the DatasetSpec as a dict; scene_hash.
+    """
+
+    features: np.ndarray
+    omega: np.ndarray
+    R: np.ndarray
+    D: np.ndarray
+    phi: np.ndarray
+    burst: np.ndarray
+    reparam: np.ndarray
+    core_samples: np.ndarray
+    status: list[str] = field(repr=False)
+    schema: str = ""
+    spec: dict = field(default_factory=dict)
+    scene_hash: str = ""
+    scene: dict = field(default_factory=dict)
+
+    @property
+    def n_transits(self) -> int:
+        return len(self.status)
+
+    @property
+    def acceptance(self) -> float:
+        """Fraction of transits with at least one accepted parameterization."""
+        return sum(1 for s in self.status if s == "") / max(self.n_transits, 1)
+
+
+def load_dataset(path: str | os.PathLike) -> TrainingSet:
+    """Read a training set written by :func:`build_dataset`.
+
+    Raises DatasetError naming the file if it is missing, not HDF5, incomplete or empty.
+    """
+    import h5py
+
+    path = Path(path)
+    if not path.exists():
+        raise DatasetError(f"training set {str(path)!r} does not exist")
+    try:
+        h5 = h5py.File(path, "r")
+    except OSError as exc:
+        raise DatasetError(f"training set {str(path)!r} is not a readable HDF5 file: {exc}") from exc
+    with h5:
+        if "spec" not in h5.attrs or "chunks" not in h5:
+            raise DatasetError(f"training set {str(path)!r} has no angvel dataset in it")
+        meta = json.loads(h5.attrs["spec"])
+        spec = meta["spec"]
+        n_chunks = math.ceil(spec["n_bursts"] / spec["chunk_size"])
+        cols: dict[str, list] = {
+            k: [] for k in ("features", "omega", "R", "D", "phi", "burst", "reparam", "core_samples")
+        }
+        status: list[str] = []
+        missing = []
+        for k in range(n_chunks):
+            name = f"{k:05d}"
+            g = h5["chunks"].get(name)
+            if g is None or not g.attrs.get("complete", False):
+                missing.append(k)
+                continue
+            t = g["transit"][()]
+            cols["features"].append(g["features"][()])
+            for key in ("omega", "R", "D", "phi", "core_samples"):
+                cols[key].append(g[key][()][t])
+            cols["burst"].append(k * spec["chunk_size"] + t)
+            cols["reparam"].append(g["reparam"][()])
+            status += [s.decode() if isinstance(s, bytes) else str(s) for s in g["status"][()]]
+        if missing:
+            raise DatasetError(
+                f"training set {str(path)!r} is incomplete: chunks {missing[:5]}{'…' if len(missing) > 5 else ''} "
+                "missing (resume it with the same angvel dataset command)"
+            )
+        feats = np.concatenate(cols["features"]) if cols["features"] else np.empty((0, 0))
+        if feats.shape[0] == 0:
+            raise DatasetError(f"training set {str(path)!r} holds no accepted parameterization")
+        return TrainingSet(
+            features=feats,
+            omega=np.concatenate(cols["omega"]),
+            R=np.concatenate(cols["R"]),
+            D=np.concatenate(cols["D"]),
+            phi=np.concatenate(cols["phi"]),
+            burst=np.concatenate(cols["burst"]),
+            reparam=np.concatenate(cols["reparam"]),
+            core_samples=np.concatenate(cols["core_samples"]),
+            status=status,
+            schema=str(h5.attrs["schema"]),
+            spec=spec,
+            scene_hash=str(h5.attrs["scene_hash"]),
+            scene=json.loads(h5.attrs["scene"]),
+        )

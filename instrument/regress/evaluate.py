@@ -1,0 +1,135 @@
+"""Evaluating a model on a held-out set the way paper Fig. 5 does.
+
+The held-out transits are binned by their true |Ω| into 25 bins of 39.5 rad/s from 50 rad/s;
+per bin: count, mean and standard deviation of the predictions, mean σ_Ω and the coverage of
+±σ_Ω. Summary metrics:
+
+- average relative uncertainty: the mean over bins with centre ≤ 800 rad/s of std / centre
+  (the paper's "±14 % on average");
+- limit of linearity: a line is fitted to the bin means below 500 rad/s; the limit is the
+  centre of the last bin, counting up from the first without a gap, whose mean lies within
+  10 % of that line;
+- coverage: fraction of bursts (50–800 rad/s, and all) with |Ω̂ − Ω| ≤ σ_Ω;
+- fit acceptance: fraction of transits with an accepted parameterization.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from instrument.regress.dataset import TrainingSet
+from instrument.regress.runtime import OmegaModel
+
+BIN_LOW = 50.0
+BIN_WIDTH = 39.5
+N_BINS = 25
+
+
+def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
+    """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict)."""
+    ids, first = np.unique(ts.burst, return_index=True)
+    sets = [ts.features[ts.burst == i] for i in ids]
+    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
+    pred = np.array([e.omega for e in est])
+    sd = np.array([e.omega_std for e in est])
+    flagged = np.array([bool(e.flags) for e in est])
+    true = np.abs(ts.omega[first])
+    bins = []
+    edges = BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)
+    for a, b in zip(edges[:-1], edges[1:]):
+        sel = (true >= a) & (true < b)
+        c = 0.5 * (a + b)
+        if sel.sum() >= 2:
+            bins.append({
+                "lo": a, "hi": b, "centre": c, "count": int(sel.sum()),
+                "mean": float(pred[sel].mean()), "std": float(pred[sel].std(ddof=1)),
+                "rel_std": float(pred[sel].std(ddof=1) / c),
+                "mean_sigma": float(sd[sel].mean()),
+                "coverage": float(np.mean(np.abs(pred[sel] - true[sel]) <= sd[sel])),
+            })
+        else:
+            bins.append({"lo": a, "hi": b, "centre": c, "count": int(sel.sum())})
+    full = [b for b in bins if "mean" in b]
+    in_range = [b for b in full if b["centre"] <= 800.0]
+    avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else float("nan")
+    low = [b for b in full if b["centre"] < 500.0]
+    limit = None
+    if len(low) >= 2:
+        slope, icpt = np.polyfit([b["centre"] for b in low], [b["mean"] for b in low], 1)
+        for b in bins:
+            if "mean" not in b:
+                break
+            line = slope * b["centre"] + icpt
+            if abs(b["mean"] - line) > 0.1 * abs(line):
+                break
+            limit = b["centre"]
+    else:
+        slope = icpt = float("nan")
+    mid = (true >= 50.0) & (true <= 800.0)
+    return {
+        "model": model.name,
+        "n_transits": ts.n_transits,
+        "n_bursts_estimated": int(ids.size),
+        "fit_acceptance": ts.acceptance,
+        "average_relative_uncertainty_50_800": avg_rel,
+        "limit_of_linearity_rad_s": limit,
+        "linear_fit_below_500": {"slope": float(slope), "intercept": float(icpt)},
+        "coverage_50_800": float(np.mean(np.abs(pred[mid] - true[mid]) <= sd[mid])) if mid.any() else None,
+        "coverage_all": float(np.mean(np.abs(pred - true) <= sd)),
+        "median_relative_error": float(np.median(np.abs(pred - true) / true)),
+        "flagged_fraction": float(flagged.mean()),
+        "bins": bins,
+    }
+
+
+def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
+    """Write ``report.json`` and, where matplotlib is installed, ``fig5.png``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rj = out_dir / "report.json"
+    rj.write_text(json.dumps(report, indent=2) + "\n")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return rj, None
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    full = [b for b in report["bins"] if "mean" in b]
+    c = [b["centre"] for b in full]
+    ax.errorbar(c, [b["mean"] for b in full], yerr=[b["std"] for b in full], fmt="o", ms=4, capsize=2, label="mean ± std per bin")
+    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
+    if report["limit_of_linearity_rad_s"]:
+        ax.axvline(report["limit_of_linearity_rad_s"], color="grey", lw=0.8, ls=":", label="limit of linearity")
+    ax.set_xlabel("actual Ω_A (rad/s)")
+    ax.set_ylabel("predicted Ω_P (rad/s)")
+    ax.set_title(f"{report['model']}: ±{100 * report['average_relative_uncertainty_50_800']:.1f} % (50–800 rad/s)")
+    ax.set_xlim(0, 1100)
+    ax.set_ylim(0, 1300)
+    ax.legend(loc="upper left", fontsize=8)
+    fig.tight_layout()
+    png = out_dir / "fig5.png"
+    fig.savefig(png)
+    plt.close(fig)
+    return rj, png
+
+
+def format_table(report: dict) -> str:
+    """The per-bin table and the summary, for the terminal."""
+    lines = [f"{'bin (rad/s)':>16s} {'n':>5s} {'mean':>8s} {'std':>8s} {'std/Ω':>7s} {'σ̂':>8s} {'cover':>6s}"]
+    for b in report["bins"]:
+        if "mean" in b:
+            lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d} {b['mean']:8.1f} {b['std']:8.1f} "
+                         f"{100 * b['rel_std']:6.1f}% {b['mean_sigma']:8.1f} {100 * b['coverage']:5.1f}%")
+        else:
+            lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}")
+    lines.append(
+        f"average relative uncertainty (50–800 rad/s): {100 * report['average_relative_uncertainty_50_800']:.1f} %; "
+        f"limit of linearity: {report['limit_of_linearity_rad_s']} rad/s; coverage of ±σ_Ω (50–800): "
+        f"{100 * (report['coverage_50_800'] or 0):.1f} %; fit acceptance {100 * report['fit_acceptance']:.1f} %; "
+        f"flagged {100 * report['flagged_fraction']:.1f} %"
+    )
+    return "\n".join(lines)

@@ -1,0 +1,174 @@
+"""Build the ONNX graph of an Ω regressor from plain arrays (no torch needed).
+
+The graph maps raw features to estimates by itself: input ``features`` (float32, [N, F]);
+inside, the feature transform of :class:`FeatureTransform` (log of the time-like and SNR
+columns, then standardization), one or more MLP members, and the combination of members;
+outputs ``omega`` (rad/s), ``omega_std`` (rad/s) and ``R`` (px), each [N].
+
+Two heads are supported:
+- ``"mse"`` (the paper's network): each member outputs (Ω̂, R̂) in scaled units; outputs are
+  un-scaled; ``omega_std`` is 0 here and supplied by the model card's calibration table.
+- ``"gaussian"``: each member outputs (μ, ln σ², R̂) with μ = the mean of ln Ω; members are
+  combined as a mixture in ln Ω (μ̄ = mean μ_i, var = mean(σ_i² + μ_i²) − μ̄²), then
+  Ω = exp(μ̄) and σ_Ω = Ω · sqrt(var) · calibration (a scalar fitted on validation data).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+
+@dataclass(frozen=True)
+class FeatureTransform:
+    """Per-column transform: y = ln(max(x, 0) + eps) where log_mask, else x; z = (y − mean) / std."""
+
+    log_mask: np.ndarray
+    eps: np.ndarray
+    mean: np.ndarray
+    std: np.ndarray
+
+    def apply(self, x: np.ndarray) -> np.ndarray:
+        """The same transform in numpy (float64), for training."""
+        y = np.where(self.log_mask, np.log(np.maximum(x, 0.0) + self.eps), x)
+        return (y - self.mean) / self.std
+
+    @classmethod
+    def fit(cls, x: np.ndarray, log_mask: np.ndarray, eps: np.ndarray) -> "FeatureTransform":
+        """Standardization statistics from training features ``x`` (constant columns get std 1)."""
+        y = np.where(log_mask, np.log(np.maximum(x, 0.0) + eps), x)
+        mean = y.mean(axis=0)
+        std = y.std(axis=0)
+        std = np.where(std > 1e-12, std, 1.0)
+        return cls(log_mask.astype(bool), eps.astype(np.float64), mean, std)
+
+    def as_dict(self) -> dict:
+        return {k: getattr(self, k).tolist() for k in ("log_mask", "eps", "mean", "std")}
+
+
+@dataclass(frozen=True)
+class MLPWeights:
+    """Dense layers (W: (in, out), b: (out,)) with ReLU between them, none after the last."""
+
+    layers: list[tuple[np.ndarray, np.ndarray]]
+
+
+def build_onnx(
+    transform: FeatureTransform,
+    members: list[MLPWeights],
+    head: str,
+    omega_scale: float,
+    r_scale: float,
+    std_calibration: float = 1.0,
+    metadata: dict[str, str] | None = None,
+):
+    """The ONNX ModelProto of the regressor (see the module docstring).
+
+    omega_scale, r_scale: the "mse" head predicts Ω/omega_scale and R/r_scale; the "gaussian"
+    head predicts R/r_scale in its third output.
+    """
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    f32 = np.float32
+    n_feat = transform.mean.size
+    inits = []
+    nodes = []
+
+    def const(name: str, value) -> str:
+        inits.append(numpy_helper.from_array(np.asarray(value, dtype=f32), name))
+        return name
+
+    const("log_mask", transform.log_mask.astype(f32))
+    const("lin_mask", (~transform.log_mask).astype(f32))
+    const("eps", transform.eps)
+    const("mean", transform.mean)
+    const("inv_std", 1.0 / transform.std)
+    nodes += [
+        helper.make_node("Relu", ["features"], ["x_pos"]),
+        helper.make_node("Add", ["x_pos", "eps"], ["x_eps"]),
+        helper.make_node("Log", ["x_eps"], ["x_log"]),
+        helper.make_node("Mul", ["x_log", "log_mask"], ["x_log_m"]),
+        helper.make_node("Mul", ["features", "lin_mask"], ["x_lin_m"]),
+        helper.make_node("Add", ["x_log_m", "x_lin_m"], ["x_t"]),
+        helper.make_node("Sub", ["x_t", "mean"], ["x_c"]),
+        helper.make_node("Mul", ["x_c", "inv_std"], ["z"]),
+    ]
+    outs = []
+    for m, mw in enumerate(members):
+        h = "z"
+        for j, (W, b) in enumerate(mw.layers):
+            wn, bn = const(f"m{m}_W{j}", W), const(f"m{m}_b{j}", b)
+            mm, ad = f"m{m}_mm{j}", f"m{m}_h{j}"
+            nodes += [helper.make_node("MatMul", [h, wn], [mm]), helper.make_node("Add", [mm, bn], [ad])]
+            if j < len(mw.layers) - 1:
+                nodes.append(helper.make_node("Relu", [ad], [ad + "_r"]))
+                h = ad + "_r"
+            else:
+                h = ad
+        nodes.append(helper.make_node("Unsqueeze", [h, const("ax0", np.array([0], dtype=np.int64)) if m == 0 else "ax0"], [f"m{m}_out"]))
+        outs.append(f"m{m}_out")
+    # int64 axes initializer must not be float32
+    inits = [i for i in inits if i.name != "ax0"] + [numpy_helper.from_array(np.array([0], dtype=np.int64), "ax0")]
+    nodes.append(helper.make_node("Concat", outs, ["stack"], axis=0))  # [M, N, K]
+    const("axis_last", np.array([0], dtype=np.int64))
+    inits = [i for i in inits if i.name != "axis_last"]
+
+    def col(idx: int, name: str) -> str:
+        nodes.append(helper.make_node("Gather", ["stack", const(f"idx{idx}", np.array(idx, dtype=np.int64))], [name], axis=2))
+        return name
+
+    # Gather indices must be integers
+    def fix_int_inits() -> None:
+        for i, t in enumerate(inits):
+            if t.name.startswith("idx"):
+                inits[i] = numpy_helper.from_array(np.array(int(numpy_helper.to_array(t)), dtype=np.int64), t.name)
+
+    if head == "mse":
+        om = col(0, "om_s")
+        rr = col(1, "r_s")
+        nodes += [
+            helper.make_node("ReduceMean", [om, "ax0"], ["om_mean"], keepdims=0),
+            helper.make_node("ReduceMean", [rr, "ax0"], ["r_mean"], keepdims=0),
+            helper.make_node("Mul", ["om_mean", const("om_scale", omega_scale)], ["omega"]),
+            helper.make_node("Mul", ["r_mean", const("r_scale", r_scale)], ["R"]),
+            helper.make_node("Mul", ["omega", const("zero", 0.0)], ["omega_std"]),
+        ]
+    elif head == "gaussian":
+        mu = col(0, "mu")
+        lv = col(1, "logvar")
+        rr = col(2, "r_s")
+        nodes += [
+            helper.make_node("Exp", [lv], ["var_i"]),
+            helper.make_node("Mul", [mu, mu], ["mu2"]),
+            helper.make_node("Add", ["var_i", "mu2"], ["second"]),
+            helper.make_node("ReduceMean", [mu, "ax0"], ["mu_bar"], keepdims=0),
+            helper.make_node("ReduceMean", ["second", "ax0"], ["second_bar"], keepdims=0),
+            helper.make_node("Mul", ["mu_bar", "mu_bar"], ["mu_bar2"]),
+            helper.make_node("Sub", ["second_bar", "mu_bar2"], ["var_raw"]),
+            helper.make_node("Relu", ["var_raw"], ["var"]),
+            helper.make_node("Sqrt", ["var"], ["sd_log"]),
+            helper.make_node("Exp", ["mu_bar"], ["omega"]),
+            helper.make_node("Mul", ["omega", "sd_log"], ["om_sd_raw"]),
+            helper.make_node("Mul", ["om_sd_raw", const("calib", std_calibration)], ["omega_std"]),
+            helper.make_node("ReduceMean", [rr, "ax0"], ["r_mean"], keepdims=0),
+            helper.make_node("Mul", ["r_mean", const("r_scale", r_scale)], ["R"]),
+        ]
+    else:
+        raise ValueError(f"unknown head {head!r}")
+    fix_int_inits()
+    graph = helper.make_graph(
+        nodes,
+        "angvel_omega_regressor",
+        [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_feat])],
+        [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N"]) for n in ("omega", "omega_std", "R")],
+        initializer=inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="angvel")
+    model.ir_version = 9
+    for k, v in (metadata or {}).items():
+        entry = model.metadata_props.add()
+        entry.key, entry.value = k, v
+    onnx.checker.check_model(model)
+    return model

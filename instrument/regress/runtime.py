@@ -1,0 +1,169 @@
+"""Running an Ω model with onnxruntime only (no torch at run time), and judging its estimates.
+
+A model is an ONNX file (raw features → ``omega``, ``omega_std``, ``R``) with a JSON model card
+beside it (same name, ``.json``) that says which feature schema and scene it was trained for,
+its training ranges, how its σ_Ω is obtained, its evaluation metrics and the software that
+made it. The runtime refuses a model whose schema or scene does not match the data.
+
+Trust (paper Sec. 6.1): an estimate whose predicted R exceeds the scene's critical radius R_c,
+or whose burst lies outside the training ranges (duration, peak SNR, samples in the burst),
+is flagged, not silently reported.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from instrument.errors import ParameterError
+from instrument.regress.errors import ModelError, ModelMismatchError
+
+FLAG_R_CRITICAL = "R above the critical radius"
+FLAG_OMEGA_RANGE = "Ω outside the training range"
+FLAG_DURATION = "duration outside the training range"
+FLAG_SNR = "peak SNR outside the training range"
+FLAG_SAMPLES = "samples outside the training range"
+
+BUNDLED = ("default", "paper-mlp")
+
+
+def bundled_model_path(name: str) -> Path:
+    """Path of a model shipped in ``models/`` (``default`` or ``paper-mlp``)."""
+    if name not in BUNDLED:
+        raise ModelError(f"unknown bundled model {name!r}; bundled: {', '.join(BUNDLED)}")
+    return Path(str(resources.files("models") / f"{name}.onnx"))
+
+
+@dataclass(frozen=True)
+class Estimate:
+    """One burst's estimate: omega (rad/s, the magnitude), omega_std (rad/s), R (px), flags."""
+
+    omega: float
+    omega_std: float
+    R: float
+    flags: tuple[str, ...] = field(default_factory=tuple)
+
+    def to_json(self) -> dict:
+        return {"omega": self.omega, "omega_std": self.omega_std, "R": self.R, "flags": list(self.flags)}
+
+
+class OmegaModel:
+    """An Ω regressor loaded from ``path`` (.onnx with its .json card).
+
+    Raises ModelError naming the file when it is missing, truncated or corrupt, or when its
+    card is missing or malformed.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        import onnxruntime as ort
+
+        self.path = Path(path)
+        if not self.path.exists():
+            raise ModelError(f"model file {str(self.path)!r} does not exist")
+        card_path = self.path.with_suffix(".json")
+        if not card_path.exists():
+            raise ModelError(f"model card {str(card_path)!r} (beside the model) does not exist")
+        try:
+            self.card = json.loads(card_path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise ModelError(f"model card {str(card_path)!r} is not valid JSON: {exc}") from exc
+        for key in ("schema", "scene", "head", "training_ranges", "feature_ranges"):
+            if key not in self.card:
+                raise ModelError(f"model card {str(card_path)!r} lacks the field {key!r}")
+        try:
+            opts = ort.SessionOptions()
+            opts.intra_op_num_threads = 1
+            self._session = ort.InferenceSession(str(self.path), opts, providers=["CPUExecutionProvider"])
+        except Exception as exc:  # onnxruntime raises its own exception types for bad files
+            raise ModelError(f"model file {str(self.path)!r} is corrupt or truncated: {exc}") from exc
+        outs = [o.name for o in self._session.get_outputs()]
+        if outs != ["omega", "omega_std", "R"] or [i.name for i in self._session.get_inputs()] != ["features"]:
+            raise ModelError(f"model file {str(self.path)!r} has inputs/outputs {outs}, not an angvel Ω model")
+        self.n_features = int(self._session.get_inputs()[0].shape[1])
+
+    @property
+    def name(self) -> str:
+        return str(self.card.get("name", self.path.stem))
+
+    def check_compatible(self, schema_id: str, scene_hash: str, scene_name: str = "") -> None:
+        """Refuse data of another feature schema or scene (ModelMismatchError naming the field)."""
+        if self.card["schema"] != schema_id:
+            raise ModelMismatchError(
+                f"model {str(self.path)!r} was trained on feature schema {self.card['schema']!r}, "
+                f"the data has {schema_id!r}"
+            )
+        want = self.card["scene"].get("hash")
+        if want != scene_hash:
+            raise ModelMismatchError(
+                f"model {str(self.path)!r} was trained for scene {self.card['scene'].get('name')!r} "
+                f"(hash {str(want)[:12]}…), the data is from scene {scene_name!r} (hash {scene_hash[:12]}…)"
+            )
+
+    def predict_rows(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ω, σ_Ω, R) for each row of ``features`` (n, F); raises ParameterError for NaN rows
+        or a wrong width."""
+        x = np.asarray(features, dtype=np.float64)
+        if x.ndim != 2 or x.shape[1] != self.n_features:
+            raise ParameterError(f"features must have shape (n, {self.n_features}), got {x.shape}")
+        bad = ~np.all(np.isfinite(x), axis=1)
+        if bad.any():
+            raise ParameterError(f"features with NaN or inf in rows {np.nonzero(bad)[0][:10].tolist()}")
+        if x.shape[0] == 0:
+            return np.empty(0), np.empty(0), np.empty(0)
+        om, sd, r = self._session.run(None, {"features": x.astype(np.float32)})
+        om = om.astype(np.float64)
+        sd = sd.astype(np.float64)
+        if self.card["head"] == "mse":
+            table = self.card["omega_std_table"]
+            sd = np.interp(om, table["omega_pred"], table["omega_std"])
+        return om, sd, r.astype(np.float64)
+
+    def estimate(self, feature_sets: list[np.ndarray], n_samples: list[int] | None = None) -> list[Estimate]:
+        """One estimate per burst from its parameterizations (rows of each array in
+        ``feature_sets``): averaged over them if the card says so, else the first. Batched."""
+        rows = [np.atleast_2d(f) for f in feature_sets]
+        if not rows:
+            return []
+        use = rows if self.card.get("reparam_average", False) else [r[:1] for r in rows]
+        om, sd, rr = self.predict_rows(np.concatenate(use))
+        out = []
+        pos = 0
+        names = self.card["feature_names"]
+        i_dur, i_snr = names.index("duration_10_90"), names.index("peak_snr")
+        fr = self.card["feature_ranges"]
+        tr = self.card["training_ranges"]
+        rc = float(self.card.get("critical_radius", np.inf))
+        for k, r in enumerate(use):
+            m = r.shape[0]
+            o, s, rad = om[pos : pos + m], sd[pos : pos + m], rr[pos : pos + m]
+            pos += m
+            omega = float(np.exp(np.mean(np.log(np.maximum(o, 1e-9)))))
+            std = float(omega * np.mean(s / np.maximum(o, 1e-9)))
+            radius = float(np.mean(rad))
+            flags = []
+            if radius > rc:
+                flags.append(FLAG_R_CRITICAL)
+            if not tr["omega"][0] <= omega <= tr["omega"][1]:
+                flags.append(FLAG_OMEGA_RANGE)
+            first = rows[k][0]
+            if not fr["duration_10_90"][0] <= first[i_dur] <= fr["duration_10_90"][1]:
+                flags.append(FLAG_DURATION)
+            if not fr["peak_snr"][0] <= first[i_snr] <= fr["peak_snr"][1]:
+                flags.append(FLAG_SNR)
+            if n_samples is not None and not fr["n_samples"][0] <= n_samples[k] <= fr["n_samples"][1]:
+                flags.append(FLAG_SAMPLES)
+            out.append(Estimate(omega, std, radius, tuple(flags)))
+        return out
+
+
+def resolve_model(spec: str) -> OmegaModel | None:
+    """``none`` → None; ``default`` / ``paper-mlp`` → the bundled model; else a file path."""
+    if spec == "none":
+        return None
+    if spec in BUNDLED:
+        return OmegaModel(bundled_model_path(spec))
+    return OmegaModel(spec)

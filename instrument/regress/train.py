@@ -1,0 +1,283 @@
+"""Training the Ω regressor (the ``train`` extra: PyTorch, CPU build).
+
+Two architectures:
+
+- ``paper`` — the paper's network exactly (Sec. 4.2): 29 → 64 → 64 → 2 with ReLU, outputs Ω and
+  R, mean-squared error, RMSprop, early stopping on a 20 % validation split; every input scaled
+  to [0, 100] by its range in the training set; 6,210 trainable weights (asserted). Targets are
+  scaled by the training ranges (Ω/Ω_max, R/R_max) and un-scaled inside the exported graph.
+  The paper gives no uncertainty per estimate: σ_Ω comes from a calibration table of the
+  validation residuals' spread against the predicted Ω, stored in the model card.
+- ``default`` — a deep ensemble of 5 MLPs (29 → 128 → 128 → 128 → 3, ReLU) predicting the mean
+  and log-variance of ln Ω and R, trained by Gaussian negative log-likelihood (+ 0.1 × MSE on R);
+  time-like and SNR inputs enter as logarithms; members are combined as a mixture; σ_Ω is scaled
+  by one factor fitted on the validation split so that ±σ_Ω covers 68.3 % there. At inference the
+  estimates of a burst's re-parameterizations are averaged (the paper's suggestion).
+
+Validation splits are by burst, so parameterizations of one burst never straddle the split.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from instrument.regress.dataset import TrainingSet
+from instrument.regress.errors import DatasetError
+from instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
+from instrument.signal.features import FeatureSchema
+
+ARCHS = ("paper", "default")
+PAPER_TRAINABLE_WEIGHTS = 6210
+
+
+def _torch():
+    try:
+        import torch
+    except ImportError as exc:
+        raise DatasetError(
+            "training needs the 'train' extra (PyTorch CPU): pip install 'angvel[train]' "
+            "(it pins torch==2.13.0)"
+        ) from exc
+    return torch
+
+
+def log_columns(schema: FeatureSchema) -> tuple[np.ndarray, np.ndarray]:
+    """(mask, eps) of the columns that enter the default network as logarithms: the times
+    (s; eps 10 µs) and the peak SNR (eps 1)."""
+    mask = np.zeros(len(schema), bool)
+    eps = np.ones(len(schema))
+    for i, (name, unit) in enumerate(schema.fields):
+        if unit.startswith("s"):
+            mask[i], eps[i] = True, 1e-5
+        elif name == "peak_snr":
+            mask[i], eps[i] = True, 1.0
+    return mask, eps
+
+
+def split_by_burst(burst: np.ndarray, fraction: float, rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
+    """Boolean masks (train, validation) with ``fraction`` of the bursts in validation."""
+    ids = np.unique(burst)
+    val_ids = rng.choice(ids, size=max(1, int(round(fraction * ids.size))), replace=False)
+    val = np.isin(burst, val_ids)
+    return ~val, val
+
+
+@dataclass
+class TrainResult:
+    """A trained model: the ONNX proto, the card fields it adds, the training history, and
+    ``torch_predict(features) -> (Ω, σ_Ω-before-card-calibration-table, R)`` computed by the
+    trained torch networks themselves (to check the export)."""
+
+    onnx_model: object
+    card: dict
+    history: list[dict]
+    torch_predict: Callable[[np.ndarray], tuple[np.ndarray, np.ndarray, np.ndarray]] | None = None
+
+
+def _mlp(torch, sizes: list[int]):
+    layers = []
+    for a, b in zip(sizes[:-1], sizes[1:]):
+        layers += [torch.nn.Linear(a, b), torch.nn.ReLU()]
+    return torch.nn.Sequential(*layers[:-1])
+
+
+def _weights(seq) -> MLPWeights:
+    lin = [m for m in seq if hasattr(m, "weight")]
+    return MLPWeights([(m.weight.detach().cpu().numpy().T.astype(np.float64), m.bias.detach().cpu().numpy().astype(np.float64)) for m in lin])
+
+
+def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag):
+    best, best_state, bad = math.inf, None, 0
+    n = xt.shape[0]
+    history = []
+    g = torch.Generator().manual_seed(int(rng.integers(2**31)))
+    for epoch in range(max_epochs):
+        model.train()
+        perm = torch.randperm(n, generator=g)
+        total = 0.0
+        for a in range(0, n, batch):
+            idx = perm[a : a + batch]
+            opt.zero_grad()
+            loss = loss_fn(model(xt[idx]), yt[idx])
+            loss.backward()
+            opt.step()
+            total += float(loss.detach()) * idx.numel()
+        model.eval()
+        with torch.no_grad():
+            v = float(loss_fn(model(xv), yv))
+        history.append({"member": tag, "epoch": epoch, "train_loss": total / n, "val_loss": v})
+        if log:
+            log(f"{tag} epoch {epoch:3d}  train {total / n:.5f}  val {v:.5f}")
+        if best_state is None or v < best - 1e-6 * abs(best):
+            best, bad = v, 0
+            best_state = {k: t.clone() for k, t in model.state_dict().items()}
+        else:
+            bad += 1
+            if bad >= patience:
+                break
+    model.load_state_dict(best_state)
+    return history
+
+
+def aggregate_by_burst(burst: np.ndarray, omega: np.ndarray, omega_std: np.ndarray, average: bool):
+    """Per-burst estimates: the geometric mean of Ω and mean relative σ over the burst's
+    parameterizations (average=True), or only its first parameterization. Returns
+    (burst ids, Ω, σ_Ω, row index of the first parameterization)."""
+    order = np.argsort(burst, kind="stable")
+    b = burst[order]
+    ids, first = np.unique(b, return_index=True)
+    if not average:
+        rows = order[first]
+        return ids, omega[rows], omega_std[rows], rows
+    counts = np.diff(np.append(first, b.size))
+    log_om = np.add.reduceat(np.log(np.maximum(omega[order], 1e-9)), first) / counts
+    rel = np.add.reduceat(omega_std[order] / np.maximum(omega[order], 1e-9), first) / counts
+    om = np.exp(log_om)
+    return ids, om, om * rel, order[first]
+
+
+def train_model(
+    ts: TrainingSet,
+    arch: str,
+    seed: int = 0,
+    max_epochs: int = 200,
+    patience: int = 10,
+    members: int = 5,
+    hidden: int = 128,
+    log: Callable[[str], None] | None = None,
+) -> TrainResult:
+    """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
+
+    Raises DatasetError for an unknown architecture, an empty set or missing torch.
+    """
+    if arch not in ARCHS:
+        raise DatasetError(f"unknown --arch {arch!r}; choose one of {ARCHS}")
+    torch = _torch()
+    torch.manual_seed(seed)
+    torch.set_num_threads(max(1, torch.get_num_threads()))
+    rng = np.random.default_rng(seed)
+    x = ts.features
+    if x.shape[0] < 10:
+        raise DatasetError(f"training set has only {x.shape[0]} parameterizations; need at least 10")
+    schema = FeatureSchema(slots=(x.shape[1] - 5) // 3)
+    om_max = float(ts.spec.get("omega_max", 0.0)) or float(np.max(np.abs(ts.omega)))
+    r_max = float(np.max(ts.R))
+    tr, va = split_by_burst(ts.burst, 0.2, rng)
+    t0 = time.perf_counter()
+    history: list[dict] = []
+    target_om = np.abs(ts.omega)
+    if arch == "paper":
+        lo, hi = x[tr].min(axis=0), x[tr].max(axis=0)
+        span = np.where(hi - lo > 0, hi - lo, 1.0)
+        transform = FeatureTransform(np.zeros(x.shape[1], bool), np.ones(x.shape[1]), lo, span / 100.0)
+        z = transform.apply(x)
+        y = np.stack([target_om / om_max, ts.R / r_max], axis=1)
+        net = _mlp(torch, [x.shape[1], 64, 64, 2])
+        n_weights = sum(p.numel() for p in net.parameters() if p.requires_grad)
+        if x.shape[1] == 29 and n_weights != PAPER_TRAINABLE_WEIGHTS:
+            raise AssertionError(f"paper network has {n_weights} trainable weights, not {PAPER_TRAINABLE_WEIGHTS}")
+        xt, yt = torch.tensor(z[tr], dtype=torch.float32), torch.tensor(y[tr], dtype=torch.float32)
+        xv, yv = torch.tensor(z[va], dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
+        opt = torch.optim.RMSprop(net.parameters(), lr=1e-3)
+        history += _fit(torch, net, torch.nn.functional.mse_loss, opt, xt, yt, xv, yv, max_epochs, patience, 256, rng, log, "paper")
+        mw = [_weights(net)]
+        model = build_onnx(transform, mw, "mse", om_max, r_max)
+
+        def torch_predict(feats: np.ndarray, net=net, transform=transform):
+            with torch.no_grad():
+                out = net(torch.tensor(transform.apply(feats), dtype=torch.float32)).double().numpy()
+            return out[:, 0] * om_max, np.zeros(len(out)), out[:, 1] * r_max
+
+        with torch.no_grad():
+            pv = net(xv).numpy()
+        om_val = pv[:, 0] * om_max
+        # σ_Ω(Ω̂): the spread of validation residuals in bins of the predicted Ω (equal counts).
+        n_bins = int(np.clip(om_val.size // 50, 1, 20))
+        edges = np.quantile(om_val, np.linspace(0, 1, n_bins + 1))
+        centres, spreads = [], []
+        for a, b in zip(edges[:-1], edges[1:]):
+            sel = (om_val >= a) & (om_val <= b)
+            centres.append(float(np.median(om_val[sel])))
+            spreads.append(float(np.std(om_val[sel] - target_om[va][sel])))
+        card = {
+            "architecture": "paper",
+            "head": "mse",
+            "trainable_weights": int(n_weights),
+            "omega_std_table": {"omega_pred": centres, "omega_std": spreads},
+            "reparam_average": False,
+        }
+    else:
+        mask, eps = log_columns(schema)
+        transform = FeatureTransform.fit(x[tr], mask, eps)
+        z = transform.apply(x)
+        y = np.stack([np.log(target_om), ts.R / r_max], axis=1)
+        xt, yt = torch.tensor(z[tr], dtype=torch.float32), torch.tensor(y[tr], dtype=torch.float32)
+        xv, yv = torch.tensor(z[va], dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
+
+        def nll(out, target):
+            mu, logvar = out[:, 0], out[:, 1].clamp(-12.0, 4.0)
+            g = 0.5 * (logvar + (target[:, 0] - mu) ** 2 / torch.exp(logvar))
+            return g.mean() + 0.1 * torch.nn.functional.mse_loss(out[:, 2], target[:, 1])
+
+        mw = []
+        nets = []
+        for m in range(members):
+            torch.manual_seed(seed * 1000 + m)
+            net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
+            opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
+            history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, 512, rng, log, f"member{m}")
+            mw.append(_weights(net))
+            nets.append(net)
+        raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
+        om_v, sd_v, _ = run_onnx(raw, x[va])
+        ids, om_b, sd_b, rows = aggregate_by_burst(ts.burst[va], om_v, sd_v, average=True)
+        true_b = target_om[va][rows]
+        ratio = np.abs(om_b - true_b) / np.maximum(sd_b, 1e-12)
+        calib = float(np.quantile(ratio, 0.6827))  # so that ±σ covers 68.3 % of validation bursts
+        model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib)
+
+        def torch_predict(feats: np.ndarray, nets=nets, transform=transform, calib=calib):
+            with torch.no_grad():
+                z_t = torch.tensor(transform.apply(feats), dtype=torch.float32)
+                outs = torch.stack([n(z_t) for n in nets])  # [M, N, 3]
+                mu_bar = outs[:, :, 0].mean(0)
+                var = (torch.exp(outs[:, :, 1]) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
+                om = torch.exp(mu_bar)
+                sd = om * torch.sqrt(torch.clamp(var, min=0.0)) * calib
+                r = outs[:, :, 2].mean(0) * r_max
+            return om.double().numpy(), sd.double().numpy(), r.double().numpy()
+
+        card = {
+            "architecture": "default",
+            "head": "gaussian",
+            "members": members,
+            "hidden": [hidden] * 3,
+            "trainable_weights": int(members * sum(W.size + b.size for l in mw[:1] for W, b in l.layers)),
+            "std_calibration": calib,
+            "reparam_average": True,
+        }
+    card.update(
+        {
+            "train_seconds": time.perf_counter() - t0,
+            "n_train_rows": int(tr.sum()),
+            "n_val_rows": int(va.sum()),
+            "omega_scale": om_max,
+            "r_scale": r_max,
+            "transform": transform.as_dict(),
+        }
+    )
+    return TrainResult(model, card, history, torch_predict)
+
+
+def run_onnx(model, features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run an ONNX proto in onnxruntime: (Ω, σ_Ω, R) as float64 arrays."""
+    import onnxruntime as ort
+
+    sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
+    om, sd, r = sess.run(None, {"features": np.asarray(features, dtype=np.float32)})
+    return om.astype(np.float64), sd.astype(np.float64), r.astype(np.float64)

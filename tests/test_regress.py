@@ -1,0 +1,171 @@
+"""Training sets, training, ONNX export and the runtime (paper Sec. 4.2)."""
+
+from __future__ import annotations
+
+import json
+import shutil
+
+import h5py
+import numpy as np
+import pytest
+
+from instrument.errors import ParameterError
+from instrument.regress.card import make_card, write_card
+from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+from instrument.regress.errors import DatasetError, ModelError, ModelMismatchError
+from instrument.regress.runtime import OmegaModel, bundled_model_path
+from instrument.signal.features import FeatureSchema
+
+SPEC = DatasetSpec("paper", 48, seed=5, chunk_size=12, preset="fast", n_reparam=2)
+
+
+@pytest.fixture(scope="module")
+def small_set(tmp_path_factory):
+    path = tmp_path_factory.mktemp("ds") / "train.h5"
+    build_dataset(SPEC, path, workers=1)
+    return path
+
+
+def _contents(path):
+    out = {}
+    with h5py.File(path, "r") as h5:
+        def visit(name, obj):
+            if isinstance(obj, h5py.Dataset):
+                out[name] = obj[()]
+        h5.visititems(visit)
+        out["attrs"] = dict(h5.attrs)
+    return out
+
+
+def _same(a, b):
+    assert a.keys() == b.keys()
+    for k in a:
+        if k == "attrs":
+            assert a[k] == b[k]
+        else:
+            np.testing.assert_array_equal(a[k], b[k])
+
+
+def test_dataset_does_not_depend_on_worker_count(small_set, tmp_path):
+    two = tmp_path / "two.h5"
+    build_dataset(SPEC, two, workers=2)
+    _same(_contents(small_set), _contents(two))
+    ts = load_dataset(two)
+    assert ts.n_transits == 48 and ts.features.shape[1] == 29
+    assert ts.acceptance >= 0.8
+    assert set(np.unique(ts.reparam)) <= {0, 1}
+
+
+def test_dataset_resumes_after_an_interruption(small_set, tmp_path):
+    part = tmp_path / "part.h5"
+    shutil.copy(small_set, part)
+    with h5py.File(part, "a") as h5:  # as if the run died after two chunks
+        del h5["chunks/00002"]
+        h5["chunks/00003"].attrs["complete"] = False
+    with pytest.raises(DatasetError, match="incomplete"):
+        load_dataset(part)
+    build_dataset(SPEC, part, workers=1)
+    _same(_contents(small_set), _contents(part))
+
+
+def test_dataset_on_a_dask_local_cluster(small_set, tmp_path):
+    distributed = pytest.importorskip("distributed")
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster:
+        with distributed.Client(cluster) as client:
+            out = tmp_path / "dask.h5"
+            build_dataset(SPEC, out, scheduler=client)
+    _same(_contents(small_set), _contents(out))
+
+
+def test_dataset_refuses_a_file_of_another_spec(small_set, tmp_path):
+    other = tmp_path / "o.h5"
+    shutil.copy(small_set, other)
+    with pytest.raises(DatasetError, match="another specification"):
+        build_dataset(DatasetSpec("paper", 48, seed=6, chunk_size=12, preset="fast", n_reparam=2), other, workers=1)
+
+
+def test_bad_training_sets(tmp_path):
+    with pytest.raises(DatasetError, match="does not exist"):
+        load_dataset(tmp_path / "nope.h5")
+    junk = tmp_path / "junk.h5"
+    junk.write_bytes(b"not hdf5")
+    with pytest.raises(DatasetError, match="not a readable HDF5"):
+        load_dataset(junk)
+    empty = tmp_path / "empty.h5"
+    with h5py.File(empty, "w"):
+        pass
+    with pytest.raises(DatasetError, match="no angvel dataset"):
+        load_dataset(empty)
+    with pytest.raises(DatasetError, match="n_bursts"):
+        DatasetSpec("paper", 0, 1)
+
+
+@pytest.mark.parametrize("arch", ["paper", "default"])
+def test_tiny_training_run_exports_and_matches_torch(small_set, tmp_path, arch):
+    pytest.importorskip("torch")
+    import onnx
+
+    from instrument.regress.train import train_model
+
+    ts = load_dataset(small_set)
+    res = train_model(ts, arch, seed=1, max_epochs=3, patience=2, members=2, hidden=16)
+    if arch == "paper":
+        assert res.card["trainable_weights"] == 6210
+    path = tmp_path / f"{arch}.onnx"
+    onnx.save(res.onnx_model, path)
+    write_card(make_card(arch, ts, res.card, "test", str(small_set)), path)
+    model = OmegaModel(path)
+    om, sd, r = model.predict_rows(ts.features)
+    t_om, t_sd, t_r = res.torch_predict(ts.features)
+    np.testing.assert_allclose(om, t_om, rtol=1e-5, atol=1e-5 * np.abs(t_om).max())
+    np.testing.assert_allclose(r, t_r, rtol=1e-5, atol=1e-5 * np.abs(t_r).max())
+    if arch == "default":
+        np.testing.assert_allclose(sd, t_sd, rtol=1e-4, atol=1e-5 * np.abs(t_sd).max())
+    assert np.all(sd >= 0)
+    est = model.estimate([ts.features[:3], ts.features[3:4]], n_samples=[100, 100])
+    assert len(est) == 2 and all(np.isfinite(e.omega) and e.omega_std >= 0 for e in est)
+
+
+def test_model_refusals(small_set, tmp_path):
+    pytest.importorskip("torch")
+    import onnx
+
+    from instrument.regress.train import train_model
+
+    ts = load_dataset(small_set)
+    res = train_model(ts, "paper", seed=1, max_epochs=1, patience=1)
+    path = tmp_path / "m.onnx"
+    onnx.save(res.onnx_model, path)
+    write_card(make_card("m", ts, res.card, "test", str(small_set)), path)
+    model = OmegaModel(path)
+    model.check_compatible(ts.schema, ts.scene_hash, "paper")
+    with pytest.raises(ModelMismatchError, match="scene"):
+        model.check_compatible(ts.schema, "0" * 64, "other")
+    with pytest.raises(ModelMismatchError, match="schema"):
+        model.check_compatible(FeatureSchema(3).id, ts.scene_hash, "paper")
+    with pytest.raises(ParameterError, match="NaN"):
+        bad = ts.features[:2].copy()
+        bad[1, 4] = np.nan
+        model.predict_rows(bad)
+    # a truncated model file and a missing card
+    trunc = tmp_path / "t.onnx"
+    trunc.write_bytes(path.read_bytes()[:200])
+    shutil.copy(path.with_suffix(".json"), trunc.with_suffix(".json"))
+    with pytest.raises(ModelError, match="corrupt or truncated"):
+        OmegaModel(trunc)
+    lone = tmp_path / "lone.onnx"
+    shutil.copy(path, lone)
+    with pytest.raises(ModelError, match="card"):
+        OmegaModel(lone)
+    with pytest.raises(ModelError, match="does not exist"):
+        OmegaModel(tmp_path / "missing.onnx")
+
+
+def test_training_refuses_an_empty_set(small_set):
+    pytest.importorskip("torch")
+    from instrument.regress.train import train_model
+
+    ts = load_dataset(small_set)
+    ts.features = ts.features[:3]
+    with pytest.raises(DatasetError, match="at least 10"):
+        train_model(ts, "paper")
