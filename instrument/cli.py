@@ -339,8 +339,10 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.set_defaults(func=cmd_analyze)
 
     from instrument.regress.commands import add_subcommands as add_regress
+    from instrument.validate.commands import add_subcommands as add_validate
 
     add_regress(sub, _float)
+    add_validate(sub)
 
     scene = sub.add_parser("scene", help="list or show scenes")
     scenesub = scene.add_subparsers(dest="what", metavar="WHAT", required=True)
