@@ -45,9 +45,10 @@ def cmd_train(args: argparse.Namespace) -> int:
 
     ts = load_dataset(args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
-                      members=args.members, log=None if args.quiet else lambda s: print(s, file=sys.stderr))
+                      members=args.members, batch=args.batch,
+                      log=None if args.quiet else lambda s: print(s, file=sys.stderr))
     out = Path(args.out)
-    command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:]) if sys.argv[0].endswith("angvel") else args.command_line
+    command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:])
     card = make_card(args.name or out.stem, ts, res.card, command, args.dataset)
     onnx.save(res.onnx_model, out)
     write_card(card, out)
@@ -122,6 +123,7 @@ def add_subcommands(sub, float_type) -> None:
     t.add_argument("--max-epochs", type=int, default=200)
     t.add_argument("--patience", type=int, default=10)
     t.add_argument("--members", type=int, default=5, help="ensemble members (default arch)")
+    t.add_argument("--batch", type=int, default=None, help="mini-batch size (default: 256 paper, 512 default)")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train, command_line="angvel train …")

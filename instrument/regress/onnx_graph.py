@@ -8,7 +8,7 @@ outputs ``omega`` (rad/s), ``omega_std`` (rad/s) and ``R`` (px), each [N].
 Two heads are supported:
 - ``"mse"`` (the paper's network): each member outputs (Ω̂, R̂) in scaled units; outputs are
   un-scaled; ``omega_std`` is 0 here and supplied by the model card's calibration table.
-- ``"gaussian"``: each member outputs (μ, ln σ², R̂) with μ = the mean of ln Ω; members are
+- ``"gaussian"``: each member outputs (μ, r, R̂) with μ = the mean of ln Ω and ln σ² = 6 tanh(r/6); members are
   combined as a mixture in ln Ω (μ̄ = mean μ_i, var = mean(σ_i² + μ_i²) − μ̄²), then
   Ω = exp(μ̄) and σ_Ω = Ω · sqrt(var) · calibration (a scalar fitted on validation data).
 """
@@ -140,7 +140,10 @@ def build_onnx(
         lv = col(1, "logvar")
         rr = col(2, "r_s")
         nodes += [
-            helper.make_node("Exp", [lv], ["var_i"]),
+            helper.make_node("Mul", [lv, const("inv_six", 1.0 / 6.0)], ["lv_s"]),
+            helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
+            helper.make_node("Mul", ["lv_t", const("six", 6.0)], ["lv_b"]),
+            helper.make_node("Exp", ["lv_b"], ["var_i"]),
             helper.make_node("Mul", [mu, mu], ["mu2"]),
             helper.make_node("Add", ["var_i", "mu2"], ["second"]),
             helper.make_node("ReduceMean", [mu, "ax0"], ["mu_bar"], keepdims=0),

@@ -149,6 +149,7 @@ def train_model(
     patience: int = 10,
     members: int = 5,
     hidden: int = 128,
+    batch: int | None = None,
     log: Callable[[str], None] | None = None,
 ) -> TrainResult:
     """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
@@ -184,7 +185,7 @@ def train_model(
         xt, yt = torch.tensor(z[tr], dtype=torch.float32), torch.tensor(y[tr], dtype=torch.float32)
         xv, yv = torch.tensor(z[va], dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
         opt = torch.optim.RMSprop(net.parameters(), lr=1e-3)
-        history += _fit(torch, net, torch.nn.functional.mse_loss, opt, xt, yt, xv, yv, max_epochs, patience, 256, rng, log, "paper")
+        history += _fit(torch, net, torch.nn.functional.mse_loss, opt, xt, yt, xv, yv, max_epochs, patience, batch or 256, rng, log, "paper")
         mw = [_weights(net)]
         model = build_onnx(transform, mw, "mse", om_max, r_max)
 
@@ -220,7 +221,8 @@ def train_model(
         xv, yv = torch.tensor(z[va], dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
 
         def nll(out, target):
-            mu, logvar = out[:, 0], out[:, 1].clamp(-12.0, 4.0)
+            # ln σ² = 6 tanh(raw / 6): bounded like a clamp, but the gradient never dies.
+            mu, logvar = out[:, 0], 6.0 * torch.tanh(out[:, 1] / 6.0)
             g = 0.5 * (logvar + (target[:, 0] - mu) ** 2 / torch.exp(logvar))
             return g.mean() + 0.1 * torch.nn.functional.mse_loss(out[:, 2], target[:, 1])
 
@@ -230,7 +232,7 @@ def train_model(
             torch.manual_seed(seed * 1000 + m)
             net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
             opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
-            history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, 512, rng, log, f"member{m}")
+            history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log, f"member{m}")
             mw.append(_weights(net))
             nets.append(net)
         raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
@@ -246,7 +248,8 @@ def train_model(
                 z_t = torch.tensor(transform.apply(feats), dtype=torch.float32)
                 outs = torch.stack([n(z_t) for n in nets])  # [M, N, 3]
                 mu_bar = outs[:, :, 0].mean(0)
-                var = (torch.exp(outs[:, :, 1]) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
+                logvar = 6.0 * torch.tanh(outs[:, :, 1] / 6.0)
+                var = (torch.exp(logvar) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
                 om = torch.exp(mu_bar)
                 sd = om * torch.sqrt(torch.clamp(var, min=0.0)) * calib
                 r = outs[:, :, 2].mean(0) * r_max
@@ -264,6 +267,10 @@ def train_model(
     card.update(
         {
             "train_seconds": time.perf_counter() - t0,
+            "batch_size": batch or (256 if arch == "paper" else 512),
+            "max_epochs": max_epochs,
+            "patience": patience,
+            "epochs_run": len(history),
             "n_train_rows": int(tr.sum()),
             "n_val_rows": int(va.sum()),
             "omega_scale": om_max,

@@ -1,0 +1,43 @@
+"""The models shipped in models/ load with onnxruntime alone and carry their cards."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from instrument.cli import main
+from instrument.regress.runtime import OmegaModel, bundled_model_path
+from instrument.signal.features import FeatureSchema
+
+
+@pytest.mark.parametrize("name", ["default", "paper-mlp"])
+def test_bundled_models_load_and_carry_their_card(name, paper_scene):
+    model = OmegaModel(bundled_model_path(name))
+    model.check_compatible(FeatureSchema(8).id, paper_scene.content_hash(), "paper")
+    card = model.card
+    assert card["command"].startswith("angvel train")
+    assert card["metrics"], "the bundled model's card holds its evaluation metrics"
+    assert "software" in card and "dataset" in card
+
+
+def test_analyze_fills_omega_with_the_default_model(tmp_path, capsys):
+    sig = tmp_path / "s.npy"
+    assert main(["simulate", "stream", "--n-bursts", "10", "--seed", "9", "--out", str(sig)]) == 0
+    out = tmp_path / "r.jsonl"
+    assert main(["analyze", str(sig), "--out", str(out)]) == 0
+    recs = [json.loads(l) for l in out.read_text().splitlines()]
+    accepted = [r for r in recs if r["accepted"]]
+    assert accepted
+    for r in accepted:
+        assert r["omega"] > 0 and r["omega_std"] > 0 and r["R"] > 0 and isinstance(r["flags"], list)
+    assert "Student-t" in capsys.readouterr().out
+
+
+def test_model_for_another_scene_is_refused(tmp_path, capsys):
+    sig = tmp_path / "s.npy"
+    np.save(sig, np.zeros(1000))
+    rc = main(["analyze", str(sig), "--fs", "200000", "--out", str(tmp_path / "r.jsonl")])
+    assert rc == 2
+    assert "trained for scene" in capsys.readouterr().err
