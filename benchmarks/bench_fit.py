@@ -60,9 +60,11 @@ def main() -> None:
     print("-" * len(head))
     for name in args.presets.split(","):
         preset = PRESETS[name]
-        t0 = time.perf_counter()
-        res = [analyze_burst(b, scene.fs, schema, preset) for b in ok]
-        dt = time.perf_counter() - t0
+        dt = float("inf")
+        for _ in range(2):  # best of two passes: the machine is shared
+            t0 = time.perf_counter()
+            res = [analyze_burst(b, scene.fs, schema, preset) for b in ok]
+            dt = min(dt, time.perf_counter() - t0)
         acc = np.array([r.accepted for r in res])
         med = np.median([r.fit.seconds for r in res]) * 1e3
         k = np.mean([r.fit.n_gaussians for r in res if r.accepted])
