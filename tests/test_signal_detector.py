@@ -38,16 +38,22 @@ def test_paper_noise_recall_and_no_split_or_merge(paper_scene, paper_detector_se
 
 
 @pytest.mark.parametrize("seed", [1, 2])
-def test_snr5_recall_and_splits(paper_scene, paper_detector_settings, seed):
-    """At a peak SNR of 5 for the weakest transit, a fast transit followed within the long
-    rect by a slow one can look like one transit with a long null: the measured merge rate
-    is ~0.1 % of transits at the scene's 20 /s arrival rate (docs/signal.md). Splits and
-    misses stay at zero."""
+def test_snr5_recall_and_no_split_or_merge(paper_scene, paper_detector_settings, seed):
+    """The weakest transit of the stream has a peak SNR of 5."""
     x, truth = stream(paper_scene, seed, snr=5.0)
     score = score_detections(truth, detect_bursts(x, paper_detector_settings))
     assert score.recall >= 0.99
-    assert score.split == 0 and score.spurious == 0
-    assert score.merged <= 0.01 * score.n_truth
+    assert (score.split, score.merged, score.spurious) == (0, 0, 0)
+
+
+@pytest.mark.parametrize("level", ["paper", "snr5"])
+def test_dense_flow_of_100_per_second(paper_scene, paper_detector_settings, level):
+    """Transits closer than the long rect share a cluster and must be split correctly."""
+    kw = {"noise": 2.0} if level == "paper" else {"snr": 5.0}
+    x, truth = stream(paper_scene, 3, n=200, rate=100.0, **kw)
+    score = score_detections(truth, detect_bursts(x, paper_detector_settings))
+    assert score.recall >= 0.99
+    assert (score.split, score.merged, score.spurious) == (0, 0, 0)
 
 
 def test_noise_free_stream_finds_every_transit(quiet_paper_scene, paper_detector_settings):

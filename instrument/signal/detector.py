@@ -45,9 +45,11 @@ class DetectorSettings:
     fs: Hz; rect_long_s: long rect (s), wider than the longest null between petals;
     rect_short_s: short rect (s) that finds the lit runs; k_long, k_short: thresholds in
     units of each smoothed copy's noise σ; k_peak: a lit run counts only if its peak reaches
-    k_peak σ (hysteresis against noise blips); split_table: rows (q, α, κ) — at a threshold of
-    q × the burst's peak a null inside one transit is shorter than α × the lit spans on both
-    sides and κ × the longer lit run on the shorter-run side (measured by :meth:`for_scene`);
+    k_peak σ (hysteresis against noise blips); split_table: rows (q, α, κ, ρ) — at a threshold
+    of q × the burst's peak a null inside one transit is shorter than α × the lit spans on both
+    sides and κ × the longer lit run on the shorter-run side, and the strongest runs on the two
+    sides of it (both ≥ 30 % of the peak) differ in duration by less than a factor ρ: one
+    particle crosses bright petals at one speed (measured by :meth:`for_scene`);
     min_samples: fewer core samples cannot be parameterized (3·2|l| + 1); max_peaks: 2|l|,
     more separate peaks mean two particles; max_duration_s: longest core of one transit;
     tail_fraction: (low, high) of the core duration drawn for each tail; tail_seed: seeds the
@@ -60,7 +62,7 @@ class DetectorSettings:
     k_long: float = 6.0
     k_short: float = 4.0
     k_peak: float = 6.0
-    split_table: tuple[tuple[float, float, float], ...] = ((0.01, 0.3, 7.0),)
+    split_table: tuple[tuple[float, float, float, float], ...] = ((0.01, 0.3, 7.0, 8.0),)
     min_samples: int = 25
     max_peaks: int = 8
     max_duration_s: float = 0.05
@@ -111,6 +113,7 @@ class DetectorSettings:
         qs = (0.003, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5)
         alpha = {q: 0.0 for q in qs}
         kappa = {q: 0.0 for q in qs}
+        rho = {q: 1.0 for q in qs}
         for power in sim.clean_power_batch(orbits):
             if power.size == 0 or power.max() <= 0:
                 continue
@@ -119,26 +122,30 @@ class DetectorSettings:
                 longest_null = max(longest_null, int(np.diff(lit).max()) - 1)
                 longest_lit = max(longest_lit, int(lit[-1] - lit[0] + 1))
             for q in qs:
-                runs = _runs(power > q * power.max())
+                runs = [(a, b, float(power[a:b].max())) for a, b in _runs(power > q * power.max())]
                 if len(runs) < 2:
                     continue
-                gaps = [runs[i + 1][0] - runs[i][1] for i in range(len(runs) - 1)]
-                i = int(np.argmax(gaps))
-                left = runs[i][1] - runs[0][0]
-                right = runs[-1][1] - runs[i + 1][0]
-                longest_left = max(b - a for a, b in runs[: i + 1])
-                longest_right = max(b - a for a, b in runs[i + 1 :])
-                alpha[q] = max(alpha[q], gaps[i] / (left + right))
-                kappa[q] = max(kappa[q], gaps[i] / min(longest_left, longest_right))
+                link = _linkage(runs, float(power.max()), 3 * 2 * abs(getattr(scene.beam, "l", 4)) + 1)
+                step = next(link)
+                while not isinstance(step, list):
+                    _, a_ratio, k_ratio, r_ratio, big_enough = step
+                    if big_enough:  # the detector never splits off a smaller fragment
+                        alpha[q] = max(alpha[q], a_ratio)
+                        kappa[q] = max(kappa[q], k_ratio)
+                        if r_ratio is not None:
+                            rho[q] = max(rho[q], r_ratio)
+                    step = link.send(True)
         rect_long = 1.25 * longest_null / fs
         l = abs(getattr(scene.beam, "l", 4))
         # Margins over the largest ratios seen in the pilot (its tail is thin), never
         # decreasing with q.
         table = []
         a_run = k_run = 0.0
+        r_run = 0.0
         for q in qs:
             a_run, k_run = max(a_run, 1.25 * alpha[q]), max(k_run, 1.5 * kappa[q])
-            table.append((q, a_run, k_run))
+            r_run = max(r_run, 1.5 * rho[q])
+            table.append((q, a_run, k_run, r_run))
         params = dict(
             fs=fs,
             rect_long_s=max(rect_long, 5.0 / fs),
@@ -203,6 +210,51 @@ def _moving_mean_centered(x: np.ndarray, w: int, first: int, last: int) -> np.nd
     h = w // 2
     c = np.concatenate(([0.0], np.cumsum(x[first - h : last + h], dtype=np.float64)))
     return (c[w:] - c[:-w]) / w
+
+
+def _linkage(runs: list[tuple[int, int, float]], peak: float, min_samples: int):
+    """Single-linkage over the gaps between runs (start, stop, peak), smallest gap first.
+
+    Yields, for each gap in that order, (j, gap / (span_l + span_r), gap / the shorter of the
+    two sides' longest bright runs (0 if a side has none), strong-run duration ratio or None,
+    whether both sides reach min_samples),
+    then joins the two groups. The detector stops a join where the physics says no; the pilot
+    joins always and records the largest ratios one transit needs.
+    """
+    groups: dict[int, list[tuple[int, int, float]]] = {k: [r] for k, r in enumerate(runs)}
+    owner = list(range(len(runs)))
+    order = sorted(range(len(runs) - 1), key=lambda j: (runs[j + 1][0] - runs[j][1], j))
+    for j in order:
+        gl, gr = owner[j], owner[j + 1]
+        left, right = groups[gl], groups[gr]
+        gap = runs[j + 1][0] - runs[j][1]
+        span_l = left[-1][1] - left[0][0]
+        span_r = right[-1][1] - right[0][0]
+        # Only bright runs (≥ 30 % of the peak) tell the particle's speed; a faint one near the
+        # threshold is short whatever the speed.
+        strong_l = [b - a for a, b, p in left if p >= 0.3 * peak]
+        strong_r = [b - a for a, b, p in right if p >= 0.3 * peak]
+        k_ratio = gap / max(min(max(strong_l), max(strong_r)), 1) if strong_l and strong_r else 0.0
+        ratio = _strong_run_ratio(left + right, len(left) - 1, peak)
+        join = yield (j, gap / max(span_l + span_r, 1), k_ratio, ratio, min(span_l, span_r) >= min_samples)
+        if join is None or join:
+            groups[gl] = left + right
+            del groups[gr]
+            for k in range(len(runs)):
+                if owner[k] == gr:
+                    owner[k] = gl
+    yield [(g[0][0], g[-1][1]) for _, g in sorted(groups.items(), key=lambda kv: kv[1][0][0])]
+
+
+def _strong_run_ratio(runs: list[tuple[int, int, float]], i: int, peak: float) -> float | None:
+    """Duration ratio (≥ 1) of the strongest runs left and right of gap i, when both reach
+    30 % of ``peak``; None otherwise."""
+    left = max(runs[: i + 1], key=lambda r: r[2])
+    right = max(runs[i + 1 :], key=lambda r: r[2])
+    if min(left[2], right[2]) < 0.3 * peak:
+        return None
+    dl, dr = left[1] - left[0], right[1] - right[0]
+    return max(dl, dr) / max(min(dl, dr), 1)
 
 
 def _dilate(mask: np.ndarray, w: int) -> np.ndarray:
@@ -417,11 +469,11 @@ class BurstDetector:
             else:
                 merged.append([ra, rb, pk])
         # Hysteresis: a run counts only if it rises well above the noise somewhere.
-        kept = [(int(r[0]), int(r[1])) for r in merged if r[2] >= self.s.k_peak * sigma_s]
+        kept = [(int(r[0]), int(r[1]), float(r[2])) for r in merged if r[2] >= self.s.k_peak * sigma_s]
         if kept:
             peak = max(r[2] for r in merged)
             q = self.s.k_short * sigma_s / peak if math.isfinite(peak) and peak > 0 else 0.0
-            groups = self._split(kept, *self._split_limits(q))
+            groups = self._split(kept, peak, *self._split_limits(q))
         else:
             # Only the long rect saw it: the core is the cluster less the rect's spread.
             cs, ce = c.start + self._hl, c.stop - self._hl
@@ -443,28 +495,26 @@ class BurstDetector:
             )
             self._prev_core_stop = ce
 
-    def _split_limits(self, q: float) -> tuple[float, float]:
-        """(α, κ) at relative threshold q, interpolated in log q from the split table."""
+    def _split_limits(self, q: float) -> tuple[float, float, float]:
+        """(α, κ, ρ) at relative threshold q, interpolated in log q from the split table."""
         table = self.s.split_table
         qs = np.log([row[0] for row in table])
         lq = math.log(min(max(q, table[0][0]), table[-1][0]))
-        alpha = float(np.interp(lq, qs, [row[1] for row in table]))
-        kappa = float(np.interp(lq, qs, [row[2] for row in table]))
-        return alpha, kappa
+        return tuple(float(np.interp(lq, qs, [row[j] for row in table])) for j in (1, 2, 3))  # type: ignore[return-value]
 
-    def _split(self, runs: list[tuple[int, int]], alpha: float, kappa: float) -> list[tuple[int, int]]:
-        """Split a cluster's lit runs into transits at gaps no single transit has."""
-        if len(runs) == 1:
-            return [runs[0]]
-        gaps = [runs[i + 1][0] - runs[i][1] for i in range(len(runs) - 1)]
-        i = int(np.argmax(gaps))
-        left = runs[i][1] - runs[0][0]
-        right = runs[-1][1] - runs[i + 1][0]
-        longest = min(max(b - a for a, b in runs[: i + 1]), max(b - a for a, b in runs[i + 1 :]))
-        too_wide = gaps[i] > alpha * (left + right) or gaps[i] > kappa * longest
-        if too_wide and min(left, right) >= self.s.min_samples:
-            return self._split(runs[: i + 1], alpha, kappa) + self._split(runs[i + 1 :], alpha, kappa)
-        return [(runs[0][0], runs[-1][1])]
+    def _split(
+        self, runs: list[tuple[int, int, float]], peak: float, alpha: float, kappa: float, rho: float
+    ) -> list[tuple[int, int]]:
+        """Split a cluster's lit runs (start, stop, peak) into transits at gaps no single
+        transit has: gaps are judged from the smallest up, each against the groups that the
+        smaller gaps around it have already joined (see :func:`_linkage`)."""
+        link = _linkage(runs, peak, self.s.min_samples)
+        step = next(link)
+        while not isinstance(step, list):
+            _, a_ratio, k_ratio, r_ratio, big_enough = step
+            separate = a_ratio > alpha or k_ratio > kappa or (r_ratio is not None and r_ratio > rho)
+            step = link.send(not (separate and big_enough))
+        return step
 
     def _tails(self, core: "_Core") -> tuple[int, int]:
         lo, hi = self.s.tail_fraction
