@@ -180,10 +180,11 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     preset = get_preset(args.preset)
     scene = load_scene(args.scene)
     settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed)
-    schema = FeatureSchema(slots=2 * abs(scene.beam.l))
     from instrument.regress.runtime import resolve_model
 
     model = resolve_model(args.model)
+    version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
+    schema = FeatureSchema(slots=2 * abs(scene.beam.l), version=version)
     if model is not None:
         model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)
     out = Path(args.out)

@@ -219,3 +219,22 @@ def test_fuzz_fitter_never_raises(values, level, sigma):
         assert np.all(np.isfinite(fit.amplitude)) and np.all(np.isfinite(fit.centre)) and np.all(np.isfinite(fit.width))
     else:
         assert fit.reason
+
+
+def test_feature_schema_v2_appends_the_burst_shape():
+    v2 = FeatureSchema(8, version=2)
+    assert len(v2) == 62 and v2.id == "angvel.features.v2/8"
+    assert FeatureSchema.from_id(v2.id) == v2 and FeatureSchema.from_id(SCHEMA.id) == SCHEMA
+    with pytest.raises(ParameterError):
+        FeatureSchema.from_id("something/8")
+    fs = 1e5
+    t = np.arange(400) / fs
+    y = gaussians(t, 0.0, [0.5, 1.0], [1e-3, 2.5e-3], [2e-4, 3e-4])
+    fit = fit_burst(y, fs, 0.0, 0.0, 8, BAL)
+    v = feature_vector(fit, v2, core=y[50:350], fs=fs)
+    np.testing.assert_array_equal(v[:29], feature_vector(fit, SCHEMA))
+    shape = v[29:61]
+    assert shape.max() == pytest.approx(1.0) and np.argmax(shape) > 16  # the larger peak comes second
+    assert v[61] == pytest.approx(np.log(300 / fs))
+    with pytest.raises(ParameterError, match="v2 needs"):
+        feature_vector(fit, v2)

@@ -28,7 +28,7 @@ def software_versions() -> dict:
 
 def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, dataset_path: str) -> dict:
     """The model card of a model trained on ``ts``."""
-    schema = FeatureSchema(slots=(ts.features.shape[1] - 5) // 3)
+    schema = FeatureSchema.from_id(ts.schema)
     names = schema.names
     col = {n: ts.features[:, i] for i, n in enumerate(names)}
     q = lambda v: [float(np.quantile(v, 0.001)), float(np.quantile(v, 0.999))]  # noqa: E731

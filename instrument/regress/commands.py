@@ -14,7 +14,8 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
 
-    spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam)
+    spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam,
+                       args.schema_version)
     bar = tqdm(total=spec.n_bursts, unit="burst", desc="dataset", file=sys.stderr, disable=args.quiet)
     last = [0]
 
@@ -70,7 +71,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene)
     from instrument.signal.features import FeatureSchema
 
-    model.check_compatible(FeatureSchema(2 * abs(scene.beam.l)).id, scene.content_hash(), scene.name)
+    schema = FeatureSchema.from_id(model.card["schema"])
+    model.check_compatible(FeatureSchema(2 * abs(scene.beam.l), schema.version).id, scene.content_hash(), scene.name)
     train_spec = model.card.get("dataset", {}).get("spec", {})
     if train_spec.get("seed") == args.seed:
         raise ModelMismatchError(f"--seed {args.seed} is the seed the model was trained on; use a fresh one")
@@ -83,8 +85,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = out / f"heldout_seed{args.seed}.h5"
-    build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, model.card["dataset"]["spec"]["preset"],
-                              model.card["dataset"]["spec"]["n_reparam"]), data, workers=args.workers)
+    train = model.card["dataset"]["spec"]
+    build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
+                              schema.version), data, workers=args.workers)
     ts = load_dataset(data)
     report = evaluate_model(model, ts)
     report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
@@ -112,6 +115,8 @@ def add_subcommands(sub, float_type) -> None:
     d.add_argument("--preset", default="balanced", choices=list(PRESETS))
     d.add_argument("--reparam", type=int, default=3, help="parameterizations per burst with different tails (paper: 3)")
     d.add_argument("--chunk-size", type=int, default=250, help="transits per seeded chunk")
+    d.add_argument("--schema-version", type=int, default=1, choices=[1, 2],
+                   help="feature schema: 1 = the paper's 29 numbers, 2 = those plus the burst shape")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dataset)
 

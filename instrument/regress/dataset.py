@@ -48,7 +48,7 @@ from instrument.sim.stream import FlowStream
 class DatasetSpec:
     """What a training set is made of. scene: built-in name or TOML path; n_bursts: transits;
     seed: master seed; chunk_size: transits per chunk; preset: fitter preset; n_reparam:
-    parameterizations per burst (paper: up to 3)."""
+    parameterizations per burst (paper: up to 3); schema_version: feature schema (1 or 2)."""
 
     scene: str
     n_bursts: int
@@ -56,6 +56,7 @@ class DatasetSpec:
     chunk_size: int = 250
     preset: str = "balanced"
     n_reparam: int = 3
+    schema_version: int = 1
 
     def __post_init__(self) -> None:
         if self.n_bursts < 1:
@@ -100,7 +101,7 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
     stream = FlowStream(scene, stream_rng, n_transits=n)
     signal = stream.read_to_end()
     bursts = detect_bursts(signal, settings)
-    schema = FeatureSchema(2 * abs(scene.beam.l))
+    schema = FeatureSchema(2 * abs(scene.beam.l), spec.schema_version)
     preset = get_preset(spec.preset)
     truth = stream.truth
     starts = np.array([t.start for t in truth])
@@ -147,7 +148,7 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
             _, _, samples = b.with_tails(tail_rng)
             fit = fit_burst(samples, scene.fs, b.noise_level, b.noise_sigma, schema.slots, preset)
             if fit.accepted:
-                rows.append(feature_vector(fit, schema))
+                rows.append(feature_vector(fit, schema, b.core - b.noise_level, scene.fs))
                 tr_idx.append(j)
                 rp_idx.append(r)
                 got += 1
@@ -224,7 +225,7 @@ def build_dataset(
     with h5py.File(out, "a") as h5:
         done = _completed_chunks(h5, spec_json)
         h5.attrs["spec"] = spec_json
-        h5.attrs["schema"] = FeatureSchema(2 * abs(scene.beam.l)).id
+        h5.attrs["schema"] = FeatureSchema(2 * abs(scene.beam.l), spec.schema_version).id
         h5.attrs["scene_hash"] = scene.content_hash()
         h5.attrs["scene"] = json.dumps(scene.to_dict())
         h5.attrs["angvel_version"] = __version__

@@ -52,7 +52,9 @@ def log_columns(schema: FeatureSchema) -> tuple[np.ndarray, np.ndarray]:
     mask = np.zeros(len(schema), bool)
     eps = np.ones(len(schema))
     for i, (name, unit) in enumerate(schema.fields):
-        if unit.startswith("s"):
+        if unit.startswith("s "):
+            mask[i], eps[i] = True, 1e-5
+        elif unit == "s":
             mask[i], eps[i] = True, 1e-5
         elif name == "peak_snr":
             mask[i], eps[i] = True, 1.0
@@ -165,7 +167,7 @@ def train_model(
     x = ts.features
     if x.shape[0] < 10:
         raise DatasetError(f"training set has only {x.shape[0]} parameterizations; need at least 10")
-    schema = FeatureSchema(slots=(x.shape[1] - 5) // 3)
+    schema = FeatureSchema.from_id(ts.schema)
     om_max = float(ts.spec.get("omega_max", 0.0)) or float(np.max(np.abs(ts.omega)))
     r_max = float(np.max(ts.R))
     tr, va = split_by_burst(ts.burst, 0.2, rng)

@@ -84,9 +84,10 @@ def analyze_burst(burst: Burst, fs: float, schema: FeatureSchema, preset: FitPre
         return BurstResult(burst, None, None)
     fit = fit_burst(burst.samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
     feats = None
+    core = burst.core - burst.noise_level
     if fit.accepted:
         try:
-            feats = feature_vector(fit, schema)
+            feats = feature_vector(fit, schema, core, fs)
         except ParameterError as exc:
             fit = replace(fit, accepted=False, reason=f"non-finite features ({exc})")
     extra = []
@@ -97,7 +98,7 @@ def analyze_burst(burst: Burst, fs: float, schema: FeatureSchema, preset: FitPre
             f2 = fit_burst(samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
             if f2.accepted:
                 try:
-                    extra.append(feature_vector(f2, schema))
+                    extra.append(feature_vector(f2, schema, core, fs))
                 except ParameterError:
                     pass  # that parameterization is simply not counted
     return BurstResult(burst, fit, feats, tuple(extra))

@@ -191,6 +191,11 @@ class Burst:
         """The signal over [start, stop), V."""
         return self.context[self.start - self.context_start : self.stop - self.context_start]
 
+    @property
+    def core(self) -> np.ndarray:
+        """The signal over the lit core [core_start, core_stop), V."""
+        return self.context[self.core_start - self.context_start : self.core_stop - self.context_start]
+
     def key(self) -> tuple:
         """Identity used to compare detections (indices, reason)."""
         return (self.start, self.stop, self.core_start, self.core_stop, self.reason)

@@ -1,0 +1,136 @@
+"""Argument parsing for ``angvel measure`` and ``angvel daemon``.
+
+``instrument/cli.py`` calls :func:`add_subcommands` with its sub-parsers; each sub-command
+sets ``func`` to a function of the parsed arguments that returns the exit status (errors of
+the project's own types propagate to ``cli.main``, which prints them and exits with 2).
+:func:`main` runs the two commands on their own (``python -m instrument.acquire.commands``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+from dataclasses import replace
+from pathlib import Path
+from typing import Sequence
+
+from instrument.errors import AngvelError
+
+MEASURE_EPILOG = """\
+examples:
+  angvel measure --duration 10                      the virtual bench (simulated DAQ), 10 s
+  angvel measure --rig rig.toml --record run.h5      a real rig, recorded to run.h5
+The live line shows the sample rate achieved, bursts/s, acceptance, the fit queue, bursts
+skipped for overload, ring overruns and lost samples. The summary adds rejection reasons,
+latency (burst end to result), Ω statistics with a Student-t 95 % CI (with a model) and, on
+the virtual bench, the comparison with the simulated flow's truth.
+units: time s, rates Hz, Ω rad/s.
+"""
+
+DAEMON_EPILOG = """\
+Runs until SIGTERM or SIGINT, then stops within 2 s with every file flushed and closed.
+Logs JSON lines to stderr; writes the status file (JSON, atomically) every second.
+Exit status: 0 after a clean stop, 1 after a fatal error (see the log and the status file).
+See docs/daemon.md (and docs/angvel.service for systemd).
+"""
+
+
+def _positive(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(v) or v <= 0:
+        raise argparse.ArgumentTypeError(f"must be a finite number > 0, got {text!r}")
+    return v
+
+
+def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``measure`` and ``daemon`` to ``subparsers`` (of the ``angvel`` parser)."""
+    from instrument.acquire.model import MODEL_NAMES
+    from instrument.signal.presets import PRESETS
+
+    m = subparsers.add_parser(
+        "measure",
+        help="run a measurement in the foreground: live rates, a summary at the end",
+        epilog=MEASURE_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    src = m.add_mutually_exclusive_group()
+    src.add_argument("--bench", choices=["virtual"], default=None,
+                     help="the virtual bench: simulated serial DAQ on a pty, paper scene (the default)")
+    src.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="rig configuration file")
+    m.add_argument("--duration", type=_positive, default=10.0, metavar="S", help="how long to measure, s (default 10)")
+    m.add_argument("--record", type=Path, default=None, metavar="FILE", help="record the run to this HDF5 file (new)")
+    m.add_argument("--preset", choices=list(PRESETS), default=None, help="fitter preset (default: the rig's)")
+    m.add_argument("--model", choices=list(MODEL_NAMES), default=None,
+                   help="Ω regressor; 'none' stops after the fit (default: the rig's)")
+    m.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
+    m.set_defaults(func=cmd_measure)
+
+    d = subparsers.add_parser(
+        "daemon",
+        help="run the live path headless until SIGTERM/SIGINT (recording, JSON logs, status file)",
+        epilog=DAEMON_EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    d.add_argument("--rig", type=Path, default=None, metavar="RIG.toml",
+                   help="rig configuration file (default: the virtual bench)")
+    d.add_argument("--record-dir", type=Path, default=None, metavar="DIR",
+                   help="record into this directory (default: the rig's [recording] directory; none: no recording)")
+    d.add_argument("--status-file", type=Path, default=None, metavar="FILE", help="JSON status, rewritten every second")
+    d.add_argument("--rotate-mb", type=_positive, default=None, metavar="MB", help="start a new file past this size, MiB")
+    d.add_argument("--rotate-minutes", type=_positive, default=None, metavar="MIN",
+                   help="start a new file after this many minutes")
+    d.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
+    d.set_defaults(func=cmd_daemon)
+
+
+def _rig(args: argparse.Namespace):
+    from instrument.acquire.rig import load_rig, virtual_bench
+
+    rig = load_rig(args.rig) if args.rig is not None else virtual_bench(seed=args.seed)
+    analysis = rig.analysis
+    if getattr(args, "preset", None):
+        analysis = replace(analysis, preset=args.preset)
+    if getattr(args, "model", None):
+        analysis = replace(analysis, model=args.model)
+    return replace(rig, analysis=analysis)
+
+
+def cmd_measure(args: argparse.Namespace) -> int:
+    """``angvel measure``: returns 0, or 1 if the DAQ, processing or recording failed."""
+    from instrument.acquire.measure import run_measure
+
+    summary = run_measure(_rig(args), args.duration, record=args.record)
+    return summary.exit_status
+
+
+def cmd_daemon(args: argparse.Namespace) -> int:
+    """``angvel daemon``: returns 0 after a clean stop, 1 after a fatal error."""
+    from instrument.acquire.daemon import run_daemon, with_overrides
+
+    rig = with_overrides(_rig(args), rotate_mb=args.rotate_mb, rotate_minutes=args.rotate_minutes)
+    return run_daemon(rig, record_dir=args.record_dir, status_file=args.status_file)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run ``measure`` or ``daemon`` without the rest of the ``angvel`` command (same exit
+    statuses: 2 for an error of the project's types)."""
+    parser = argparse.ArgumentParser(prog="angvel", description="angvel live commands")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    add_subcommands(sub)
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except AngvelError as exc:
+        print(f"angvel: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"angvel: error: {exc}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,38 @@
+"""Errors of the live path, all rooted in :class:`instrument.errors.AngvelError`.
+
+A consumer that falls behind the ring buffer is *not* an error: it gets an explicit
+:class:`~instrument.acquire.ring.SampleRange` of what it lost. These exceptions are for
+requests that cannot be carried out (a bad rig file, a call in the wrong state) and for
+failures that stop a component (the disk is full, the DAQ is gone).
+"""
+
+from __future__ import annotations
+
+from instrument.errors import AngvelError, ParameterError
+
+
+class AcquireError(AngvelError):
+    """Root of the errors raised by :mod:`instrument.acquire`."""
+
+
+class StateError(AcquireError):
+    """A call that the component's current state does not allow (e.g. ``start`` twice)."""
+
+
+class RigConfigError(AcquireError, ParameterError):
+    """A rig configuration file or table is malformed; the message names the key
+    (``daq.driver``, ``recording.flush_interval_s``, ...) and the offending value."""
+
+
+class RecorderError(AcquireError):
+    """The recorder could not write (disk full, write error, file not creatable). The
+    recorder stops; processing goes on; what was flushed before stays readable."""
+
+
+class RecordingFormatError(AcquireError, ValueError):
+    """A file is not an angvel recording, or not one this version can read."""
+
+
+class SessionError(AcquireError):
+    """A live session cannot go on: the DAQ failed and could not be reconnected, the fit
+    processes died, or a component did not stop in time."""

@@ -1,0 +1,189 @@
+"""What the live path publishes: one :class:`LiveResult` per detected burst, plus
+:class:`LostSamples` notices; and the optional Ω predictor's contract.
+
+A result always carries its burst's run sample indices (``start``/``stop`` with tails,
+``core_start``/``core_stop``), so every estimate can be traced back to the raw samples of the
+recording. Its ``status`` is one of:
+
+- ``accepted``: the fit passed and features exist (and, with a model, Ω was estimated);
+- ``rejected``: the detector or the fitter refused the burst; ``reason`` says why;
+- ``skipped``: the burst was not fitted — ``skipped: overload`` when the fit queue was full,
+  ``skipped: stopped`` when the run stopped before its fit finished. The raw samples are in
+  the recording and can be re-analyzed offline (:func:`instrument.acquire.recording.analyze_recording`).
+
+The same :func:`fit_task` runs in the fit processes live and in-process offline, so the two
+give identical results.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, replace
+from enum import StrEnum
+from typing import Protocol
+
+import numpy as np
+
+from instrument.acquire.errors import AcquireError
+from instrument.signal.analysis import BurstResult, analyze_burst
+from instrument.signal.detector import Burst
+from instrument.signal.features import FeatureSchema
+from instrument.signal.presets import FitPreset
+
+REASON_OVERLOAD = "skipped: overload"
+REASON_STOPPED = "skipped: stopped"
+#: ``flags`` bit set by the live path when the predictor failed on a batch (no Ω then).
+FLAG_PREDICTOR_ERROR = 1 << 30
+
+#: Keys a predictor must return, each an array of shape (n,).
+PREDICTION_KEYS = ("omega", "omega_std", "R", "flags")
+
+
+class ResultStatus(StrEnum):
+    """The verdict on one burst (see the module docstring)."""
+
+    ACCEPTED = "accepted"
+    REJECTED = "rejected"
+    SKIPPED = "skipped"
+
+
+class OmegaPredictor(Protocol):
+    """The regressor's contract: ``predict(features)`` with ``features`` of shape (n, F)
+    (schema ``angvel.features.v1``) returns arrays of shape (n,) under the keys ``omega``
+    (rad/s), ``omega_std`` (rad/s), ``R`` (px) and ``flags`` (integer bit flags)."""
+
+    def predict(self, features: np.ndarray) -> Mapping[str, np.ndarray]:
+        """Estimates for a batch of feature vectors."""
+        ...
+
+
+class PredictorError(AcquireError):
+    """The predictor returned something that breaks its contract (wrong keys or shapes)."""
+
+
+@dataclass(frozen=True, eq=False)
+class LiveResult:
+    """One detected burst and everything the live path made of it.
+
+    sequence: the burst's number in the run (0, 1, ...); analysis: detector + fitter result
+    (:class:`~instrument.signal.analysis.BurstResult`); skip_reason: "" or ``skipped: ...``;
+    omega, omega_std (rad/s), R (px), flags: the predictor's estimate (None without a model or
+    for a burst without features); latency_s: from the arrival of the burst's last sample at
+    the host to publication (None offline).
+    """
+
+    sequence: int
+    analysis: BurstResult
+    skip_reason: str = ""
+    omega: float | None = None
+    omega_std: float | None = None
+    R: float | None = None
+    flags: int = 0
+    latency_s: float | None = None
+
+    @property
+    def burst(self) -> Burst:
+        """The detected burst (run sample indices)."""
+        return self.analysis.burst
+
+    @property
+    def status(self) -> ResultStatus:
+        """accepted, rejected or skipped."""
+        if self.skip_reason:
+            return ResultStatus.SKIPPED
+        return ResultStatus.ACCEPTED if self.analysis.accepted else ResultStatus.REJECTED
+
+    @property
+    def accepted(self) -> bool:
+        """True when the fit passed and features exist."""
+        return self.status is ResultStatus.ACCEPTED
+
+    @property
+    def reason(self) -> str:
+        """Why the burst is not accepted ("" when it is)."""
+        return self.skip_reason or self.analysis.reason
+
+    @property
+    def has_omega(self) -> bool:
+        """True when a predictor gave a finite Ω for this burst."""
+        return self.omega is not None and math.isfinite(self.omega)
+
+    def to_json(self, fs: float) -> dict:
+        """A JSON-ready record: the fields of :meth:`BurstResult.to_json` plus ``sequence``,
+        ``status``, ``omega``/``omega_std``/``R``/``flags`` and ``latency_s``."""
+        rec = self.analysis.to_json(fs)
+        rec["sequence"] = self.sequence
+        rec["status"] = self.status.value
+        rec["reason"] = self.reason
+        rec["omega"] = self.omega
+        rec["omega_std"] = self.omega_std
+        rec["R"] = self.R
+        rec["flags"] = self.flags
+        rec["latency_s"] = self.latency_s
+        return rec
+
+
+@dataclass(frozen=True)
+class LostSamples:
+    """A bus notice: samples ``[start, stop)`` of the run that ``kind`` did not get
+    ("processing": the detector fell behind the ring and saw NaN there instead)."""
+
+    start: int
+    stop: int
+    kind: str
+    reason: str
+
+
+@dataclass(frozen=True)
+class FitTask:
+    """Everything a fit process needs for one burst (picklable; no shared state)."""
+
+    burst: Burst
+    fs: float
+    slots: int
+    preset: FitPreset
+    seed: int
+
+
+def fit_task(task: FitTask) -> BurstResult:
+    """Fit one burst (runs in a fit process live, in-process offline): the same call
+    ``angvel analyze`` makes, :func:`~instrument.signal.analysis.analyze_burst`."""
+    return analyze_burst(task.burst, task.fs, FeatureSchema(slots=task.slots), task.preset, task.seed)
+
+
+def skipped(sequence: int, burst: Burst, reason: str) -> LiveResult:
+    """A result for a burst that was not fitted (``reason``: ``skipped: ...``)."""
+    return LiveResult(sequence, BurstResult(burst, None, None), skip_reason=reason)
+
+
+def attach_estimates(results: Sequence[LiveResult], predictor: OmegaPredictor | None) -> list[LiveResult]:
+    """Run ``predictor`` once on the features of the accepted results (one batch) and return
+    the results with Ω, its std, R and flags filled in. Without a predictor the results are
+    returned unchanged. Raises PredictorError if the predictor breaks its contract; an
+    exception the predictor itself raises propagates."""
+    out = list(results)
+    if predictor is None:
+        return out
+    idx = [i for i, r in enumerate(out) if r.accepted]
+    if not idx:
+        return out
+    feats = np.stack([out[i].analysis.features for i in idx])  # type: ignore[misc]
+    pred = predictor.predict(feats)
+    cols = {}
+    for key in PREDICTION_KEYS:
+        if key not in pred:
+            raise PredictorError(f"predictor returned no {key!r} (keys: {sorted(pred)})")
+        col = np.asarray(pred[key])
+        if col.shape != (len(idx),):
+            raise PredictorError(f"predictor's {key!r} has shape {col.shape}, expected ({len(idx)},)")
+        cols[key] = col
+    for j, i in enumerate(idx):
+        out[i] = replace(
+            out[i],
+            omega=float(cols["omega"][j]),
+            omega_std=float(cols["omega_std"][j]),
+            R=float(cols["R"][j]),
+            flags=int(cols["flags"][j]),
+        )
+    return out

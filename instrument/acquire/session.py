@@ -1,0 +1,419 @@
+"""A live session: one run of DAQ → ring → (recorder, processing worker) → results bus.
+
+:class:`LiveSession` builds the parts from a rig, starts them in order (fit pool and file
+ready before the DAQ starts, so sample 0 reaches every consumer), reports a status snapshot
+(what ``measure`` prints and the daemon writes), and stops them in order within a deadline::
+
+    DAQ stop + close → ring closed → worker drains and publishes → bus ended → recorder
+    writes the rest and closes its file
+
+A simulated DAQ's flow truth is kept (:attr:`LiveSession.truth`) so results can be scored.
+"""
+
+from __future__ import annotations
+
+import concurrent.futures as cf
+import logging
+import threading
+import time
+from collections import deque
+from dataclasses import asdict, replace
+from pathlib import Path
+from typing import Any
+
+from drivers.daq import DaqDriver
+from instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
+from instrument.acquire.errors import SessionError
+from instrument.acquire.model import load_predictor
+from instrument.acquire.recorder import Recorder, RecordingSettings
+from instrument.acquire.recording import RunMetadata, detector_settings_to_dict, software_versions
+from instrument.acquire.results import LiveResult, OmegaPredictor
+from instrument.acquire.rig import RigConfig, build_driver
+from instrument.acquire.ring import RingBuffer
+from instrument.acquire.source import DaqSettings, DaqSource, ReconnectPolicy
+from instrument.acquire.state import FINAL_STATES, RunState, StateMachine
+from instrument.acquire.worker import ProcessingSettings, ProcessingWorker, start_fit_pool, wait_fit_pool
+from instrument.checks import positive_float
+from instrument.signal.detector import DetectorSettings
+from instrument.signal.features import FeatureSchema
+from instrument.signal.presets import get_preset
+from instrument.sim.scene import Scene, load_scene
+from instrument.sim.stream import TransitTruth
+
+log = logging.getLogger(__name__)
+
+#: Recent estimates in the status snapshot.
+STATUS_RECENT = 10
+
+
+def recording_settings_for(rig: RigConfig, *, path: Path | None = None, directory: Path | None = None) -> RecordingSettings:
+    """Recording settings from the rig's ``[recording]`` section, into one file (``path``) or
+    a directory (``directory``, default the rig's)."""
+    r = rig.recording
+    return RecordingSettings(
+        path=path,
+        directory=None if path is not None else (directory or (Path(r.directory) if r.directory else None)),
+        flush_interval_s=r.flush_interval_s,
+        rotate_bytes=None if r.rotate_mb is None else int(r.rotate_mb * 2**20),
+        rotate_s=None if r.rotate_minutes is None else r.rotate_minutes * 60.0,
+        min_free_bytes=int(r.min_free_mb * 2**20),
+        fsync=r.fsync,
+    )
+
+
+class LiveSession:
+    """One live run (see the module docstring). A context manager: leaving it stops the run.
+
+    rig: what to run; record: recording settings (None: no recording); driver: use this DAQ
+    driver instead of building the rig's (tests, benchmarks); predictor: Ω regressor
+    (default: the rig's model); executor: a fit pool to share (else the worker makes one);
+    detector: detector settings to use (else derived from the scene for the DAQ's rate —
+    ~0.5 s); max_samples: end the run after this many samples; throttle_hz: pace a
+    free-running DAQ (benchmarks); processing: worker settings (default from the rig).
+    """
+
+    def __init__(
+        self,
+        rig: RigConfig,
+        *,
+        record: RecordingSettings | None = None,
+        driver: DaqDriver | None = None,
+        predictor: OmegaPredictor | None = None,
+        executor: cf.Executor | None = None,
+        detector: DetectorSettings | None = None,
+        max_samples: int | None = None,
+        throttle_hz: float | None = None,
+        processing: ProcessingSettings | None = None,
+    ) -> None:
+        self.rig = rig
+        self.record_settings = record
+        self._driver = driver
+        self._predictor = predictor
+        self._predictor_given = predictor is not None
+        self._executor = executor
+        self._own_executor = False
+        self._detector = detector
+        self.max_samples = max_samples
+        self.throttle_hz = throttle_hz
+        self.processing_settings = processing or ProcessingSettings(
+            fit_workers=rig.processing.fit_workers,
+            max_queued_bursts=rig.processing.max_queued_bursts,
+            max_pending=max(1024, rig.processing.max_queued_bursts),
+        )
+        self.sm = StateMachine("live session")
+        self.source: DaqSource | None = None
+        self.worker: ProcessingWorker | None = None
+        self.recorder: Recorder | None = None
+        self.ring: RingBuffer | None = None
+        self.bus = ResultsBus()
+        self.scene: Scene | None = None
+        self.meta: RunMetadata | None = None
+        self.error: BaseException | None = None
+        self.stopped_unix: float | None = None
+        self._sim_device: Any = None
+        self._ended = threading.Event()
+        self._rates: deque[tuple[float, int, int]] = deque(maxlen=16)
+
+    # -- life cycle ---------------------------------------------------------------------------
+
+    @property
+    def state(self) -> RunState:
+        """The session's :class:`RunState`."""
+        return self.sm.state
+
+    def __enter__(self) -> LiveSession:
+        self.start()
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
+
+    def start(self, timeout_s: float = 60.0) -> None:
+        """Open the DAQ, start the fit pool, the recorder and the worker, then start acquiring.
+        Raises SessionError (DAQ or fit pool), RecorderError (file), RigConfigError, and leaves
+        nothing running when it raises."""
+        self.sm.move(RunState.STARTING)
+        try:
+            self._start(timeout_s)
+        except BaseException as exc:
+            self.error = exc
+            self._teardown()
+            if self.sm.state not in FINAL_STATES:
+                self.sm.move(RunState.FAILED)
+            raise
+        self.sm.move(RunState.RUNNING)
+
+    def _start(self, timeout_s: float) -> None:
+        rig = self.rig
+        a = rig.analysis
+        warm_up = None
+        if self._executor is None:  # fit processes start while the DAQ opens and the detector is tuned
+            self._executor, warm_up = start_fit_pool(self.processing_settings.fit_workers)
+            self._own_executor = True
+        self.scene = load_scene(a.scene)
+        preset = get_preset(a.preset)
+        schema = FeatureSchema(slots=2 * abs(int(getattr(self.scene.beam, "l", 4))))
+        if not self._predictor_given:
+            self._predictor = load_predictor(a.model)
+        driver = self._driver if self._driver is not None else build_driver(rig)
+        self._driver = driver
+        d = rig.daq
+        ring = RingBuffer(max(1 << 16, int(rig.processing.ring_seconds * d.rate_hz)))
+        self.ring = ring
+        self.source = DaqSource(
+            driver,
+            ring,
+            DaqSettings(d.rate_hz, d.range_v, d.channel),
+            max_samples=self.max_samples,
+            throttle_hz=self.throttle_hz,
+            reconnect=ReconnectPolicy(d.reconnect_attempts, d.reconnect_first_delay_s, d.reconnect_max_delay_s),
+        )
+        self.source.open(timeout_s)
+        self._sim_device = getattr(driver, "device", None)
+        fs = self.source.fs
+        det = self._detector
+        if det is None:
+            det = DetectorSettings.for_scene(self.scene, fs=fs, tail_seed=a.tail_seed)
+        elif det.fs != fs:
+            raise SessionError(f"detector settings are for {det.fs:g} Hz but the DAQ samples at {fs:g} Hz")
+        self._detector = det
+        self.meta = RunMetadata(
+            run_id=RunMetadata.new_id(),
+            start_unix=time.time(),
+            fs_hz=fs,
+            scene_name=self.scene.name,
+            scene_hash=self.scene.content_hash(),
+            scene=self.scene.to_dict(),
+            preset=preset.as_dict(),
+            model=a.model if not self._predictor_given else type(self._predictor).__name__,
+            detector=detector_settings_to_dict(det),
+            schema=schema.as_dict(),
+            daq={
+                "driver": d.driver,
+                "identity": self.source.identity,
+                "rate_hz": fs,
+                "range_v": getattr(self.source.config, "range_v", d.range_v),
+                "channel": getattr(self.source.config, "channel", d.channel),
+                "float32_samples": self.source.sample_float32,
+            },
+            rig=rig.to_dict(),
+            processing=asdict(self.processing_settings),
+            versions=software_versions(),
+        )
+        if warm_up is not None:
+            assert isinstance(self._executor, cf.ProcessPoolExecutor)
+            wait_fit_pool(self._executor, warm_up, max(timeout_s, 60.0))
+        self.worker = ProcessingWorker(
+            ring, self.bus, det, preset, schema,
+            predictor=self._predictor,
+            settings=self.processing_settings,
+            executor=self._executor,
+        )
+        if self.record_settings is not None:
+            self.recorder = Recorder(
+                ring, self.bus, self.record_settings, self.meta,
+                encoding="float32" if self.source.sample_float32 else "float64",
+                slots=schema.slots, n_features=len(schema), n_reparam=max(0, preset.n_reparam - 1),
+            )
+            self.recorder.start()
+        self.worker.start()
+        self.source.start()
+        if not self.source.sm.wait_for({RunState.RUNNING} | FINAL_STATES, timeout_s):
+            raise SessionError(f"DAQ did not start within {timeout_s:g} s")
+        if self.source.state is RunState.FAILED:
+            raise SessionError(f"DAQ failed to start: {self.source.error}") from self.source.error
+
+    def wait(self, timeout_s: float) -> bool:
+        """Block at most ``timeout_s`` (s); True if the run has ended by itself (the DAQ
+        reached ``max_samples`` or failed, or the worker failed)."""
+        src = self.source
+        if src is None:
+            return True
+        deadline = time.monotonic() + timeout_s
+        while True:
+            if src.state in FINAL_STATES or (self.worker is not None and self.worker.state is RunState.FAILED):
+                return True
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                return False
+            src.sm.wait_for(FINAL_STATES, min(remaining, 0.25))
+
+    @property
+    def failed(self) -> BaseException | None:
+        """The error that ends the run (DAQ or worker failure), or None. A recorder failure is
+        not one: processing goes on without it."""
+        if self.error is not None:
+            return self.error
+        if self.source is not None and self.source.state is RunState.FAILED:
+            return self.source.error
+        if self.worker is not None and self.worker.state is RunState.FAILED:
+            return self.worker.error
+        return None
+
+    def stop(self, timeout_s: float = 2.0) -> bool:
+        """Stop the run within ``timeout_s`` (s): the DAQ stops, the worker publishes what is
+        pending (fits not done in time are ``skipped: stopped``), the recorder closes its file.
+        Returns True if everything stopped in time. Idempotent."""
+        if self.sm.state in FINAL_STATES:
+            return True
+        if self.sm.state is RunState.IDLE:
+            self.sm.move(RunState.STOPPED)
+            return True
+        deadline = time.monotonic() + positive_float("timeout_s", timeout_s)
+        self.sm.move_if({RunState.RUNNING, RunState.STARTING}, RunState.STOPPING)
+        ok = self._teardown(deadline)
+        self.stopped_unix = time.time()
+        if self.failed is not None:
+            self.sm.move_if({RunState.STOPPING}, RunState.FAILED)
+        else:
+            self.sm.move_if({RunState.STOPPING}, RunState.STOPPED)
+        return ok
+
+    def _teardown(self, deadline: float | None = None) -> bool:
+        if deadline is None:
+            deadline = time.monotonic() + 2.0
+
+        def left(share: float = 1.0) -> float:
+            return max(0.05, (deadline - time.monotonic()) * share)
+
+        ok = True
+        if self.source is not None:
+            ok &= self.source.stop(left(0.4))
+        if self.ring is not None:
+            self.ring.close()  # also if the DAQ thread hangs: consumers drain and end
+        if self.worker is not None:
+            if self.worker.state is RunState.IDLE:
+                self.worker.sm.move(RunState.STOPPED)
+            else:
+                ok &= self.worker.finish(left(0.7))
+        self.bus.end()
+        if self.recorder is not None:
+            if self.recorder.state is RunState.IDLE:
+                self.recorder.sm.move(RunState.STOPPED)
+            else:
+                ok &= self.recorder.finish(left())
+        if self._own_executor and self._executor is not None:
+            self._executor.shutdown(wait=True, cancel_futures=True)
+            self._own_executor = False
+        self._ended.set()
+        return ok
+
+    # -- what the run shows -------------------------------------------------------------------
+
+    def subscribe(self, name: str, capacity: int = 256, policy: FullPolicy | str = FullPolicy.LATEST) -> Subscription:
+        """A bus subscription for a display or logger (default: keep the latest 256). Subscribe
+        before :meth:`start` to see every result of the run."""
+        return self.bus.subscribe(name, capacity, policy)
+
+    @property
+    def fs(self) -> float:
+        """The run's sample rate (Hz)."""
+        return self.source.fs if self.source is not None else float(self.rig.daq.rate_hz)
+
+    @property
+    def truth(self) -> list[TransitTruth] | None:
+        """A simulated DAQ's flow truth in run sample indices (one device session only), else None."""
+        dev = self._sim_device
+        core = getattr(dev, "core", None)
+        if core is None:
+            return None
+        sessions = core.sessions
+        if len(sessions) != 1:
+            return None
+        s = sessions[0]
+        flow = core.flows[s.flow]
+        shift = s.world_start
+        return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in list(flow.truth)]
+
+    def recent_results(self) -> list[LiveResult]:
+        """The last results published (newest last)."""
+        return list(self.worker.recent) if self.worker is not None else []
+
+    def status(self) -> dict:
+        """A JSON-ready snapshot: state, DAQ (rate achieved, samples, lost), processing
+        (bursts, acceptance, skipped, queue, overruns, latency), recorder, recent estimates,
+        rates over the last seconds, last error."""
+        now = time.time()
+        src, wk, rec = self.source, self.worker, self.recorder
+        st = wk.stats if wk is not None else None
+        samples = src.stats.samples if src is not None else 0
+        bursts = st.bursts if st is not None else 0
+        mono = time.monotonic()
+        self._rates.append((mono, samples, bursts))
+        t0, s0, b0 = self._rates[0]
+        for entry in self._rates:
+            if mono - entry[0] <= 5.0:
+                t0, s0, b0 = entry
+                break
+        dt = mono - t0
+        started = src.started_unix if src is not None else None
+        lat = st.latency_percentiles() if st is not None else None
+        errors = [e for e in (self.failed, rec.error if rec else None) if e is not None]
+        published = st.published if st is not None else 0
+        accepted = st.accepted if st is not None else 0
+        out: dict[str, Any] = {
+            "state": self.sm.state.value,
+            "time_unix": now,
+            "started_unix": started,
+            "elapsed_s": (now - started) if started else 0.0,
+            "rig": self.rig.name,
+            "daq": {
+                "driver": self.rig.daq.driver,
+                "identity": src.identity if src else "",
+                "state": src.state.value if src else "idle",
+                "fs_hz": self.fs,
+                "sample_rate_hz": src.achieved_rate_hz() if src else 0.0,
+                "samples": samples,
+                "lost_samples": src.stats.lost_samples if src else 0,
+                "gaps": src.stats.gaps if src else 0,
+                "reconnects": src.stats.reconnects if src else 0,
+            },
+            "processing": None,
+            "recorder": rec.status() if rec is not None else None,
+            "rates": {
+                "samples_per_s": (samples - s0) / dt if dt > 0 else 0.0,
+                "bursts_per_s": (bursts - b0) / dt if dt > 0 else 0.0,
+                "window_s": dt,
+            },
+            "last_estimates": [],
+            "last_error": str(errors[-1]) if errors else None,
+        }
+        if st is not None and wk is not None:
+            out["processing"] = {
+                "state": wk.state.value,
+                "bursts": st.bursts,
+                "published": published,
+                "accepted": accepted,
+                "rejected": st.rejected,
+                "skipped_overload": st.skipped_overload,
+                "skipped_stopped": st.skipped_stopped,
+                "acceptance": accepted / published if published else 0.0,
+                "queued_fits": st.queued_fits,
+                "overruns": st.overruns,
+                "lost_samples": st.lost_samples,
+                "predict_errors": st.predict_errors,
+                "latency_p50_s": lat[0] if lat else None,
+                "latency_p99_s": lat[1] if lat else None,
+                "reasons": dict(st.reasons),
+            }
+            fs = self.fs
+            out["last_estimates"] = [
+                {
+                    "sequence": r.sequence,
+                    "start": r.burst.start,
+                    "t_s": r.burst.start / fs,
+                    "status": r.status.value,
+                    "reason": r.reason,
+                    "omega": r.omega,
+                    "omega_std": r.omega_std,
+                    "R": r.R,
+                }
+                for r in list(wk.recent)[-STATUS_RECENT:]
+            ]
+        overruns = (st.overruns if st else 0) + (rec.status()["overruns"] if rec else 0)
+        lost = (src.stats.lost_samples if src else 0) + (st.lost_samples if st else 0)
+        if rec is not None:
+            lost += rec.status()["lost_samples"]
+        out["overruns"] = overruns
+        out["lost_samples"] = lost
+        return out
