@@ -55,7 +55,7 @@ def main() -> None:
     starts = np.array([t.start for t in stream.truth])
     models = {name: OmegaModel(bundled_model_path(name)) for name in BUNDLED}
     print(f"{len(bursts)} bursts from {args.bursts} transits; detection {t_detect / len(bursts) * 1e3:.2f} ms/burst")
-    print(f"{'preset':9s} {'model':10s} {'bursts/s':>9s} {'accepted':>9s} {'avg rel σ':>10s} {'median |err|':>13s}")
+    print(f"{'preset':9s} {'model':10s} {'bursts/s':>9s} {'accepted':>9s} {'flagged':>8s} {'avg rel σ':>10s} {'median |err|':>13s}   (unflagged estimates)")
     for pname, preset in PRESETS.items():
         t0 = time.perf_counter()
         res = [analyze_burst(b, scene.fs, schema, preset) for b in bursts]
@@ -68,9 +68,10 @@ def main() -> None:
             est = model.estimate(sets)
             t_pred = time.perf_counter() - t0
             pred = np.array([e.omega for e in est])
+            ok = np.array([not e.flags for e in est])
             total = t_detect + t_fit + t_pred
-            print(f"{pname:9s} {mname:10s} {len(bursts) / total:9.0f} {len(acc) / len(bursts):9.3f} "
-                  f"{100 * avg_rel_uncertainty(true, pred):9.1f}% {100 * np.median(np.abs(pred - true) / true):12.1f}%")
+            print(f"{pname:9s} {mname:10s} {len(bursts) / total:9.0f} {len(acc) / len(bursts):9.3f} {1 - ok.mean():8.3f} "
+                  f"{100 * avg_rel_uncertainty(true[ok], pred[ok]):9.1f}% {100 * np.median(np.abs(pred[ok] - true[ok]) / true[ok]):12.1f}%")
 
 
 if __name__ == "__main__":

@@ -177,7 +177,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     if fs is None:
         raise ParameterError(f"--fs is required for {args.input!r} (no sidecar .json with fs_hz)")
     signal, fs = check_signal(signal, fs)
-    preset = get_preset(args.preset)
+    preset = get_preset(args.preset or "balanced")
     scene = load_scene(args.scene)
     settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed)
     from instrument.regress.runtime import resolve_model
@@ -187,6 +187,17 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     schema = FeatureSchema(slots=2 * abs(scene.beam.l), version=version)
     if model is not None:
         model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)
+        trained = model.card.get("dataset", {}).get("spec", {}).get("preset")
+        if args.preset is None:
+            preset = get_preset(trained or "balanced")
+        elif trained and trained != preset.name:
+            from instrument.regress.errors import ModelMismatchError
+
+            raise ModelMismatchError(
+                f"model {model.name!r} was trained on features of fitter preset {trained!r}; "
+                f"--preset {preset.name} gives features it has never seen (use --preset {trained}, "
+                "or a model trained on that preset)"
+            )
     out = Path(args.out)
     summary = AnalysisSummary()
     omegas: list[float] = []
@@ -330,7 +341,8 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("input", help="1-D .npy signal, V")
     analyze.add_argument("--fs", type=_float, default=None, metavar="HZ",
                          help="sample rate, Hz (default: fs_hz of a sidecar INPUT.json, as `simulate stream` writes)")
-    analyze.add_argument("--preset", default="balanced", choices=list(PRESETS), help="fitter preset (default: balanced)")
+    analyze.add_argument("--preset", default=None, choices=list(PRESETS),
+                         help="fitter preset (default: the model's training preset; balanced with --model none)")
     analyze.add_argument("--scene", default="paper", help="scene the detector is tuned to (beam l, particle, ranges)")
     analyze.add_argument("--model", default="default",
                          help="Ω regressor: default | paper-mlp | FILE.onnx | none (stop after the fit)")

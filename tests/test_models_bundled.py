@@ -41,3 +41,11 @@ def test_model_for_another_scene_is_refused(tmp_path, capsys):
     rc = main(["analyze", str(sig), "--fs", "200000", "--out", str(tmp_path / "r.jsonl")])
     assert rc == 2
     assert "trained for scene" in capsys.readouterr().err
+
+
+def test_a_preset_the_model_was_not_trained_on_is_refused(tmp_path, capsys):
+    sig = tmp_path / "s.npy"
+    main(["simulate", "stream", "--n-bursts", "2", "--seed", "9", "--out", str(sig)])
+    rc = main(["analyze", str(sig), "--preset", "fast", "--out", str(tmp_path / "r.jsonl")])
+    assert rc == 2
+    assert "trained on features of fitter preset 'balanced'" in capsys.readouterr().err
