@@ -351,9 +351,11 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--out", required=True, help="output .jsonl")
     analyze.set_defaults(func=cmd_analyze)
 
+    from instrument.acquire.commands import add_subcommands as add_acquire
     from instrument.regress.commands import add_subcommands as add_regress
     from instrument.validate.commands import add_subcommands as add_validate
 
+    add_acquire(sub)
     add_regress(sub, _float)
     add_validate(sub)
 

@@ -15,7 +15,9 @@ from instrument.signal.features import FeatureSchema
 @pytest.mark.parametrize("name", ["default", "paper-mlp"])
 def test_bundled_models_load_and_carry_their_card(name, paper_scene):
     model = OmegaModel(bundled_model_path(name))
-    model.check_compatible(FeatureSchema(8).id, paper_scene.content_hash(), "paper")
+    schema = FeatureSchema.from_id(model.card["schema"])
+    assert schema.slots == 8 and model.n_features == len(schema)
+    model.check_compatible(schema.id, paper_scene.content_hash(), "paper")
     card = model.card
     assert card["command"].startswith("angvel train")
     assert card["metrics"], "the bundled model's card holds its evaluation metrics"
