@@ -43,10 +43,11 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--bursts", type=int, default=1000)
     ap.add_argument("--seed", type=int, default=77)
+    ap.add_argument("--presets", default=",".join(PRESETS))
     args = ap.parse_args()
     scene = load_scene("paper")
     settings = DetectorSettings.for_scene(scene)
-    schema = FeatureSchema(8)
+    schema = FeatureSchema(8, version=2)  # v1 features are its first 29 columns
     stream = FlowStream(scene, np.random.default_rng(args.seed), n_transits=args.bursts)
     x = stream.read_to_end()
     t0 = time.perf_counter()
@@ -56,14 +57,16 @@ def main() -> None:
     models = {name: OmegaModel(bundled_model_path(name)) for name in BUNDLED}
     print(f"{len(bursts)} bursts from {args.bursts} transits; detection {t_detect / len(bursts) * 1e3:.2f} ms/burst")
     print(f"{'preset':9s} {'model':10s} {'bursts/s':>9s} {'accepted':>9s} {'flagged':>8s} {'avg rel σ':>10s} {'median |err|':>13s}   (unflagged estimates)")
-    for pname, preset in PRESETS.items():
+    for pname in args.presets.split(","):
+        preset = PRESETS[pname]
         t0 = time.perf_counter()
         res = [analyze_burst(b, scene.fs, schema, preset) for b in bursts]
         t_fit = time.perf_counter() - t0
         acc = [r for r in res if r.accepted]
         true = np.array([abs(stream.truth[max(0, int(np.searchsorted(starts, r.burst.core_stop)) - 1)].omega) for r in acc])
         for mname, model in models.items():
-            sets = [np.vstack([r.features, *r.reparam_features]) for r in acc]
+            width = model.n_features
+            sets = [np.vstack([r.features, *r.reparam_features])[:, :width] for r in acc]
             t0 = time.perf_counter()
             est = model.estimate(sets)
             t_pred = time.perf_counter() - t0
