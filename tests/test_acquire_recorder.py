@@ -5,7 +5,6 @@ recorder cleanly while processing goes on, and nothing flushed before is lost.""
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import re
@@ -22,7 +21,9 @@ import numpy as np
 import pytest
 
 from instrument.acquire.errors import RecorderError, RecordingFormatError
-from instrument.acquire.recording import RunFile, RunMetadata, analyze_recording, open_recording
+from instrument.acquire.h5layout import RunMetadata
+from instrument.acquire.recording import analyze_recording, open_recording
+from instrument.acquire.runfile import RunFile
 from instrument.acquire.results import LiveResult, skipped
 from instrument.signal.analysis import analyze_signal
 from instrument.signal.features import FeatureSchema
@@ -195,8 +196,12 @@ def test_a_recording_survives_sigkill_bit_for_bit_up_to_the_last_flush(tmp_path)
     finally:
         proc.send_signal(signal.SIGKILL)
         proc.wait(DEADLINE_S)
-        reader.thread.join(5.0)
-        proc.stdout.close()
+        # the fit processes notice their parent died and exit: then nothing holds the pipe
+        reader.thread.join(DEADLINE_S)
+        orphans = reader.thread.is_alive()
+        if not orphans:
+            proc.stdout.close()
+    assert not orphans, "processes of the killed writer are still alive"
     flushed = max(int(line.split()[1]) for line in reader.lines)
     with open_recording(path) as rec:
         assert not rec.complete
@@ -255,3 +260,17 @@ def test_a_write_error_stops_the_recorder_cleanly_and_processing_goes_on(tmp_pat
         raw = rec.signal.dataset[:n]
         assert np.array_equal(raw.view(np.uint32), device_stream(4, n).view(np.uint32))
         assert os.path.getsize(path) <= FILE_LIMIT
+
+
+def test_the_superblock_checksum_matches_what_hdf5_writes(tmp_path):
+    """The guard patches the superblock's flags and re-checksums it: its lookup3 must be the
+    one the HDF5 library writes (checked on files written by the library's own driver)."""
+    from instrument.acquire.runfile import _lookup3
+
+    for k, n in enumerate((1, 1000, 123_457)):
+        p = tmp_path / f"lib{k}.h5"
+        with h5py.File(p, "w", libver="latest") as fh:
+            fh["x"] = np.arange(n)
+        head = p.read_bytes()[:48]
+        assert head[8] == 3 and head[9] == 8  # superblock v3, 8-byte offsets
+        assert _lookup3(head[:44]) == int.from_bytes(head[44:48], "little")

@@ -46,6 +46,7 @@ class JsonLineFormatter(logging.Formatter):
     fields given with ``extra={"fields": {...}}`` are merged in."""
 
     def format(self, record: logging.LogRecord) -> str:
+        """One JSON line for ``record``."""
         obj: dict[str, Any] = {
             "time": datetime.fromtimestamp(record.created, timezone.utc).isoformat(timespec="milliseconds"),
             "level": record.levelname.lower(),

@@ -25,7 +25,6 @@ import numpy as np
 from scipy import stats
 
 from instrument.acquire.bus import FullPolicy
-from instrument.acquire.recorder import RecordingSettings
 from instrument.acquire.results import LiveResult
 from instrument.acquire.rig import RigConfig
 from instrument.acquire.session import LiveSession, recording_settings_for
@@ -107,24 +106,27 @@ class ResultDigest:
 
 def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], n_samples: int) -> TruthScore:
     """Match results to transits by sample index: a result belongs to every transit its burst
-    core [core_start, core_stop) overlaps. Only transits inside [0, n_samples) count."""
-    inside = [t for t in truth if t.start >= 0 and t.stop <= n_samples]
+    core [core_start, core_stop) overlaps. Transits entirely inside [0, n_samples) are
+    counted (detected, missed, split); a result on no transit at all is spurious."""
+    ordered = sorted(truth, key=lambda t: t.start)
+    starts = np.array([t.start for t in ordered], dtype=np.int64)
+    inside = {k for k, t in enumerate(ordered) if t.start >= 0 and t.stop <= n_samples}
     score = TruthScore(transits=len(inside))
-    starts = np.array([t.start for t in inside], dtype=np.int64)
-    owners: list[list[int]] = [[] for _ in inside]
+    owners: dict[int, list[int]] = {k: [] for k in inside}
     for j, r in enumerate(results):
-        k0 = int(np.searchsorted(starts, r.core_stop, side="left"))  # transits starting before core end
-        hits = [k for k in range(max(0, k0 - 8), k0) if inside[k].stop > r.core_start]
+        k0 = int(np.searchsorted(starts, r.core_stop, side="left"))  # transits starting before the core ends
+        hits = [k for k in range(max(0, k0 - 8), k0) if ordered[k].stop > r.core_start]
         if not hits:
             score.spurious += 1
             continue
         if len(hits) > 1:
             score.merged += 1
         for k in hits:
-            owners[k].append(j)
+            if k in owners:
+                owners[k].append(j)
         if len(hits) == 1 and r.accepted and r.omega is not None:
-            score.omega_error.append(r.omega - inside[hits[0]].omega)
-    for o in owners:
+            score.omega_error.append(r.omega - ordered[hits[0]].omega)
+    for o in owners.values():
         if not o:
             score.missed += 1
         else:

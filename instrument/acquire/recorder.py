@@ -12,7 +12,7 @@ complete and the next part starts at the next sample, with ``first_index`` sayin
 Failures: before each flush the free space is checked; below ``min_free_bytes`` the recorder
 stops cleanly (the file is closed normally, ``progress.state`` = failed with the message). A
 write error (disk full anyway, I/O error) also stops it: the file keeps everything up to the
-last flush (see :class:`~instrument.acquire.recording.GuardedFile`). Either way the recorder
+last flush (see :class:`~instrument.acquire.runfile.GuardedFile`). Either way the recorder
 leaves the ring and the bus, so processing goes on, and its error is in the log and in
 :meth:`Recorder.status`.
 """
@@ -30,7 +30,8 @@ import numpy as np
 
 from instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
 from instrument.acquire.errors import RecorderError
-from instrument.acquire.recording import RunFile, RunMetadata
+from instrument.acquire.h5layout import RunMetadata
+from instrument.acquire.runfile import RunFile
 from instrument.acquire.results import LiveResult, LostSamples
 from instrument.acquire.ring import RingBuffer, RingRead
 from instrument.acquire.state import FINAL_STATES, RunState, StateMachine

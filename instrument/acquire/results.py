@@ -50,8 +50,10 @@ class ResultStatus(StrEnum):
 
 class OmegaPredictor(Protocol):
     """The regressor's contract: ``predict(features)`` with ``features`` of shape (n, F)
-    (schema ``angvel.features.v1``) returns arrays of shape (n,) under the keys ``omega``
-    (rad/s), ``omega_std`` (rad/s), ``R`` (px) and ``flags`` (integer bit flags)."""
+    returns arrays of shape (n,) under the keys ``omega`` (rad/s), ``omega_std`` (rad/s),
+    ``R`` (px) and ``flags`` (integer bit flags). A predictor may declare the feature schema
+    it needs as an attribute ``schema_id`` (e.g. ``"angvel.features.v2/8"``); the live path
+    then computes that schema (default: ``angvel.features.v1``)."""
 
     def predict(self, features: np.ndarray) -> Mapping[str, np.ndarray]:
         """Estimates for a batch of feature vectors."""
@@ -141,7 +143,7 @@ class FitTask:
 
     burst: Burst
     fs: float
-    slots: int
+    schema: FeatureSchema
     preset: FitPreset
     seed: int
 
@@ -149,7 +151,7 @@ class FitTask:
 def fit_task(task: FitTask) -> BurstResult:
     """Fit one burst (runs in a fit process live, in-process offline): the same call
     ``angvel analyze`` makes, :func:`~instrument.signal.analysis.analyze_burst`."""
-    return analyze_burst(task.burst, task.fs, FeatureSchema(slots=task.slots), task.preset, task.seed)
+    return analyze_burst(task.burst, task.fs, task.schema, task.preset, task.seed)
 
 
 def skipped(sequence: int, burst: Burst, reason: str) -> LiveResult:

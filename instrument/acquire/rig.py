@@ -41,7 +41,6 @@ from typing import Any
 
 from drivers.daq import DaqDriver, create_driver, driver_registry
 from drivers.daq.errors import DaqError
-from drivers.daq.sim.core import FaultPlan
 from instrument.acquire.errors import RigConfigError
 from instrument.acquire.model import MODEL_NAMES
 from instrument.errors import AngvelError
@@ -304,7 +303,14 @@ def _driver_options(t: _Table, driver: str, cls: type[DaqDriver]) -> dict:
     return out
 
 
-def _fault_plan(t: _Table) -> FaultPlan:
+def _fault_plan(t: _Table) -> Any:
+    """``[daq.options.faults]`` of the simulated DAQ as its FaultPlan.
+
+    Adapter: the sim-serial driver takes a FaultPlan object, not a table, so this one place
+    imports the simulated device's module (lazily: only a rig that asks for faults loads it).
+    """
+    from drivers.daq.sim.core import FaultPlan
+
     def frames(k: str) -> frozenset[int]:
         v = t.get(k, list, [])
         if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):

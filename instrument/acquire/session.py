@@ -26,7 +26,7 @@ from instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
 from instrument.acquire.errors import SessionError
 from instrument.acquire.model import load_predictor
 from instrument.acquire.recorder import Recorder, RecordingSettings
-from instrument.acquire.recording import RunMetadata, detector_settings_to_dict, software_versions
+from instrument.acquire.h5layout import RunMetadata, detector_settings_to_dict, software_versions
 from instrument.acquire.results import LiveResult, OmegaPredictor
 from instrument.acquire.rig import RigConfig, build_driver
 from instrument.acquire.ring import RingBuffer
@@ -152,9 +152,13 @@ class LiveSession:
             self._own_executor = True
         self.scene = load_scene(a.scene)
         preset = get_preset(a.preset)
-        schema = FeatureSchema(slots=2 * abs(int(getattr(self.scene.beam, "l", 4))))
         if not self._predictor_given:
             self._predictor = load_predictor(a.model)
+        slots = 2 * abs(int(getattr(self.scene.beam, "l", 4)))
+        wanted = getattr(self._predictor, "schema_id", None)  # a model declares its schema
+        schema = FeatureSchema.from_id(wanted) if wanted else FeatureSchema(slots=slots)
+        if schema.slots != slots:
+            raise SessionError(f"the model wants {schema.id}, but scene {self.scene.name!r} has {slots} Gaussian slots")
         driver = self._driver if self._driver is not None else build_driver(rig)
         self._driver = driver
         d = rig.daq
@@ -311,6 +315,12 @@ class LiveSession:
         return self.source.fs if self.source is not None else float(self.rig.daq.rate_hz)
 
     @property
+    def sim_device(self) -> Any:
+        """The simulated DAQ device behind a ``sim-serial`` driver (its fault log, sessions and
+        flows), or None for real hardware."""
+        return self._sim_device
+
+    @property
     def truth(self) -> list[TransitTruth] | None:
         """A simulated DAQ's flow truth in run sample indices (one device session only), else None."""
         dev = self._sim_device
@@ -340,11 +350,11 @@ class LiveSession:
         bursts = st.bursts if st is not None else 0
         mono = time.monotonic()
         self._rates.append((mono, samples, bursts))
-        t0, s0, b0 = self._rates[0]
-        for entry in self._rates:
-            if mono - entry[0] <= 5.0:
-                t0, s0, b0 = entry
-                break
+        # rates over the last ~5 s: from the oldest snapshot at most 5 s old, or else the
+        # one before this (status may be asked for seldom)
+        older = list(self._rates)[:-1]
+        recent = [e for e in older if mono - e[0] <= 5.0]
+        t0, s0, b0 = recent[0] if recent else (older[-1] if older else (mono, samples, bursts))
         dt = mono - t0
         started = src.started_unix if src is not None else None
         lat = st.latency_percentiles() if st is not None else None

@@ -17,7 +17,7 @@ import logging
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 from drivers.daq import DaqDriver, DaqState
 from drivers.daq.errors import DaqError, DaqLinkError
@@ -28,6 +28,8 @@ from instrument.checks import positive_float
 
 log = logging.getLogger(__name__)
 
+#: How long an opened DAQ waits for start() before it is closed again (s).
+START_WAIT_S = 600.0
 #: Reason written for a gap reported by the driver.
 REASON_DAQ_GAP = "lost by the DAQ"
 
@@ -55,14 +57,14 @@ class ReconnectPolicy:
 @dataclass
 class SourceStats:
     """Counters of the acquisition: blocks and samples written to the ring, samples the DAQ
-    lost (gaps), reconnects, and the rate achieved over the last few seconds (Hz)."""
+    lost (gaps), reconnects, and the run index of the first block after each reconnect."""
 
     blocks: int = 0
     samples: int = 0
     lost_samples: int = 0
     gaps: int = 0
     reconnects: int = 0
-    resumed_at: list[int] | None = None
+    resumed_at: list[int] = field(default_factory=list)
 
 
 class DaqSource:
@@ -92,7 +94,7 @@ class DaqSource:
         self.throttle_hz = None if throttle_hz is None else positive_float("throttle_hz", throttle_hz)
         self.reconnect_policy = reconnect or ReconnectPolicy()
         self.sm = StateMachine("DAQ source")
-        self.stats = SourceStats(resumed_at=[])
+        self.stats = SourceStats()
         self.error: BaseException | None = None
         self.identity: str = ""
         self.config = None
@@ -101,6 +103,7 @@ class DaqSource:
         self.started_unix: float | None = None
         self._stop = threading.Event()
         self._ready = threading.Event()
+        self._go = threading.Event()
         self._rate_window: deque[tuple[float, int]] = deque(maxlen=64)
         self._thread: threading.Thread | None = None
 
@@ -129,10 +132,10 @@ class DaqSource:
         device cannot be opened or configured, or did not answer within ``timeout_s``."""
         self.sm.move(RunState.STARTING)
         self._thread = threading.Thread(target=self._run, name="angvel-daq", daemon=True)
-        self._go = threading.Event()
         self._thread.start()
         if not self._ready.wait(positive_float("timeout_s", timeout_s)):
             self._stop.set()
+            self._go.set()
             raise SessionError(f"DAQ did not open within {timeout_s:g} s")
         if self.error is not None:
             self._thread.join(5.0)
@@ -147,8 +150,7 @@ class DaqSource:
         """Stop acquiring, stop and close the driver, close the ring. Returns True if the
         thread ended within ``timeout_s`` (s)."""
         self._stop.set()
-        if hasattr(self, "_go"):
-            self._go.set()
+        self._go.set()
         if self._thread is None:
             self.sm.move_if({RunState.IDLE}, RunState.STOPPED)
             self.ring.close()
@@ -172,16 +174,14 @@ class DaqSource:
                 identity = drv.open()
                 self.identity = str(identity)
                 s = self.settings
-                self.config = drv.config if False else drv.configure(s.rate_hz, s.range_v, s.channel)
+                self.config = drv.configure(s.rate_hz, s.range_v, s.channel)
                 self.sample_float32 = _delivers_float32(drv)
             except BaseException as exc:
                 self.error = exc
                 return
             finally:
                 self._ready.set()
-            while not self._go.wait(0.5):
-                pass
-            if self._stop.is_set():
+            if not self._go.wait(START_WAIT_S) or self._stop.is_set():  # set by start() or stop()
                 self.sm.move_if({RunState.STARTING}, RunState.STOPPING)
                 return
             drv.start()
@@ -221,7 +221,6 @@ class DaqSource:
                 continue
             now = time.monotonic()
             if block.resumed:
-                assert self.stats.resumed_at is not None
                 self.stats.resumed_at.append(block.first_index)
             if block.first_index > self.ring.head:
                 cut = block.first_index if limit is None else min(block.first_index, limit)

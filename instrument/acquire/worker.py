@@ -23,6 +23,8 @@ from __future__ import annotations
 import concurrent.futures as cf
 import logging
 import multiprocessing
+import multiprocessing.connection
+import os
 import signal
 import threading
 import time
@@ -60,6 +62,8 @@ log = logging.getLogger(__name__)
 
 #: Latencies kept for the percentiles (the most recent ones).
 LATENCY_WINDOW = 1 << 17
+#: Niceness added to the fit processes (see :func:`_fit_process_init`).
+FIT_NICE = 5
 #: NaN filler fed to the detector per push when it lost samples (bounds the allocation).
 NAN_PIECE = 1 << 16
 
@@ -99,7 +103,7 @@ def start_fit_pool(workers: int) -> tuple[cf.ProcessPoolExecutor, list[cf.Future
     if n < 1:
         raise ParameterError(f"fit workers must be >= 1, got {workers}")
     pool = cf.ProcessPoolExecutor(
-        max_workers=n, mp_context=multiprocessing.get_context("spawn"), initializer=_ignore_stop_signals
+        max_workers=n, mp_context=multiprocessing.get_context("spawn"), initializer=_fit_process_init
     )
     return pool, [pool.submit(_warm_up) for _ in range(2 * n)]
 
@@ -122,11 +126,32 @@ def make_fit_pool(workers: int, timeout_s: float = 120.0) -> cf.ProcessPoolExecu
     return pool
 
 
-def _ignore_stop_signals() -> None:
-    """Fit processes ignore SIGINT/SIGTERM: Ctrl-C (sent to the whole process group) or a
-    service manager's SIGTERM stops the main process, which then shuts the pool down in order."""
+def _fit_process_init() -> None:
+    """Runs once in each fit process.
+
+    - Ignore SIGINT/SIGTERM: Ctrl-C (sent to the whole process group) or a service manager's
+      SIGTERM stops the main process, which then shuts the pool down in order.
+    - Run at a lower priority (nice +:data:`FIT_NICE`): when the CPUs are contended the
+      acquisition, detection and recording threads of the main process come first — a fit
+      can wait (and is skipped for overload if it waits too long), a sample cannot.
+    - Exit when the main process is gone (killed with SIGKILL, crashed): a thread blocks on
+      the parent's sentinel, which becomes ready when the parent dies, so no fit process is
+      ever left behind waiting for work.
+    """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    try:
+        os.nice(FIT_NICE)
+    except OSError:  # not allowed here: run at the same priority
+        pass
+    parent = multiprocessing.parent_process()
+    if parent is not None:
+        threading.Thread(target=_exit_with_parent, args=(parent.sentinel,), name="parent-watch", daemon=True).start()
+
+
+def _exit_with_parent(sentinel: int) -> None:
+    multiprocessing.connection.wait([sentinel])
+    os._exit(1)
 
 
 def _warm_up() -> int:
@@ -250,29 +275,29 @@ class ProcessingWorker:
         self._publish_thread.start()
 
     def finish(self, timeout_s: float) -> bool:
-        """After the ring is closed: wait (at most ``timeout_s`` s) for every burst to be
-        published; past the deadline, fits not yet done are published as ``skipped: stopped``.
-        Then stop the threads (and the pool, if owned). Returns True if everything finished
-        in time. Safe to call once the worker failed."""
-        deadline = time.monotonic() + positive_float("timeout_s", timeout_s)
+        """After the ring is closed: wait for every burst to be detected, fitted and
+        published, at most ``timeout_s`` seconds. Fits still running when 80 % of that time
+        is up are not waited for: they are published as ``skipped: stopped``. Then the
+        threads end (and the pool, if owned). Returns True if the threads ended in time.
+        Safe to call once the worker failed."""
+        timeout = positive_float("timeout_s", timeout_s)
+        deadline = time.monotonic() + timeout
         self.sm.move_if({RunState.RUNNING, RunState.STARTING}, RunState.STOPPING)
-        in_time = True
-        for t in (self._detect_thread, self._publish_thread):
-            if t is None:
-                continue
-            t.join(max(0.0, deadline - time.monotonic()))
-            if t.is_alive():
-                in_time = False
-        if not in_time:
-            with self._cond:
-                self._abort = True
-                self._cond.notify_all()
-            for t in (self._detect_thread, self._publish_thread):
-                if t is not None:
-                    t.join(5.0)
+        threads = [t for t in (self._detect_thread, self._publish_thread) if t is not None]
+        patience = time.monotonic() + 0.8 * timeout
+        for t in threads:
+            t.join(max(0.0, patience - time.monotonic()))
+        if any(t.is_alive() for t in threads):
+            self.abort()
+            for t in threads:
+                t.join(max(0.05, deadline - time.monotonic()))
+        in_time = not any(t.is_alive() for t in threads)
         self._shutdown_pool()
-        if any(t is not None and t.is_alive() for t in (self._detect_thread, self._publish_thread)):
-            self._fail(SessionError("processing worker threads did not stop"))
+        if not in_time:
+            for t in threads:
+                t.join(5.0)
+            if any(t.is_alive() for t in threads):
+                self._fail(SessionError("processing worker threads did not stop"))
         self.sm.move_if({RunState.STOPPING}, RunState.STOPPED)
         return in_time
 
@@ -354,7 +379,7 @@ class ProcessingWorker:
                     entry.result = skipped(seq, burst, REASON_OVERLOAD)
                 else:
                     assert self._executor is not None
-                    task = FitTask(burst, self.fs, self.schema.slots, self.preset, self.detector_settings.tail_seed)
+                    task = FitTask(burst, self.fs, self.schema, self.preset, self.detector_settings.tail_seed)
                     try:
                         entry.future = self._executor.submit(fit_task, task)
                     except BaseException:

@@ -1,0 +1,258 @@
+"""The live path end to end: simulated serial DAQ → ring → recorder (HDF5) + detector → fit pool.
+
+    python benchmarks/bench_live.py [--paced-seconds 60 | --long] [--trial-seconds 8]
+                                    [--flow-rate 2000] [--preset fast] [--device-in-process]
+
+1. Free-running sweep. The simulated DAQ (paper scene, 100 kS/s stream, 4096-sample F32
+   frames) runs free (it sends as fast as the host reads); the acquisition thread paces its
+   reads to a target rate. For each rate the full live path runs ``--trial-seconds``: the
+   recorder writes every sample to HDF5, the detector sees every sample, every burst is
+   fitted by the pool (2 processes). A rate is *sustained* when no consumer overran the ring,
+   no sample was lost and no burst was skipped for overload. Prints the table and the
+   highest sustained rate (× real time at 100 kS/s) with the bursts/s processed there.
+2. Paced. The DAQ streams at 100 kS/s in real time with a flow of ≥ 100 bursts/s
+   (``--flow-rate``: Poisson arrival rate after the scene's minimum gap) for
+   ``--paced-seconds`` (60 s; ``--long``: 600 s), recorded; prints overruns, lost samples,
+   bursts/s, skipped, and the result latency (arrival of a burst's last sample at the host →
+   result published) p50 / p99.
+
+The device runs in a child process by default (a real DAQ is a separate machine; the child
+costs one of the two cores all the same); ``--device-in-process`` runs it as a thread here,
+as the virtual bench of ``angvel measure`` does. Targets: ≥ 5× real time at 100 kS/s
+sustained; p99 latency < 200 ms. Not part of the test suite (timings on shared machines vary).
+"""
+
+from __future__ import annotations
+
+import argparse
+import multiprocessing as mp
+import os
+import sys
+import tempfile
+import time
+from dataclasses import replace
+from multiprocessing.connection import Connection
+from pathlib import Path
+
+os.environ.setdefault("OMP_NUM_THREADS", "1")
+os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
+
+import numpy as np  # noqa: E402
+
+from drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
+from drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
+from instrument.acquire.recorder import RecordingSettings  # noqa: E402
+from instrument.acquire.rig import virtual_bench  # noqa: E402
+from instrument.acquire.session import LiveSession  # noqa: E402
+from instrument.acquire.worker import ProcessingSettings, make_fit_pool  # noqa: E402
+from instrument.signal.detector import DetectorSettings  # noqa: E402
+from instrument.sim.scene import FlowSettings, Scene, load_scene  # noqa: E402
+
+RATE = 100_000.0
+
+
+#: Slowest Ω of the paced run's flow, rad/s: slow particles make long transits with nulls of
+#: up to 7.6 ms between petals, and two transits closer than that cannot be told apart, so
+#: the paper scene's flow cannot carry 100 separable transits per second (~55 /s at most).
+FAST_OMEGA_MIN = 300.0
+
+
+def flow_scene(rate_hz: float | None) -> Scene:
+    """The paper scene (None), or — for the paced run — the paper scene with Ω in
+    [FAST_OMEGA_MIN, 1040] rad/s and the flow's arrival rate ``rate_hz`` (1/s)."""
+    scene = load_scene("paper")
+    if rate_hz is None:
+        return scene
+    return replace(
+        scene,
+        training=replace(scene.training, omega=(FAST_OMEGA_MIN, scene.training.omega[1])),
+        flow=FlowSettings(rate_hz=rate_hz, min_gap_fraction=scene.flow.min_gap_fraction),
+    )
+
+
+def serve(paced: bool, frame_samples: int, flow_rate: float | None, seed: int, conn: Connection) -> None:
+    """Child process: one simulated DAQ on a pty until told to stop."""
+    with SimulatedSerialDaq(flow_scene(flow_rate), np.random.default_rng(seed), paced=paced,
+                            frame_samples=frame_samples) as dev:
+        conn.send(dev.port)
+        conn.recv()
+
+
+class Device:
+    """A simulated DAQ in a child process (or a thread here) and the port to open."""
+
+    def __init__(self, paced: bool, frame_samples: int, flow_rate: float | None, seed: int, in_process: bool) -> None:
+        self.proc = None
+        self.dev = None
+        if in_process:
+            self.dev = SimulatedSerialDaq(flow_scene(flow_rate), np.random.default_rng(seed), paced=paced,
+                                          frame_samples=frame_samples)
+            self.port = self.dev.port
+        else:
+            ctx = mp.get_context("spawn")
+            self.conn, child = ctx.Pipe()
+            self.proc = ctx.Process(target=serve, args=(paced, frame_samples, flow_rate, seed, child), daemon=True)
+            self.proc.start()
+            self.port = self.conn.recv()
+
+    def close(self) -> None:
+        if self.dev is not None:
+            self.dev.close()
+        if self.proc is not None:
+            self.conn.send("stop")
+            self.proc.join(10)
+
+
+def run_once(port: str, pool, detector: DetectorSettings, preset: str, seconds: float, throttle: float | None,
+             folder: Path, tag: str, max_queued: int) -> dict:
+    """One live run on the device at ``port``; returns its status plus timing."""
+    rig = replace(virtual_bench(preset=preset))
+    path = folder / f"{tag}.h5"
+    session = LiveSession(
+        rig,
+        record=RecordingSettings(path=path, fsync=True),
+        driver=SerialDaqDriver(port),
+        executor=pool,
+        detector=detector,
+        throttle_hz=throttle,
+        processing=ProcessingSettings(fit_workers=2, max_queued_bursts=max_queued),
+    )
+    session.start()
+    t0 = time.monotonic()
+    session.wait(seconds)
+    run_s = time.monotonic() - t0
+    t1 = time.monotonic()
+    in_time = session.stop(5.0)
+    stop_s = time.monotonic() - t1
+    st = session.status()
+    st["run_s"] = run_s
+    st["stop_s"] = stop_s
+    st["in_time"] = in_time
+    st["file_bytes"] = path.stat().st_size if path.exists() else 0
+    path.unlink(missing_ok=True)
+    return st
+
+
+def row(st: dict, target: float | None) -> tuple:
+    p = st["processing"]
+    samples = st["daq"]["samples"]
+    rate = samples / st["run_s"]
+    bursts = p["published"]
+    sustained = st["overruns"] == 0 and st["lost_samples"] == 0 and p["skipped_overload"] == 0 and st["in_time"]
+    return (target, rate, bursts / st["run_s"], p["skipped_overload"], st["overruns"], st["lost_samples"],
+            p["latency_p50_s"], p["latency_p99_s"], sustained)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--trial-seconds", type=float, default=8.0)
+    ap.add_argument("--paced-seconds", type=float, default=60.0)
+    ap.add_argument("--long", action="store_true", help="paced run of 600 s")
+    ap.add_argument("--flow-rate", type=float, default=300.0, help="arrival rate of the paced flow, 1/s")
+    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--max-queued", type=int, default=64)
+    ap.add_argument("--device-in-process", action="store_true")
+    ap.add_argument("--skip-sweep", action="store_true")
+    ap.add_argument("--skip-paced", action="store_true")
+    args = ap.parse_args()
+    paced_s = 600.0 if args.long else args.paced_seconds
+    print(f"cores: {os.cpu_count()}, preset {args.preset}, fit processes 2, device "
+          f"{'in this process' if args.device_in_process else 'in a child process'}", flush=True)
+    detector = DetectorSettings.for_scene(load_scene("paper"), fs=RATE)
+    pool = make_fit_pool(2)
+    folder = Path(tempfile.mkdtemp(prefix="bench_live_"))
+    try:
+        if not args.skip_sweep:
+            sweep(args, pool, detector, folder)
+        if not args.skip_paced:
+            paced(args, pool, detector, folder, paced_s)
+    finally:
+        pool.shutdown()
+        for p in folder.iterdir():
+            p.unlink()
+        folder.rmdir()
+
+
+def sweep(args, pool, detector, folder: Path) -> None:
+    print(f"\n1. free-running simulated DAQ (4096-sample frames, scene flow 20 /s), full live path, "
+          f"{args.trial_seconds:g} s per rate", flush=True)
+    head = f"{'target':>10} {'achieved':>10} {'x RT':>6} {'bursts/s':>9} {'skipped':>8} {'overruns':>9} {'lost':>6} " \
+           f"{'p50 ms':>7} {'p99 ms':>7}  sustained"
+    print(head)
+    print("-" * len(head))
+    dev = Device(False, 4096, None, 1, args.device_in_process)
+    best = None
+    try:
+        rates = [200e3, 400e3, 600e3, 800e3, 1.2e6, 1.6e6, 2.4e6, 3.2e6, 4.8e6]
+        last_ok, first_bad = None, None
+        k = 0
+        for r in rates:
+            st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, r, folder, f"sweep{k}",
+                          args.max_queued)
+            k += 1
+            res = row(st, r)
+            print_row(res)
+            if res[-1]:
+                last_ok, best = r, res
+            else:
+                first_bad = r
+                break
+        if last_ok is not None and first_bad is not None:
+            for _ in range(2):
+                mid = 0.5 * (last_ok + first_bad)
+                st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, mid, folder, f"sweep{k}",
+                              args.max_queued)
+                k += 1
+                res = row(st, mid)
+                print_row(res)
+                if res[-1]:
+                    last_ok, best = mid, res
+                else:
+                    first_bad = mid
+        st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, None, folder, "unpaced",
+                      args.max_queued)
+        print_row(row(st, None))
+    finally:
+        dev.close()
+    if best is not None:
+        print(f"highest sustained: {best[1] / 1e3:.0f} kS/s = {best[1] / RATE:.1f}x real time at 100 kS/s, "
+              f"{best[2]:.0f} bursts/s processed (recorded + detected + fitted, zero overruns, zero skipped)")
+    else:
+        print("no rate sustained")
+
+
+def print_row(r: tuple) -> None:
+    target, rate, bps, skipped, overruns, lost, p50, p99, ok = r
+    t = f"{target / 1e3:.0f}k" if target else "unpaced"
+    print(f"{t:>10} {rate / 1e3:9.0f}k {rate / RATE:6.1f} {bps:9.1f} {skipped:8d} {overruns:9d} {lost:6d} "
+          f"{(p50 or 0) * 1e3:7.0f} {(p99 or 0) * 1e3:7.0f}  {'yes' if ok else 'no'}", flush=True)
+
+
+def paced(args, pool, detector, folder: Path, seconds: float) -> None:
+    print(f"\n2. paced 100 kS/s (256-sample frames), flow arrival rate {args.flow_rate:g} /s, {seconds:g} s, "
+          "recorded + detected + fitted", flush=True)
+    scene = flow_scene(args.flow_rate)
+    detector = DetectorSettings.for_scene(scene, fs=RATE)
+    print(f"flow: paper scene with Ω in [{FAST_OMEGA_MIN:g}, {scene.training.omega[1]:g}] rad/s; "
+          f"detector long rect {detector.rect_long_s * 1e3:.2f} ms", flush=True)
+    dev = Device(True, 256, args.flow_rate, 2, args.device_in_process)
+    try:
+        st = run_once(dev.port, pool, detector, args.preset, seconds, None, folder, "paced", args.max_queued)
+    finally:
+        dev.close()
+    p = st["processing"]
+    samples = st["daq"]["samples"]
+    sig_s = samples / RATE
+    print(f"ran {st['run_s']:.1f} s: {samples} samples ({samples / st['run_s'] / 1e3:.1f} kS/s), "
+          f"lost {st['lost_samples']}, overruns {st['overruns']}, recorder overruns {st['recorder']['overruns']}")
+    print(f"bursts {p['published']} = {p['published'] / sig_s:.1f} /s of signal; accepted {p['accepted']} "
+          f"({100 * p['acceptance']:.1f} %), skipped (overload) {p['skipped_overload']}, reasons {p['reasons']}")
+    print(f"latency burst end → result published: p50 {p['latency_p50_s'] * 1e3:.0f} ms, "
+          f"p99 {p['latency_p99_s'] * 1e3:.0f} ms; stop took {st['stop_s']:.2f} s; "
+          f"recording {st['file_bytes'] / 2**20:.1f} MiB")
+    ok = st["overruns"] == 0 and st["lost_samples"] == 0 and p["published"] / sig_s >= 100
+    print("held: " + ("yes" if ok else "NO"))
+
+
+if __name__ == "__main__":
+    sys.exit(main())
