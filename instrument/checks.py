@@ -5,6 +5,7 @@ Nothing here clamps or repairs a value; a bad value is refused with a message.
 
 from __future__ import annotations
 
+import argparse
 import math
 import numbers
 from typing import Any
@@ -60,3 +61,14 @@ def value_range(name: str, value: Any) -> tuple[float, float]:
     if lo > hi:
         raise ParameterError(f"{name} must have low <= high, got {value!r}")
     return lo, hi
+
+
+def finite_float_arg(text: str) -> float:
+    """argparse type: a finite float, else an ArgumentTypeError quoting the text."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
+    return value

@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 from typing import Sequence
@@ -30,14 +29,9 @@ units and conventions:
 """
 
 
-def _float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return value
+from instrument.checks import finite_float_arg  # noqa: E402
+
+_float = finite_float_arg
 
 
 def _sparkline(values: np.ndarray, width: int = 64) -> str:
@@ -371,14 +365,15 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``angvel`` console script; returns the exit status."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+    return run_command(build_parser().parse_args(argv))
+
+
+def run_command(args: argparse.Namespace) -> int:
+    """Run a parsed subcommand; an error of the project's types (or an OSError) becomes a
+    one-line message on stderr and exit status 2."""
     try:
         return int(args.func(args))
-    except AngvelError as exc:
-        print(f"angvel: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
+    except (AngvelError, OSError) as exc:
         print(f"angvel: error: {exc}", file=sys.stderr)
         return 2
 

@@ -15,7 +15,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-from instrument.errors import AngvelError
 
 MEASURE_EPILOG = """\
 examples:
@@ -121,15 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="angvel", description="angvel live commands")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_subcommands(sub)
-    args = parser.parse_args(argv)
-    try:
-        return int(args.func(args))
-    except AngvelError as exc:
-        print(f"angvel: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"angvel: error: {exc}", file=sys.stderr)
-        return 2
+    from instrument.cli import run_command
+
+    return run_command(parser.parse_args(argv))
 
 
 if __name__ == "__main__":

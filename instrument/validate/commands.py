@@ -11,19 +11,13 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 from typing import Any
 
 
-def _float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-    if not math.isfinite(value):
-        raise argparse.ArgumentTypeError(f"must be finite, got {text!r}")
-    return value
+from instrument.checks import finite_float_arg  # noqa: E402
+
+_float = finite_float_arg
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
