@@ -18,6 +18,9 @@ import numpy as np
 from instrument import __version__
 from instrument.errors import AngvelError, ParameterError
 
+#: File suffixes ``angvel analyze`` reads as HDF5 recordings (others: .npy signals).
+RECORDING_SUFFIXES = (".h5", ".hdf5")
+
 UNITS_HELP = """\
 units and conventions:
   lengths      px of the simulation (DMD) grid; the paper's pitch is 7.637 µm/px
@@ -141,7 +144,7 @@ def _load_signal(path: str) -> np.ndarray:
     if not p.exists():
         raise ParameterError(f"input {path!r} does not exist")
     if p.suffix != ".npy":
-        raise ParameterError(f"input {path!r}: expected a .npy signal (recordings come with the acquisition part)")
+        raise ParameterError(f"input {path!r}: expected a .npy signal or an .h5 recording")
     try:
         return np.load(p, allow_pickle=False)
     except (OSError, ValueError) as exc:
@@ -166,14 +169,20 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from instrument.signal.presets import get_preset
     from instrument.sim.scene import load_scene
 
+    if Path(args.input).suffix in RECORDING_SUFFIXES:
+        from instrument.acquire.commands import cmd_analyze_recording
+
+        if args.fs is not None:
+            raise ParameterError(f"--fs does not apply to the recording {args.input!r} (it records its rate)")
+        return cmd_analyze_recording(args)
     signal = _load_signal(args.input)
     fs = args.fs if args.fs is not None else _sidecar_fs(args.input)
     if fs is None:
         raise ParameterError(f"--fs is required for {args.input!r} (no sidecar .json with fs_hz)")
     signal, fs = check_signal(signal, fs)
     preset = get_preset(args.preset or "balanced")
-    scene = load_scene(args.scene)
-    settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed)
+    scene = load_scene(args.scene or "paper")
+    settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed or 0)
     from instrument.regress.runtime import resolve_model
 
     model = resolve_model(args.model)
@@ -251,6 +260,23 @@ def _omega_summary(omegas: list[float], name: str) -> str:
     half = stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
     return (f"model {name}: {v.size} unflagged estimates, mean Ω = {v.mean():.1f} ± {half:.1f} rad/s "
             f"(95 % Student-t), spread {v.std(ddof=1):.1f} rad/s")
+
+
+#: Entry-point group of packages that add sub-commands (the GUI: ``gui.commands``), so that
+#: ``instrument`` never imports them (DESIGN.md: dependencies point one way).
+COMMAND_PLUGINS = "angvel.commands"
+
+
+def add_plugin_commands(subparsers: argparse._SubParsersAction) -> None:
+    """Add the sub-commands of every installed ``angvel.commands`` entry point (a function
+    of the sub-parsers). A plugin that fails to load is left out with a warning on stderr."""
+    from importlib.metadata import entry_points
+
+    for ep in entry_points(group=COMMAND_PLUGINS):
+        try:
+            ep.load()(subparsers)
+        except Exception as exc:  # a broken plugin must not take the core commands down
+            print(f"angvel: warning: command plugin {ep.name!r} ({ep.value}) failed to load: {exc}", file=sys.stderr)
 
 
 def cmd_scene_list(args: argparse.Namespace) -> int:
@@ -332,15 +358,17 @@ def build_parser() -> argparse.ArgumentParser:
         "(schema angvel.features.v1)\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    analyze.add_argument("input", help="1-D .npy signal, V")
+    analyze.add_argument("input", help="1-D .npy signal (V), or an .h5 recording of `angvel measure`/`daemon`")
     analyze.add_argument("--fs", type=_float, default=None, metavar="HZ",
                          help="sample rate, Hz (default: fs_hz of a sidecar INPUT.json, as `simulate stream` writes)")
     analyze.add_argument("--preset", default=None, choices=list(PRESETS),
                          help="fitter preset (default: the model's training preset; balanced with --model none)")
-    analyze.add_argument("--scene", default="paper", help="scene the detector is tuned to (beam l, particle, ranges)")
+    analyze.add_argument("--scene", default=None,
+                         help="scene the detector is tuned to (default: paper; for a recording, its recorded settings)")
     analyze.add_argument("--model", default="default",
                          help="Ω regressor: default | paper-mlp | FILE.onnx | none (stop after the fit)")
-    analyze.add_argument("--seed", type=int, default=0, help="seed of the random tails")
+    analyze.add_argument("--seed", type=int, default=None,
+                         help="seed of the random tails (default 0; for a recording, the recorded one)")
     analyze.add_argument("--quiet", action="store_true", help="no progress bar")
     analyze.add_argument("--out", required=True, help="output .jsonl")
     analyze.set_defaults(func=cmd_analyze)
@@ -352,6 +380,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_acquire(sub)
     add_regress(sub, _float)
     add_validate(sub)
+    add_plugin_commands(sub)
 
     scene = sub.add_parser("scene", help="list or show scenes")
     scenesub = scene.add_subparsers(dest="what", metavar="WHAT", required=True)

@@ -1,8 +1,18 @@
-"""Shared fixtures: the paper scene and its simulator are built once per test session."""
+"""Shared fixtures: the paper scene and its simulator are built once per test session.
+
+Subprocesses the tests start (``python -m instrument...``) import this checkout, not whatever
+copy of angvel happens to be installed: the checkout goes first on their PYTHONPATH.
+"""
 
 from __future__ import annotations
 
+import os
+from pathlib import Path
+
 import pytest
+
+_ROOT = str(Path(__file__).resolve().parents[1])
+os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
 
 from instrument.sim.scene import Scene, load_scene
 from instrument.sim.simulator import Simulator

@@ -73,8 +73,8 @@ def without_latency(rec: dict) -> dict:
     return rec
 
 
-def bench(seed: int, preset: str = "fast", **options) -> RigConfig:
-    rig = virtual_bench(seed=seed, paced=False, frame_samples=1024, preset=preset)
+def bench(seed: int, preset: str = "fast", model: str = "none", **options) -> RigConfig:
+    rig = virtual_bench(seed=seed, paced=False, frame_samples=1024, preset=preset, model=model)
     return replace(rig, daq=replace(rig.daq, options={**rig.daq.options, **options}))
 
 
@@ -185,7 +185,8 @@ class LinearPredictor:
     def omega(features: np.ndarray) -> np.ndarray:
         return 100.0 + 900.0 * features[:, 0] + 1e3 * features[:, 2] + 10.0 * features[:, -1]
 
-    def predict(self, features: np.ndarray) -> dict:
+    def predict(self, features: np.ndarray, *, n_samples=None, reparam=None) -> dict:
+        assert n_samples.shape == (features.shape[0],) and len(reparam) == features.shape[0]
         assert features.ndim == 2 and features.shape[1] == len(FeatureSchema.from_id(self.schema_id)) == 62
         self.batches.append(features.shape[0])
         n = features.shape[0]
@@ -219,7 +220,7 @@ def test_the_predictor_is_batched_and_omega_is_recorded(tmp_path, pool, paper_de
 
 
 class BrokenPredictor:
-    def predict(self, features):
+    def predict(self, features, **_):
         raise RuntimeError("model file is corrupt")
 
 

@@ -145,7 +145,7 @@ from instrument.acquire.rig import virtual_bench
 from instrument.acquire.session import LiveSession
 
 path, seed = Path(sys.argv[1]), int(sys.argv[2])
-rig = virtual_bench(seed=seed, paced=False, frame_samples=1024)
+rig = virtual_bench(seed=seed, paced=False, frame_samples=1024, model="none")
 s = LiveSession(rig, record=RecordingSettings(path=path, flush_interval_s=0.25), throttle_hz=300_000.0)
 s.start()
 last = 0
@@ -225,7 +225,7 @@ from instrument.acquire.rig import virtual_bench
 from instrument.acquire.session import LiveSession
 
 path = Path(sys.argv[1])
-rig = virtual_bench(seed=4, paced=False, frame_samples=1024)
+rig = virtual_bench(seed=4, paced=False, frame_samples=1024, model="none")
 session = LiveSession(rig, record=RecordingSettings(path=path, flush_interval_s=0.2, min_free_bytes=0),
                       throttle_hz=500_000.0)
 summary = run_measure(rig, 4.0, session=session)

@@ -29,6 +29,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from enum import StrEnum
 from types import TracebackType
+from collections.abc import Mapping
 from typing import Any, ClassVar
 
 import numpy as np
@@ -203,6 +204,13 @@ class DaqDriver(ABC):
         self._next_index = 0  # run index of the next sample expected
         self._index_offset = 0  # run index = device index + offset
         self._resume_pending = False
+
+    @classmethod
+    def table_option(cls, key: str, table: Mapping[str, Any], name: str) -> Any:
+        """The constructor value for option ``key`` given as a TOML table in a rig config
+        (``name``: the table's full key, for messages). Drivers that take structured options
+        override this; the base takes none and raises ParameterError."""
+        raise ParameterError(f"{name}: DAQ driver {cls.name!r} takes no table for option {key!r}")
 
     # -- what the driver knows -----------------------------------------------------------
 

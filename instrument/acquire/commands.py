@@ -15,6 +15,8 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 
 MEASURE_EPILOG = """\
 examples:
@@ -63,8 +65,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     m.add_argument("--duration", type=_positive, default=10.0, metavar="S", help="how long to measure, s (default 10)")
     m.add_argument("--record", type=Path, default=None, metavar="FILE", help="record the run to this HDF5 file (new)")
     m.add_argument("--preset", choices=list(PRESETS), default=None, help="fitter preset (default: the rig's)")
-    m.add_argument("--model", choices=list(MODEL_NAMES), default=None,
-                   help="Ω regressor; 'none' stops after the fit (default: the rig's)")
+    m.add_argument("--model", default=None, metavar="MODEL",
+                   help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file; 'none' stops after the fit "
+                        "(default: the rig's, else 'default')")
     m.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
     m.set_defaults(func=cmd_measure)
 
@@ -82,6 +85,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--rotate-mb", type=_positive, default=None, metavar="MB", help="start a new file past this size, MiB")
     d.add_argument("--rotate-minutes", type=_positive, default=None, metavar="MIN",
                    help="start a new file after this many minutes")
+    d.add_argument("--preset", choices=list(PRESETS), default=None, help="fitter preset (default: the rig's)")
+    d.add_argument("--model", default=None, metavar="MODEL",
+                   help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file (default: the rig's)")
     d.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
     d.set_defaults(func=cmd_daemon)
 
@@ -94,7 +100,9 @@ def _rig(args: argparse.Namespace):
     if getattr(args, "preset", None):
         analysis = replace(analysis, preset=args.preset)
     if getattr(args, "model", None):
-        analysis = replace(analysis, model=args.model)
+        from instrument.acquire.model import check_model_spec
+
+        analysis = replace(analysis, model=check_model_spec(args.model))
     return replace(rig, analysis=analysis)
 
 
@@ -112,6 +120,93 @@ def cmd_daemon(args: argparse.Namespace) -> int:
 
     rig = with_overrides(_rig(args), rotate_mb=args.rotate_mb, rotate_minutes=args.rotate_minutes)
     return run_daemon(rig, record_dir=args.record_dir, status_file=args.status_file)
+
+
+def cmd_analyze_recording(args: argparse.Namespace) -> int:
+    """``angvel analyze RECORDING.h5``: re-analyze a recording with the live path's code and
+    any preset, scene or model; writes one JSON line per burst to ``args.out`` and prints a
+    summary. Returns 0. Raises RecordingFormatError, ParameterError, ModelError or
+    ModelMismatchError (the caller turns them into exit status 2)."""
+    import json
+
+    from instrument.acquire.model import check_model_spec, load_predictor
+    from instrument.acquire.recording import analyze_recording, open_recording
+    from instrument.acquire.measure import student_t_interval
+    from instrument.signal.features import FeatureSchema
+    from instrument.signal.presets import FitPreset
+    from instrument.sim.scene import load_scene
+
+    predictor = load_predictor(check_model_spec(args.model))
+    out = Path(args.out)
+    with open_recording(args.input) as rec:
+        cfg = rec.config
+        recorded_preset = FitPreset(**cfg["preset"]).name
+        preset = args.preset
+        trained = getattr(predictor, "trained_preset", None)
+        if preset is None and trained and trained != recorded_preset:
+            preset = trained  # the model only knows features of the preset it was trained on
+        chosen = preset or recorded_preset
+        if trained and chosen != trained:
+            from instrument.regress.errors import ModelMismatchError
+
+            raise ModelMismatchError(
+                f"model {predictor.name!r} was trained on features of fitter preset {trained!r}; "
+                f"--preset {chosen} gives features it has never seen (use --preset {trained}, "
+                "or a model trained on that preset)"
+            )
+        if predictor is not None:
+            scene = load_scene(args.scene) if args.scene else None
+            if scene is not None:
+                predictor.check_scene(scene.with_fs(rec.fs).content_hash(), scene.name)
+            else:
+                predictor.check_scene(cfg["scene"]["hash"], cfg["scene"]["name"])
+        bar = None
+        if not args.quiet and len(rec.signal) >= 1_000_000:
+            from tqdm import tqdm
+
+            bar = tqdm(total=len(rec.signal), unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
+        n = accepted = 0
+        reasons: dict[str, int] = {}
+        omegas: list[float] = []
+        flagged = 0
+        schema_id = ""
+        with open(out, "w") as fh:
+            for r in analyze_recording(rec, preset, args.scene, seed=args.seed, predictor=predictor,
+                                       progress=bar.update if bar else None):
+                rec_json = r.to_json(rec.fs)
+                if not schema_id:
+                    schema_id = (FeatureSchema.from_id(predictor.schema_id).id if predictor is not None
+                                 else cfg["schema"]["id"])
+                rec_json["schema"] = schema_id
+                fh.write(json.dumps(rec_json) + "\n")
+                n += 1
+                if r.accepted:
+                    accepted += 1
+                else:
+                    reasons[r.reason] = reasons.get(r.reason, 0) + 1
+                if r.has_omega:
+                    if r.flags:
+                        flagged += 1
+                    else:
+                        omegas.append(float(r.omega))  # type: ignore[arg-type]
+        if bar is not None:
+            bar.close()
+        dur = len(rec.signal) / rec.fs
+    rejected = ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items())) or "none"
+    pct = 100 * accepted / n if n else 0.0
+    print(f"{n} bursts in {dur:.4g} s of recorded signal; {accepted} accepted ({pct:.1f} %), preset "
+          f"{chosen}; rejected: {rejected}; wrote {out}")
+    if predictor is not None:
+        ci = student_t_interval(np.asarray(omegas)) if omegas else None
+        if ci is None:
+            print(f"model {predictor.name}: no unflagged Ω estimate ({flagged} flagged)")
+        elif ci.low is None:
+            print(f"model {predictor.name}: 1 unflagged estimate, Ω = {ci.mean:.1f} rad/s ({flagged} flagged)")
+        else:
+            print(f"model {predictor.name}: {ci.n} unflagged estimates ({flagged} flagged), mean Ω = {ci.mean:.1f} "
+                  f"rad/s, {100 * ci.confidence:.0f} % Student-t CI [{ci.low:.1f}, {ci.high:.1f}], "
+                  f"spread {ci.std:.1f} rad/s")
+    return 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -32,6 +32,8 @@ from instrument.sim.stream import TransitTruth
 
 #: Confidence level of the intervals in the summary.
 CONFIDENCE = 0.95
+#: Latest estimates listed in the summary.
+RECENT = 5
 
 
 @dataclass(frozen=True)
@@ -69,8 +71,8 @@ class TruthScore:
 
     transits: transits in the run; detected: transits with at least one burst on them;
     missed, split (more than one burst on one transit), merged (one burst on more than one
-    transit), spurious (bursts on no transit); omega_error: Ω estimate − true Ω (rad/s) of
-    accepted results on exactly one transit (empty without a model).
+    transit), spurious (bursts on no transit); matches: (estimate, σ_Ω, true Ω, flags), rad/s,
+    of the accepted results with an Ω on exactly one transit (empty without a model).
     """
 
     transits: int = 0
@@ -79,19 +81,30 @@ class TruthScore:
     split: int = 0
     merged: int = 0
     spurious: int = 0
-    omega_error: list[float] = field(default_factory=list)
+    matches: list[tuple[float, float, float, int]] = field(default_factory=list)
+
+    @property
+    def omega_error(self) -> list[float]:
+        """Ω estimate − true Ω (rad/s) of every match."""
+        return [e - t for e, _, t, _ in self.matches]
+
+    def unflagged(self) -> list[tuple[float, float, float, int]]:
+        """The matches whose estimate carries no flag."""
+        return [m for m in self.matches if not m[3]]
 
 
 @dataclass(frozen=True)
 class ResultDigest:
     """What the summary keeps of one result (not its samples): burst core indices, status,
-    reason and Ω (None without one)."""
+    reason, Ω and σ_Ω (rad/s; None without one) and the estimate's flags."""
 
     core_start: int
     core_stop: int
     status: str
     reason: str
     omega: float | None
+    omega_std: float | None = None
+    flags: int = 0
 
     @property
     def accepted(self) -> bool:
@@ -101,7 +114,9 @@ class ResultDigest:
     @classmethod
     def of(cls, r: LiveResult) -> ResultDigest:
         """The digest of a live result."""
-        return cls(r.burst.core_start, r.burst.core_stop, r.status.value, r.reason, r.omega if r.has_omega else None)
+        has = r.has_omega
+        return cls(r.burst.core_start, r.burst.core_stop, r.status.value, r.reason,
+                   r.omega if has else None, r.omega_std if has else None, r.flags)
 
 
 def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], n_samples: int) -> TruthScore:
@@ -125,7 +140,8 @@ def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], 
             if k in owners:
                 owners[k].append(j)
         if len(hits) == 1 and r.accepted and r.omega is not None:
-            score.omega_error.append(r.omega - ordered[hits[0]].omega)
+            std = r.omega_std if r.omega_std is not None else math.nan
+            score.matches.append((r.omega, std, ordered[hits[0]].omega, r.flags))
     for o in owners.values():
         if not o:
             score.missed += 1
@@ -156,6 +172,8 @@ class MeasureSummary:
     latency_p99_s: float | None
     omega: MeanInterval | None
     truth: TruthScore | None
+    flagged: int
+    recent: list[ResultDigest]
     recording: dict | None
     failure: str | None
     recorder_error: str | None
@@ -278,7 +296,8 @@ def summarize(session: LiveSession, results: list[ResultDigest], duration_s: flo
     p = st["processing"] or {}
     n_samples = st["daq"]["samples"]
     reasons = Counter(r.reason for r in results if not r.accepted)
-    omegas = np.array([r.omega for r in results if r.accepted and r.omega is not None], dtype=np.float64)
+    with_omega = [r for r in results if r.accepted and r.omega is not None]
+    omegas = np.array([r.omega for r in with_omega if not r.flags], dtype=np.float64)
     truth = session.truth
     score = score_against_truth(results, truth, n_samples) if truth is not None else None
     failure = session.failed
@@ -299,11 +318,52 @@ def summarize(session: LiveSession, results: list[ResultDigest], duration_s: flo
         latency_p99_s=p.get("latency_p99_s"),
         omega=student_t_interval(omegas) if omegas.size else None,
         truth=score,
+        flagged=sum(bool(r.flags) for r in with_omega),
+        recent=with_omega[-RECENT:],
         recording=st["recorder"],
         failure=str(failure) if failure is not None else None,
         recorder_error=str(rec.error) if rec is not None and rec.error is not None else None,
         stopped_in_time=stopped_in_time,
     )
+
+
+def _truth_lines(t: TruthScore, recent: list[ResultDigest], session: LiveSession | None) -> list[str]:
+    """Ω against the simulated truth: the latest estimates, then bias, RMS, median relative
+    error and ±σ_Ω coverage over the unflagged matches."""
+    lines = []
+    truth = session.truth if session is not None else None
+    if recent and truth:
+        ordered = sorted(truth, key=lambda x: x.start)
+        starts = np.array([x.start for x in ordered], dtype=np.int64)
+        lines.append("latest Ω estimates (rad/s)   true Ω   error")
+        for r in recent:
+            k0 = int(np.searchsorted(starts, r.core_stop, side="left"))
+            hits = [k for k in range(max(0, k0 - 8), k0) if ordered[k].stop > r.core_start]
+            om = r.omega if r.omega is not None else math.nan
+            if len(hits) == 1:
+                true_om = ordered[hits[0]].omega
+                cols = f"{true_om:7.1f}   {100 * (om - true_om) / true_om:+6.1f} %"
+            else:
+                cols = "      ?"
+            flag = "   flagged" if r.flags else ""
+            lines.append(f"  {om:7.1f} ± {r.omega_std or 0.0:5.1f}          {cols}{flag}")
+    good = t.unflagged()
+    if not good:
+        return lines
+    est = np.array([m[0] for m in good])
+    std = np.array([m[1] for m in good])
+    true = np.array([m[2] for m in good])
+    e = est - true
+    err = student_t_interval(e)
+    rms = float(np.sqrt(np.mean(np.square(e))))
+    rel = float(np.median(np.abs(e) / true))
+    cover = f", within ±σ_Ω {100 * float(np.mean(np.abs(e) <= std)):.0f} %" if np.all(np.isfinite(std)) else ""
+    ci = f", {100 * err.confidence:.0f} % CI of the bias [{err.low:.1f}, {err.high:.1f}]" if err and err.low is not None else ""
+    lines.append(
+        f"Ω error against the truth (unflagged): n {e.size}, bias {e.mean():.1f} rad/s{ci}, RMS {rms:.1f} rad/s, "
+        f"median |error| {100 * rel:.1f} %{cover}"
+    )
+    return lines
 
 
 def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | None = None) -> str:
@@ -329,7 +389,10 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
     if s.omega is not None:
         o = s.omega
         ci = f", {100 * o.confidence:.0f} % CI of the mean (Student t) [{o.low:.1f}, {o.high:.1f}]" if o.low is not None else ""
-        lines.append(f"Ω: n {o.n}, mean {o.mean:.1f} rad/s, std {o.std:.1f} rad/s{ci}")
+        lines.append(f"Ω ({rig.analysis.model}): n {o.n} unflagged (+{s.flagged} flagged), mean {o.mean:.1f} rad/s, "
+                     f"std {o.std:.1f} rad/s{ci}")
+    elif s.flagged:
+        lines.append(f"Ω ({rig.analysis.model}): {s.flagged} estimates, all flagged")
     else:
         lines.append(f"Ω: no estimates (model {rig.analysis.model})")
     t = s.truth
@@ -339,11 +402,7 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
             f"truth (simulated flow): {t.transits} transits in the run, detected {t.detected} ({found:.1f} %), "
             f"missed {t.missed}, split {t.split}, merged {t.merged}, spurious {t.spurious}"
         )
-        err = student_t_interval(np.array(t.omega_error)) if t.omega_error else None
-        if err is not None:
-            rms = float(np.sqrt(np.mean(np.square(t.omega_error))))
-            ci = f", {100 * err.confidence:.0f} % CI of the bias [{err.low:.1f}, {err.high:.1f}]" if err.low is not None else ""
-            lines.append(f"Ω error against the truth: n {err.n}, bias {err.mean:.1f} rad/s, RMS {rms:.1f} rad/s{ci}")
+        lines.extend(_truth_lines(t, s.recent, session))
     if s.recording is not None:
         r = s.recording
         state = "complete" if r["state"] == "stopped" else r["state"]

@@ -1,22 +1,96 @@
-"""Choosing the Ω regressor for the live path by name.
+"""Choosing the Ω regressor for the live path, and adapting an :class:`OmegaModel` to the
+live predictor contract (:class:`~instrument.acquire.results.OmegaPredictor`).
 
-Only ``"none"`` exists until :mod:`instrument.regress` lands: no predictor, results stop
-after the fit. The regressor is wired in :func:`load_predictor` (one place), so the rig
-validation (:data:`MODEL_NAMES`), ``measure --model`` and the daemon all follow.
+A model is named ``none`` (no predictor: results stop after the fit), ``default`` or
+``paper-mlp`` (bundled in ``models/``), or given as the path of an ``.onnx`` file with its
+JSON card beside it. :func:`load_predictor` is the one place that resolves a name, so the rig
+validation, ``measure --model``, the daemon and the GUI all follow.
 """
 
 from __future__ import annotations
 
-from instrument.acquire.results import OmegaPredictor
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from instrument.acquire.results import flag_bits
 from instrument.errors import ParameterError
+from instrument.regress.runtime import BUNDLED, OmegaModel, resolve_model
 
-#: Model names the live path accepts.
-MODEL_NAMES: tuple[str, ...] = ("none",)
+#: Model names the live path accepts besides a path to an .onnx file.
+MODEL_NAMES: tuple[str, ...] = ("none", *BUNDLED)
 
 
-def load_predictor(name: str) -> OmegaPredictor | None:
-    """The predictor called ``name`` (None for ``"none"``). Raises ParameterError listing the
-    known names."""
-    if name == "none":
-        return None
-    raise ParameterError(f"unknown model {name!r}; available: {', '.join(MODEL_NAMES)}")
+def check_model_spec(spec: str, base_dir: Path | None = None) -> str:
+    """``spec`` if it names a model (a name of :data:`MODEL_NAMES` or an existing .onnx file,
+    relative paths resolved against ``base_dir``); the resolved spec is returned. Raises
+    ParameterError naming the spec and the choices."""
+    if spec in MODEL_NAMES:
+        return spec
+    p = Path(spec)
+    if base_dir is not None and not p.is_absolute():
+        p = base_dir / p
+    if p.suffix == ".onnx" and p.exists():
+        return str(p)
+    raise ParameterError(
+        f"unknown model {spec!r}; available: {', '.join(MODEL_NAMES)}, or the path of an existing .onnx model"
+    )
+
+
+class ModelPredictor:
+    """An :class:`~instrument.regress.runtime.OmegaModel` behind the live predictor contract.
+
+    ``schema_id`` is the model's feature schema, so the live path computes the features the
+    model was trained on; :meth:`check_scene` refuses a scene the model was not trained for.
+    Estimates follow :meth:`OmegaModel.estimate` (averaged over a burst's parameterizations
+    when the model's card says so); its flags become integer bits (:data:`FLAG_BITS`).
+    """
+
+    def __init__(self, model: OmegaModel) -> None:
+        self.model = model
+        self.schema_id: str = str(model.card["schema"])
+
+    @property
+    def name(self) -> str:
+        """The model's name (from its card)."""
+        return self.model.name
+
+    @property
+    def trained_preset(self) -> str | None:
+        """The fitter preset of the model's training set (None if the card does not say)."""
+        return self.model.card.get("dataset", {}).get("spec", {}).get("preset")
+
+    def check_scene(self, scene_hash: str, scene_name: str) -> None:
+        """Raise ModelMismatchError if the model was not trained for this scene (its content
+        hash at the DAQ's sample rate)."""
+        self.model.check_compatible(self.schema_id, scene_hash, scene_name)
+
+    def predict(
+        self,
+        features: np.ndarray,
+        *,
+        n_samples: np.ndarray | None = None,
+        reparam: Sequence[tuple[np.ndarray, ...]] | None = None,
+    ) -> dict[str, np.ndarray]:
+        """Ω (rad/s), σ_Ω (rad/s), R (px) and integer flags for each row of ``features``."""
+        x = np.atleast_2d(np.asarray(features, dtype=np.float64))
+        extra = reparam if reparam is not None else [()] * x.shape[0]
+        sets = [np.vstack([row, *more]) if len(more) else row[None, :] for row, more in zip(x, extra)]
+        counts = None if n_samples is None else [int(n) for n in n_samples]
+        est = self.model.estimate(sets, counts)
+        return {
+            "omega": np.array([e.omega for e in est], dtype=np.float64),
+            "omega_std": np.array([e.omega_std for e in est], dtype=np.float64),
+            "R": np.array([e.R for e in est], dtype=np.float64),
+            "flags": np.array([flag_bits(e.flags) for e in est], dtype=np.int64),
+        }
+
+
+def load_predictor(spec: str) -> ModelPredictor | None:
+    """The predictor for model ``spec`` (see :func:`check_model_spec`); None for ``"none"``.
+    Raises ParameterError for an unknown name, ModelError for a missing or corrupt file."""
+    if spec not in MODEL_NAMES and not Path(spec).exists():
+        check_model_spec(spec)
+    model = resolve_model(spec)
+    return None if model is None else ModelPredictor(model)

@@ -22,7 +22,7 @@ import numpy as np
 
 from instrument.acquire.errors import RecordingFormatError
 from instrument.acquire.h5layout import FORMAT_NAME, FORMAT_VERSION, STATUS_NAMES, detector_settings_from_dict
-from instrument.acquire.results import FitTask, LiveResult, OmegaPredictor, attach_estimates, fit_task
+from instrument.acquire.results import FitTask, LiveResult, OmegaPredictor, attach_estimates, fit_task, flag_names
 from instrument.errors import ParameterError
 from instrument.signal.analysis import BurstResult
 from instrument.signal.detector import Burst, BurstDetector, DetectorSettings
@@ -259,7 +259,8 @@ def _record(r: np.void, b: np.void, fs: float) -> dict:
     rec["omega"] = _opt(r["has_omega"], r["omega"])
     rec["omega_std"] = _opt(r["has_omega"], r["omega_std"])
     rec["R"] = _opt(r["has_omega"], r["R"])
-    rec["flags"] = int(r["flags"])
+    rec["flags"] = flag_names(int(r["flags"]))
+    rec["flag_bits"] = int(r["flags"])
     rec["latency_s"] = _opt(r["has_latency"], r["latency_s"])
     return rec
 
@@ -274,6 +275,7 @@ def analyze_recording(
     *,
     seed: int | None = None,
     predictor: OmegaPredictor | None = None,
+    schema_version: int | None = None,
     chunk: int = 1 << 18,
     progress: Callable[[int], None] | None = None,
     predict_batch: int = 256,
@@ -285,8 +287,9 @@ def analyze_recording(
     preset: a preset name or object (default: the one the run used, as recorded); scene: a
     scene name, path or :class:`Scene` to re-tune the detector for (default: the recorded
     detector settings, exactly as live); seed: tail seed (default: the recorded one);
-    predictor: optional Ω regressor (batched like live); progress: called with the number of
-    samples consumed per chunk.
+    predictor: optional Ω regressor (batched like live); schema_version: feature schema to
+    compute (default: the predictor's ``schema_id``, else the recorded one); progress: called
+    with the number of samples consumed per chunk.
 
     With the defaults, the results of a complete, single-file recording equal the live ones
     (except ``latency_s``, which is None offline, and bursts that were ``skipped`` live, which
@@ -316,6 +319,13 @@ def analyze_recording(
             tail = int(cfg["detector"].get("tail_seed", 0))
             settings = DetectorSettings.for_scene(sc, fs=fs, tail_seed=tail)
             schema = FeatureSchema(slots=2 * abs(int(getattr(sc.beam, "l", 4))), version=recorded_schema.version)
+        wanted = getattr(predictor, "schema_id", None)
+        if schema_version is None and wanted:
+            schema_version = FeatureSchema.from_id(wanted).version
+        if schema_version is not None and schema_version != schema.version:
+            schema = FeatureSchema(slots=schema.slots, version=int(schema_version))
+        if wanted and FeatureSchema.from_id(wanted).id != schema.id:
+            raise ParameterError(f"the predictor wants features {wanted!r}; this recording gives {schema.id!r}")
         if seed is not None:
             settings = replace(settings, tail_seed=int(seed))
         if not math.isclose(settings.fs, fs, rel_tol=1e-12):

@@ -26,6 +26,8 @@ from typing import Protocol
 import numpy as np
 
 from instrument.acquire.errors import AcquireError
+from instrument.errors import ParameterError
+from instrument.regress.runtime import FLAG_DURATION, FLAG_OMEGA_RANGE, FLAG_R_CRITICAL, FLAG_SAMPLES, FLAG_SNR
 from instrument.signal.analysis import BurstResult, analyze_burst
 from instrument.signal.detector import Burst
 from instrument.signal.features import FeatureSchema
@@ -35,6 +37,33 @@ REASON_OVERLOAD = "skipped: overload"
 REASON_STOPPED = "skipped: stopped"
 #: ``flags`` bit set by the live path when the predictor failed on a batch (no Ω then).
 FLAG_PREDICTOR_ERROR = 1 << 30
+#: The bit of each estimate flag (paper Sec. 6.1 trust rules, :mod:`instrument.regress.runtime`).
+FLAG_BITS: Mapping[str, int] = {
+    FLAG_R_CRITICAL: 1 << 0,
+    FLAG_OMEGA_RANGE: 1 << 1,
+    FLAG_DURATION: 1 << 2,
+    FLAG_SNR: 1 << 3,
+    FLAG_SAMPLES: 1 << 4,
+    "predictor error": FLAG_PREDICTOR_ERROR,
+}
+
+
+def flag_bits(names: Sequence[str]) -> int:
+    """The integer flags for estimate flag ``names``; raises ParameterError for an unknown name."""
+    bits = 0
+    for n in names:
+        if n not in FLAG_BITS:
+            raise ParameterError(f"unknown estimate flag {n!r}; known: {', '.join(FLAG_BITS)}")
+        bits |= FLAG_BITS[n]
+    return bits
+
+
+def flag_names(bits: int) -> list[str]:
+    """The names of the estimate flags set in ``bits`` (unknown bits as ``bit N``)."""
+    names = [n for n, b in FLAG_BITS.items() if bits & b]
+    rest = int(bits) & ~sum(FLAG_BITS.values())
+    names += [f"bit {k}" for k in range(64) if rest >> k & 1]
+    return names
 
 #: Keys a predictor must return, each an array of shape (n,).
 PREDICTION_KEYS = ("omega", "omega_std", "R", "flags")
@@ -49,13 +78,22 @@ class ResultStatus(StrEnum):
 
 
 class OmegaPredictor(Protocol):
-    """The regressor's contract: ``predict(features)`` with ``features`` of shape (n, F)
-    returns arrays of shape (n,) under the keys ``omega`` (rad/s), ``omega_std`` (rad/s),
-    ``R`` (px) and ``flags`` (integer bit flags). A predictor may declare the feature schema
+    """The regressor's contract: ``predict(features, n_samples=..., reparam=...)`` with
+    ``features`` of shape (n, F) (one burst per row), ``n_samples`` the bursts' core lengths
+    (samples, shape (n,)) and ``reparam`` the feature vectors of each burst's further
+    parameterizations (a sequence of n tuples, possibly empty) returns arrays of shape (n,)
+    under the keys ``omega`` (rad/s), ``omega_std`` (rad/s), ``R`` (px) and ``flags``
+    (integer bit flags, see :data:`FLAG_BITS`). A predictor may declare the feature schema
     it needs as an attribute ``schema_id`` (e.g. ``"angvel.features.v2/8"``); the live path
     then computes that schema (default: ``angvel.features.v1``)."""
 
-    def predict(self, features: np.ndarray) -> Mapping[str, np.ndarray]:
+    def predict(
+        self,
+        features: np.ndarray,
+        *,
+        n_samples: np.ndarray | None = None,
+        reparam: Sequence[tuple[np.ndarray, ...]] | None = None,
+    ) -> Mapping[str, np.ndarray]:
         """Estimates for a batch of feature vectors."""
         ...
 
@@ -113,7 +151,8 @@ class LiveResult:
 
     def to_json(self, fs: float) -> dict:
         """A JSON-ready record: the fields of :meth:`BurstResult.to_json` plus ``sequence``,
-        ``status``, ``omega``/``omega_std``/``R``/``flags`` and ``latency_s``."""
+        ``status``, ``omega``/``omega_std``/``R``, ``flags`` (names) with ``flag_bits`` (their
+        integer) and ``latency_s``."""
         rec = self.analysis.to_json(fs)
         rec["sequence"] = self.sequence
         rec["status"] = self.status.value
@@ -121,7 +160,8 @@ class LiveResult:
         rec["omega"] = self.omega
         rec["omega_std"] = self.omega_std
         rec["R"] = self.R
-        rec["flags"] = self.flags
+        rec["flags"] = flag_names(self.flags)
+        rec["flag_bits"] = self.flags
         rec["latency_s"] = self.latency_s
         return rec
 
@@ -171,7 +211,9 @@ def attach_estimates(results: Sequence[LiveResult], predictor: OmegaPredictor | 
     if not idx:
         return out
     feats = np.stack([out[i].analysis.features for i in idx])  # type: ignore[misc]
-    pred = predictor.predict(feats)
+    n_samples = np.array([out[i].burst.core_stop - out[i].burst.core_start for i in idx], dtype=np.int64)
+    reparam = [out[i].analysis.reparam_features for i in idx]
+    pred = predictor.predict(feats, n_samples=n_samples, reparam=reparam)
     cols = {}
     for key in PREDICTION_KEYS:
         if key not in pred:

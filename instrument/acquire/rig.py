@@ -22,8 +22,8 @@ Example (docs/daemon.md has every key)::
 
     [analysis]
     scene = "paper"
-    preset = "fast"
-    model = "none"
+    preset = "balanced"
+    model = "default"          # none, default, paper-mlp or a path to an .onnx model
 
     [recording]
     directory = "/var/lib/angvel"
@@ -42,12 +42,12 @@ from typing import Any
 from drivers.daq import DaqDriver, create_driver, driver_registry
 from drivers.daq.errors import DaqError
 from instrument.acquire.errors import RigConfigError
-from instrument.acquire.model import MODEL_NAMES
+from instrument.acquire.model import check_model_spec
 from instrument.errors import AngvelError
 from instrument.signal.presets import PRESETS
 
 #: The live path's default fitter preset (fast enough for ≥ 100 bursts/s on two cores).
-DEFAULT_PRESET = "fast"
+DEFAULT_PRESET = "balanced"
 #: Driver name of the virtual bench.
 VIRTUAL_DRIVER = "sim-serial"
 
@@ -71,12 +71,13 @@ class DaqSection:
 
 @dataclass(frozen=True)
 class AnalysisSection:
-    """``[analysis]``: scene (built-in name or .toml path), fitter preset, Ω model ("none"),
+    """``[analysis]``: scene (built-in name or .toml path), fitter preset, Ω model (``none``,
+    ``default``, ``paper-mlp`` or an .onnx path; the bundled models are for the paper scene),
     seed of the detector's random tails."""
 
     scene: str = "paper"
     preset: str = DEFAULT_PRESET
-    model: str = "none"
+    model: str = "default"
     tail_seed: int = 0
 
 
@@ -139,9 +140,10 @@ def _plain(obj: Any) -> Any:
 
 
 def virtual_bench(*, seed: int = 0, paced: bool = True, scene: str = "paper", preset: str = DEFAULT_PRESET,
-                  frame_samples: int = 256) -> RigConfig:
+                  frame_samples: int = 256, model: str = AnalysisSection.model) -> RigConfig:
     """The default rig: the simulated serial DAQ on a pty (``sim-serial``), the ``scene``'s
-    flow at 100 kS/s, real time (``paced``) or as fast as the host reads, seeded by ``seed``."""
+    flow at 100 kS/s, real time (``paced``) or as fast as the host reads, seeded by ``seed``,
+    analyzed with fitter ``preset`` and Ω ``model``."""
     return RigConfig(
         name="virtual bench",
         description="simulated serial DAQ on a pseudo-terminal, streaming a simulated flow",
@@ -149,7 +151,7 @@ def virtual_bench(*, seed: int = 0, paced: bool = True, scene: str = "paper", pr
             driver=VIRTUAL_DRIVER,
             options={"scene": scene, "seed": int(seed), "paced": bool(paced), "frame_samples": int(frame_samples)},
         ),
-        analysis=AnalysisSection(scene=scene, preset=preset),
+        analysis=AnalysisSection(scene=scene, preset=preset, model=model),
     )
 
 
@@ -282,8 +284,12 @@ def _driver_options(t: _Table, driver: str, cls: type[DaqDriver]) -> dict:
         if key not in params:
             raise t.fail(key, f"DAQ driver {driver!r} has no option {key!r}; it takes: {', '.join(params) or 'none'}")
         default = params[key].default
-        if key == "faults":
-            out[key] = _fault_plan(_Table(value, t.where, t.name(key)))
+        if isinstance(value, dict):  # a structured option: the driver converts its own table
+            t.seen.add(key)
+            try:
+                out[key] = cls.table_option(key, value, t.name(key))
+            except AngvelError as exc:
+                raise RigConfigError(f"{t.where}: {exc}") from exc
             continue
         kinds: tuple[type, ...]
         if isinstance(default, bool):
@@ -303,50 +309,6 @@ def _driver_options(t: _Table, driver: str, cls: type[DaqDriver]) -> dict:
     return out
 
 
-def _fault_plan(t: _Table) -> Any:
-    """``[daq.options.faults]`` of the simulated DAQ as its FaultPlan.
-
-    Adapter: the sim-serial driver takes a FaultPlan object, not a table, so this one place
-    imports the simulated device's module (lazily: only a rig that asks for faults loads it).
-    """
-    from drivers.daq.sim.core import FaultPlan
-
-    def frames(k: str) -> frozenset[int]:
-        v = t.get(k, list, [])
-        if not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in v):
-            raise t.fail(k, f"must be a list of frame numbers >= 0, got {v!r}")
-        return frozenset(v)
-
-    def by_frame(k: str, kind: type) -> dict[int, Any]:
-        sub = t.get(k, dict, {})
-        out = {}
-        for fk, fv in sub.items():
-            try:
-                frame = int(fk)
-            except ValueError:
-                raise t.fail(f"{k}.{fk}", "keys must be frame numbers") from None
-            if kind is float and isinstance(fv, int) and not isinstance(fv, bool):
-                fv = float(fv)
-            if not isinstance(fv, kind) or isinstance(fv, bool):
-                raise t.fail(f"{k}.{fk}", f"must be {_kind_names((kind,))}, got {fv!r}")
-            out[frame] = fv
-        return out
-
-    try:
-        plan = FaultPlan(
-            corrupt=frames("corrupt"),
-            drop=frames("drop"),
-            garbage_before=by_frame("garbage_before", int),
-            stall_before=by_frame("stall_before", float),
-            disconnect_after=t.get("disconnect_after", int, None),
-            reconnect_after_s=t.get("reconnect_after_s", float, None),
-        )
-    except AngvelError as exc:
-        raise RigConfigError(f"{t.where}: {t.key}: {exc}") from exc
-    t.done()
-    return plan
-
-
 def _analysis(t: _Table, base_dir: Path | None) -> AnalysisSection:
     from instrument.sim.scene import builtin_scene_names, load_scene
 
@@ -362,9 +324,11 @@ def _analysis(t: _Table, base_dir: Path | None) -> AnalysisSection:
     preset = t.get("preset", str, DEFAULT_PRESET)
     if preset not in PRESETS:
         raise t.fail("preset", f"unknown fitter preset {preset!r}; known: {', '.join(PRESETS)}")
-    model = t.get("model", str, "none")
-    if model not in MODEL_NAMES:
-        raise t.fail("model", f"unknown model {model!r}; available: {', '.join(MODEL_NAMES)}")
+    model = t.get("model", str, AnalysisSection.model)
+    try:
+        model = check_model_spec(model, base_dir)
+    except AngvelError as exc:
+        raise t.fail("model", str(exc)) from exc
     tail_seed = t.positive("tail_seed", int, 0, strict=False)
     t.done()
     return AnalysisSection(scene, preset, model, tail_seed)

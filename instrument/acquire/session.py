@@ -159,6 +159,12 @@ class LiveSession:
         schema = FeatureSchema.from_id(wanted) if wanted else FeatureSchema(slots=slots)
         if schema.slots != slots:
             raise SessionError(f"the model wants {schema.id}, but scene {self.scene.name!r} has {slots} Gaussian slots")
+        trained = getattr(self._predictor, "trained_preset", None)
+        if trained and trained != preset.name:
+            raise SessionError(
+                f"model {a.model!r} was trained on features of fitter preset {trained!r}; preset "
+                f"{preset.name!r} gives features it has never seen (use preset {trained!r} or another model)"
+            )
         driver = self._driver if self._driver is not None else build_driver(rig)
         self._driver = driver
         d = rig.daq
@@ -181,6 +187,8 @@ class LiveSession:
         elif det.fs != fs:
             raise SessionError(f"detector settings are for {det.fs:g} Hz but the DAQ samples at {fs:g} Hz")
         self._detector = det
+        if hasattr(self._predictor, "check_scene"):  # refuse a model trained for another scene or rate
+            self._predictor.check_scene(self.scene.with_fs(fs).content_hash(), self.scene.name)
         self.meta = RunMetadata(
             run_id=RunMetadata.new_id(),
             start_unix=time.time(),
@@ -189,7 +197,7 @@ class LiveSession:
             scene_hash=self.scene.content_hash(),
             scene=self.scene.to_dict(),
             preset=preset.as_dict(),
-            model=a.model if not self._predictor_given else type(self._predictor).__name__,
+            model=a.model if not self._predictor_given else getattr(self._predictor, "name", type(self._predictor).__name__),
             detector=detector_settings_to_dict(det),
             schema=schema.as_dict(),
             daq={

@@ -108,6 +108,63 @@ class FaultPlan:
         """True if the plan draws random bytes or positions (corruption, garbage)."""
         return bool(self.corrupt or self.garbage_before)
 
+    @classmethod
+    def from_table(cls, table: Mapping[str, object], name: str = "faults") -> FaultPlan:
+        """The plan written as a TOML table (keys as the fields; frame-number keys of
+        ``garbage_before``/``stall_before`` as strings). ``name`` prefixes the keys in error
+        messages (e.g. ``daq.options.faults``). Raises ParameterError naming the bad key."""
+        if not isinstance(table, Mapping):
+            raise ParameterError(f"{name} must be a table, got {table!r}")
+        fields = ("corrupt", "drop", "garbage_before", "stall_before", "disconnect_after", "reconnect_after_s")
+        unknown = sorted(set(table) - set(fields))
+        if unknown:
+            raise ParameterError(f"unknown key {name + '.' + unknown[0]!r}; known keys here: {', '.join(fields)}")
+
+        def is_int(v: object) -> bool:
+            return isinstance(v, int) and not isinstance(v, bool)
+
+        def frames(k: str) -> frozenset[int]:
+            v = table.get(k, [])
+            if not isinstance(v, list) or not all(is_int(x) and x >= 0 for x in v):
+                raise ParameterError(f"{name}.{k}: must be a list of frame numbers >= 0, got {v!r}")
+            return frozenset(v)
+
+        def by_frame(k: str, kind: type) -> dict[int, int | float]:
+            sub = table.get(k, {})
+            if not isinstance(sub, Mapping):
+                raise ParameterError(f"{name}.{k}: must be a table of frame number = value, got {sub!r}")
+            out: dict[int, int | float] = {}
+            for fk, fv in sub.items():
+                try:
+                    frame = int(fk)
+                except ValueError:
+                    raise ParameterError(f"{name}.{k}.{fk}: keys must be frame numbers") from None
+                ok = is_int(fv) or (kind is float and isinstance(fv, float))
+                if not ok:
+                    what = "an integer" if kind is int else "a number"
+                    raise ParameterError(f"{name}.{k}.{fk}: must be {what}, got {fv!r}")
+                out[frame] = kind(fv)
+            return out
+
+        disconnect = table.get("disconnect_after")
+        if disconnect is not None and not is_int(disconnect):
+            raise ParameterError(f"{name}.disconnect_after: must be an integer, got {disconnect!r}")
+        reconnect = table.get("reconnect_after_s")
+        if reconnect is not None and not (is_int(reconnect) or isinstance(reconnect, float)):
+            raise ParameterError(f"{name}.reconnect_after_s: must be a number, got {reconnect!r}")
+        fields_given = dict(
+            corrupt=frames("corrupt"),
+            drop=frames("drop"),
+            garbage_before=by_frame("garbage_before", int),
+            stall_before=by_frame("stall_before", float),
+            disconnect_after=disconnect,
+            reconnect_after_s=None if reconnect is None else float(reconnect),  # type: ignore[arg-type]
+        )
+        try:
+            return cls(**fields_given)  # type: ignore[arg-type]
+        except ParameterError as exc:
+            raise ParameterError(f"{name}: {exc}") from exc
+
 
 @dataclass(frozen=True)
 class SimFault:

@@ -23,7 +23,8 @@ import threading
 import time
 import tty
 from pathlib import Path
-from typing import Protocol
+from collections.abc import Mapping
+from typing import Any, Protocol
 
 import numpy as np
 
@@ -382,6 +383,13 @@ class SimSerialDaqDriver(SerialDaqDriver):
         self._fault_seed = int(fault_seed)
         self._noise = bool(noise)
         self.device: SimulatedSerialDaq | None = None
+
+    @classmethod
+    def table_option(cls, key: str, table: Mapping[str, Any], name: str) -> Any:
+        """``faults`` may be given as a table (see :meth:`FaultPlan.from_table`)."""
+        if key == "faults":
+            return FaultPlan.from_table(table, name)
+        return super().table_option(key, table, name)
 
     def _describe_port(self) -> str:
         return self.url or "sim"

@@ -1,0 +1,160 @@
+"""The Ω regressor on the live path: the bundled models behind the live predictor contract,
+estimates against the simulated truth, refusal of a model for another scene or preset,
+flags as bits and names, and ``angvel analyze RECORDING.h5`` giving the live results."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import replace
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from instrument.acquire.bus import FullPolicy
+from instrument.acquire.errors import RigConfigError, SessionError
+from instrument.acquire.measure import ResultDigest, score_against_truth
+from instrument.acquire.model import MODEL_NAMES, ModelPredictor, check_model_spec, load_predictor
+from instrument.acquire.recorder import RecordingSettings
+from instrument.acquire.recording import analyze_recording, open_recording
+from instrument.acquire.results import FLAG_BITS, LiveResult, flag_bits, flag_names
+from instrument.acquire.rig import load_rig, virtual_bench
+from instrument.acquire.session import LiveSession
+from instrument.acquire.worker import ProcessingSettings, make_fit_pool
+from instrument.cli import main as angvel
+from instrument.errors import ParameterError
+from instrument.regress.errors import ModelMismatchError
+from instrument.regress.runtime import FLAG_R_CRITICAL, FLAG_SNR, OmegaModel, bundled_model_path
+from instrument.signal.analysis import analyze_signal
+from instrument.signal.features import FeatureSchema
+from instrument.signal.presets import get_preset
+from instrument.sim.scene import load_scene
+from instrument.sim.stream import FlowStream
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def pool():
+    p = make_fit_pool(2)
+    yield p
+    p.shutdown(wait=True, cancel_futures=True)
+
+
+def run(session: LiveSession) -> list[LiveResult]:
+    sub = session.subscribe("test", 1 << 14, FullPolicy.BLOCK)
+    session.start()
+    try:
+        assert session.wait(90.0), "the run did not reach max_samples in time"
+    finally:
+        assert session.stop(10.0)
+    return [m for m in sub.drain() if isinstance(m, LiveResult)]
+
+
+def test_flags_round_trip_between_names_and_bits():
+    names = [FLAG_R_CRITICAL, FLAG_SNR]
+    bits = flag_bits(names)
+    assert bits == FLAG_BITS[FLAG_R_CRITICAL] | FLAG_BITS[FLAG_SNR]
+    assert flag_names(bits) == names and flag_names(0) == []
+    assert flag_names(1 << 12) == ["bit 12"]
+    with pytest.raises(ParameterError, match="unknown estimate flag 'wobbly'"):
+        flag_bits(["wobbly"])
+
+
+def test_model_specs_are_names_or_existing_onnx_files(tmp_path):
+    assert MODEL_NAMES == ("none", "default", "paper-mlp")
+    assert check_model_spec("paper-mlp") == "paper-mlp"
+    path = str(bundled_model_path("default"))
+    assert check_model_spec(path) == path
+    with pytest.raises(ParameterError, match=r"unknown model 'big\.onnx'; available: none, default, paper-mlp"):
+        check_model_spec("big.onnx", tmp_path)
+    assert load_predictor("none") is None
+    # a rig names a model file relative to itself
+    model = tmp_path / "m.onnx"
+    model.write_bytes(bundled_model_path("default").read_bytes())
+    rig_file = tmp_path / "rig.toml"
+    rig_file.write_text('[analysis]\nmodel = "m.onnx"\n')
+    assert load_rig(rig_file).analysis.model == str(model)
+    rig_file.write_text('[analysis]\nmodel = "gone.onnx"\n')
+    with pytest.raises(RigConfigError, match="analysis.model: unknown model 'gone.onnx'"):
+        load_rig(rig_file)
+
+
+def test_the_adapter_matches_the_model_and_averages_parameterizations(paper_detector_settings):
+    model = OmegaModel(bundled_model_path("default"))
+    pred = ModelPredictor(model)
+    assert pred.schema_id == "angvel.features.v2/8" and pred.trained_preset == "balanced"
+    scene = load_scene("paper")
+    flow = FlowStream(scene, np.random.default_rng(3))
+    signal = flow.read(120_000)
+    schema = FeatureSchema.from_id(pred.schema_id)
+    preset = replace(get_preset("balanced"), n_reparam=3)
+    results = [r for r in analyze_signal(signal, paper_detector_settings, schema, preset) if r.accepted]
+    assert len(results) >= 8 and all(len(r.reparam_features) == 2 for r in results)
+    feats = np.stack([r.features for r in results])
+    n = np.array([r.burst.core_stop - r.burst.core_start for r in results])
+    single = pred.predict(feats, n_samples=n)
+    om, _, rr = model.predict_rows(feats)
+    assert np.allclose(single["omega"], om, rtol=1e-12) and np.allclose(single["R"], rr, rtol=1e-12)
+    averaged = pred.predict(feats, n_samples=n, reparam=[r.reparam_features for r in results])
+    direct = model.estimate([np.vstack([r.features, *r.reparam_features]) for r in results], [int(k) for k in n])
+    assert np.allclose(averaged["omega"], [e.omega for e in direct], rtol=1e-12)
+    assert not np.allclose(averaged["omega"], single["omega"], rtol=1e-9)  # the tails do change the fit
+    assert averaged["flags"].dtype == np.int64
+    assert [flag_names(int(b)) for b in averaged["flags"]] == [list(e.flags) for e in direct]
+
+
+def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, pool, paper_detector_settings, capsys):
+    path = tmp_path / "run.h5"
+    n = 600_000
+    rig = virtual_bench(seed=21, paced=False, frame_samples=1024, preset="balanced", model="default")
+    session = LiveSession(
+        rig, record=RecordingSettings(path=path), executor=pool, detector=paper_detector_settings,
+        max_samples=n, throttle_hz=400_000.0, processing=ProcessingSettings(max_queued_bursts=1024, max_pending=2048),
+    )
+    live = run(session)
+    accepted = [r for r in live if r.accepted]
+    assert len(accepted) >= 60 and all(r.has_omega and r.omega_std > 0 and r.R > 0 for r in accepted)
+    score = score_against_truth([ResultDigest.of(r) for r in live], session.truth, n)
+    good = score.unflagged()
+    assert len(good) >= 0.8 * len(accepted)
+    est, std, true = (np.array([m[i] for m in good]) for i in range(3))
+    rel = np.abs(est - true) / true
+    assert np.median(rel) < 0.15  # the bundled model's median error is ~8 %
+    assert 0.5 < np.mean(np.abs(est - true) <= std) < 0.9  # σ_Ω is calibrated to ~68 %
+    with open_recording(path) as rec:
+        assert rec.metadata["model"] == "default" and rec.config["schema"]["id"] == "angvel.features.v2/8"
+        assert [r["omega"] for r in rec.results] == [r.omega for r in live]
+    out = tmp_path / "offline.jsonl"
+    assert angvel(["analyze", str(path), "--out", str(out), "--quiet"]) == 0
+    printed = capsys.readouterr().out
+    assert "preset balanced" in printed and "model default:" in printed and "Student-t CI" in printed
+    offline = [json.loads(line) for line in out.read_text().splitlines()]
+    assert [r["omega"] for r in offline] == [r.omega for r in live]
+    assert [r["flags"] for r in offline] == [flag_names(r.flags) for r in live]
+    assert all(r["schema"] == "angvel.features.v2/8" for r in offline)
+    # another model on the same recording: the paper's network computes its own (v1) features
+    out1 = tmp_path / "paper.jsonl"
+    assert angvel(["analyze", str(path), "--model", "paper-mlp", "--out", str(out1), "--quiet"]) == 0
+    paper = [json.loads(line) for line in out1.read_text().splitlines()]
+    assert len(paper) == len(live) and all(len(r["features"]) == 29 for r in paper if r["features"])
+    # a preset the model was not trained on is refused, naming both
+    assert angvel(["analyze", str(path), "--preset", "fast", "--out", str(out1)]) == 2
+    assert "trained on features of fitter preset 'balanced'" in capsys.readouterr().err
+
+
+def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
+    other = tmp_path / "other.toml"
+    text = (ROOT / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
+    assert "noise_std = 2.0" in text
+    other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
+    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="balanced", model="default")
+    session = LiveSession(rig, executor=pool, max_samples=50_000)
+    with pytest.raises(ModelMismatchError, match="was trained for scene 'paper'"):
+        session.start()
+    assert session.stop(5.0)
+    rig = virtual_bench(seed=1, paced=False, preset="fast", model="default")
+    session = LiveSession(rig, executor=pool, max_samples=50_000)
+    with pytest.raises(SessionError, match="trained on features of fitter preset 'balanced'; preset 'fast'"):
+        session.start()
+    assert session.stop(5.0)
