@@ -1,13 +1,15 @@
 """The live path end to end: simulated serial DAQ → ring → recorder (HDF5) + detector → fit pool.
 
     python benchmarks/bench_live.py [--paced-seconds 60 | --long] [--trial-seconds 8]
-                                    [--flow-rate 2000] [--preset fast] [--device-in-process]
+                                    [--flow-rate 300] [--preset balanced] [--model default]
+                                    [--device-in-process]
 
 1. Free-running sweep. The simulated DAQ (paper scene, 100 kS/s stream, 4096-sample F32
    frames) runs free (it sends as fast as the host reads); the acquisition thread paces its
    reads to a target rate. For each rate the full live path runs ``--trial-seconds``: the
    recorder writes every sample to HDF5, the detector sees every sample, every burst is
-   fitted by the pool (2 processes). A rate is *sustained* when no consumer overran the ring,
+   fitted by the pool (2 processes) and every fit goes through the Ω model (``--model``,
+   batched onnxruntime; ``none`` leaves it out). A rate is *sustained* when no consumer overran the ring,
    no sample was lost and no burst was skipped for overload. Prints the table and the
    highest sustained rate (× real time at 100 kS/s) with the bursts/s processed there.
 2. Paced. The DAQ streams at 100 kS/s in real time with a flow of ≥ 100 bursts/s
@@ -103,10 +105,10 @@ class Device:
             self.proc.join(10)
 
 
-def run_once(port: str, pool, detector: DetectorSettings, preset: str, seconds: float, throttle: float | None,
-             folder: Path, tag: str, max_queued: int) -> dict:
+def run_once(port: str, pool, detector: DetectorSettings, preset: str, model: str, seconds: float,
+             throttle: float | None, folder: Path, tag: str, max_queued: int) -> dict:
     """One live run on the device at ``port``; returns its status plus timing."""
-    rig = replace(virtual_bench(preset=preset))
+    rig = virtual_bench(preset=preset, model=model)
     path = folder / f"{tag}.h5"
     session = LiveSession(
         rig,
@@ -149,14 +151,15 @@ def main() -> None:
     ap.add_argument("--paced-seconds", type=float, default=60.0)
     ap.add_argument("--long", action="store_true", help="paced run of 600 s")
     ap.add_argument("--flow-rate", type=float, default=300.0, help="arrival rate of the paced flow, 1/s")
-    ap.add_argument("--preset", default="fast")
+    ap.add_argument("--preset", default="balanced", help="fitter preset (the bundled models need balanced)")
+    ap.add_argument("--model", default="default", help="Ω model: default, paper-mlp, none or an .onnx file")
     ap.add_argument("--max-queued", type=int, default=64)
     ap.add_argument("--device-in-process", action="store_true")
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--skip-paced", action="store_true")
     args = ap.parse_args()
     paced_s = 600.0 if args.long else args.paced_seconds
-    print(f"cores: {os.cpu_count()}, preset {args.preset}, fit processes 2, device "
+    print(f"cores: {os.cpu_count()}, preset {args.preset}, model {args.model}, fit processes 2, device "
           f"{'in this process' if args.device_in_process else 'in a child process'}", flush=True)
     detector = DetectorSettings.for_scene(load_scene("paper"), fs=RATE)
     pool = make_fit_pool(2)
@@ -187,7 +190,7 @@ def sweep(args, pool, detector, folder: Path) -> None:
         last_ok, first_bad = None, None
         k = 0
         for r in rates:
-            st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, r, folder, f"sweep{k}",
+            st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, r, folder, f"sweep{k}",
                           args.max_queued)
             k += 1
             res = row(st, r)
@@ -200,7 +203,7 @@ def sweep(args, pool, detector, folder: Path) -> None:
         if last_ok is not None and first_bad is not None:
             for _ in range(2):
                 mid = 0.5 * (last_ok + first_bad)
-                st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, mid, folder, f"sweep{k}",
+                st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, mid, folder, f"sweep{k}",
                               args.max_queued)
                 k += 1
                 res = row(st, mid)
@@ -209,7 +212,7 @@ def sweep(args, pool, detector, folder: Path) -> None:
                     last_ok, best = mid, res
                 else:
                     first_bad = mid
-        st = run_once(dev.port, pool, detector, args.preset, args.trial_seconds, None, folder, "unpaced",
+        st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, None, folder, "unpaced",
                       args.max_queued)
         print_row(row(st, None))
     finally:
@@ -237,7 +240,7 @@ def paced(args, pool, detector, folder: Path, seconds: float) -> None:
           f"detector long rect {detector.rect_long_s * 1e3:.2f} ms", flush=True)
     dev = Device(True, 256, args.flow_rate, 2, args.device_in_process)
     try:
-        st = run_once(dev.port, pool, detector, args.preset, seconds, None, folder, "paced", args.max_queued)
+        st = run_once(dev.port, pool, detector, args.preset, args.model, seconds, None, folder, "paced", args.max_queued)
     finally:
         dev.close()
     p = st["processing"]

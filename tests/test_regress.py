@@ -124,6 +124,22 @@ def test_tiny_training_run_exports_and_matches_torch(small_set, tmp_path, arch):
     assert np.all(sd >= 0)
     est = model.estimate([ts.features[:3], ts.features[3:4]], n_samples=[100, 100])
     assert len(est) == 2 and all(np.isfinite(e.omega) and e.omega_std >= 0 for e in est)
+    if arch == "default":
+        # the trust limit: ~10 % of validation bursts lie above it, and those estimates are flagged
+        from instrument.regress.evaluate import evaluate_model
+        from instrument.regress.runtime import FLAG_AMBIGUOUS
+
+        limit = res.card["trust_relative_sigma"]
+        assert limit > 0 and res.card["trust_quantile"] == 0.9
+        ids = np.unique(ts.burst)
+        est = model.estimate([ts.features[ts.burst == i] for i in ids])
+        above = [e.omega_std > limit * e.omega for e in est]
+        assert any(above) and [FLAG_AMBIGUOUS in e.flags for e in est] == above
+        report = evaluate_model(model, ts)
+        t = report["trusted"]
+        assert report["flag_counts"][FLAG_AMBIGUOUS] == sum(above)
+        assert t["fraction_of_transits"] == pytest.approx(sum(not e.flags for e in est) / ts.n_transits)
+        assert sum(b["count"] for b in t["bins"]) <= sum(b["count"] for b in report["bins"])
 
 
 def test_model_refusals(small_set, tmp_path):
@@ -169,3 +185,23 @@ def test_training_refuses_an_empty_set(small_set):
     ts.features = ts.features[:3]
     with pytest.raises(DatasetError, match="at least 10"):
         train_model(ts, "paper")
+
+
+def test_training_sets_of_different_seeds_combine(small_set, tmp_path):
+    from dataclasses import replace as dc_replace
+
+    from instrument.regress.dataset import combine_training_sets
+
+    other = tmp_path / "seed6.h5"
+    build_dataset(dc_replace(SPEC, n_bursts=24, seed=6), other, workers=1)
+    a, b = load_dataset(small_set), load_dataset(other)
+    both = combine_training_sets([a, b], ["train.h5", "seed6.h5"])
+    assert both.features.shape[0] == a.features.shape[0] + b.features.shape[0]
+    assert both.n_transits == 72 and both.spec["n_bursts"] == 72 and both.spec["seeds"] == [5, 6]
+    # bursts stay distinct: no burst id of the second set collides with one of the first
+    assert not set(both.burst[a.features.shape[0]:]) & set(a.burst)
+    assert both.spec["preset"] == "fast" and both.schema == a.schema
+    with pytest.raises(DatasetError, match="share a seed"):
+        combine_training_sets([a, a])
+    with pytest.raises(DatasetError, match=r"training set 'x.h5' has fitter preset 'balanced', 'train.h5' has 'fast'"):
+        combine_training_sets([a, dc_replace(b, spec={**b.spec, "preset": "balanced"})], ["train.h5", "x.h5"])

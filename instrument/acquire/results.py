@@ -27,7 +27,14 @@ import numpy as np
 
 from instrument.acquire.errors import AcquireError
 from instrument.errors import ParameterError
-from instrument.regress.runtime import FLAG_DURATION, FLAG_OMEGA_RANGE, FLAG_R_CRITICAL, FLAG_SAMPLES, FLAG_SNR
+from instrument.regress.runtime import (
+    FLAG_AMBIGUOUS,
+    FLAG_DURATION,
+    FLAG_OMEGA_RANGE,
+    FLAG_R_CRITICAL,
+    FLAG_SAMPLES,
+    FLAG_SNR,
+)
 from instrument.signal.analysis import BurstResult, analyze_burst
 from instrument.signal.detector import Burst
 from instrument.signal.features import FeatureSchema
@@ -44,6 +51,7 @@ FLAG_BITS: Mapping[str, int] = {
     FLAG_DURATION: 1 << 2,
     FLAG_SNR: 1 << 3,
     FLAG_SAMPLES: 1 << 4,
+    FLAG_AMBIGUOUS: 1 << 5,
     "predictor error": FLAG_PREDICTOR_ERROR,
 }
 

@@ -6,6 +6,7 @@ import datetime as _dt
 import importlib.metadata
 import json
 import platform
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -26,7 +27,7 @@ def software_versions() -> dict:
     return out
 
 
-def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, dataset_path: str) -> dict:
+def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, dataset_path: str | Sequence[str]) -> dict:
     """The model card of a model trained on ``ts``."""
     schema = FeatureSchema.from_id(ts.schema)
     names = schema.names
@@ -48,7 +49,8 @@ def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, datase
             "n_samples": q(ts.core_samples),
         },
         "dataset": {
-            "file": Path(dataset_path).name,
+            "file": (Path(dataset_path).name if isinstance(dataset_path, (str, Path))
+                     else ", ".join(Path(p).name for p in dataset_path)),
             "spec": ts.spec,
             "n_transits": ts.n_transits,
             "n_parameterizations": int(ts.features.shape[0]),

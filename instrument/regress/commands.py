@@ -41,12 +41,12 @@ def cmd_train(args: argparse.Namespace) -> int:
     import onnx
 
     from instrument.regress.card import make_card, write_card
-    from instrument.regress.dataset import load_dataset
+    from instrument.regress.dataset import combine_training_sets, load_dataset
     from instrument.regress.train import train_model
 
-    ts = load_dataset(args.dataset)
+    ts = combine_training_sets([load_dataset(p) for p in args.dataset], args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
-                      members=args.members, batch=args.batch,
+                      members=args.members, hidden=args.hidden, batch=args.batch,
                       log=None if args.quiet else lambda s: print(s, file=sys.stderr))
     out = Path(args.out)
     command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -74,8 +74,9 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     schema = FeatureSchema.from_id(model.card["schema"])
     model.check_compatible(FeatureSchema(2 * abs(scene.beam.l), schema.version).id, scene.content_hash(), scene.name)
     train_spec = model.card.get("dataset", {}).get("spec", {})
-    if train_spec.get("seed") == args.seed:
-        raise ModelMismatchError(f"--seed {args.seed} is the seed the model was trained on; use a fresh one")
+    used = set(train_spec.get("seeds") or [train_spec.get("seed")])
+    if args.seed in used:
+        raise ModelMismatchError(f"--seed {args.seed} is a seed the model was trained on; use a fresh one")
     lo, hi = scene.training.omega
     mlo, mhi = model.card["training_ranges"]["omega"]
     if lo < mlo or hi > mhi:
@@ -121,13 +122,14 @@ def add_subcommands(sub, float_type) -> None:
     d.set_defaults(func=cmd_dataset)
 
     t = sub.add_parser("train", help="train an Ω regressor and export it to ONNX ('train' extra)")
-    t.add_argument("dataset", help="training set .h5 from `angvel dataset`")
+    t.add_argument("dataset", nargs="+", help="training set(s) .h5 from `angvel dataset` (several: made with different seeds)")
     t.add_argument("--arch", choices=["paper", "default"], required=True)
     t.add_argument("--out", required=True, help="output .onnx (the model card is written beside it)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--max-epochs", type=int, default=200)
     t.add_argument("--patience", type=int, default=10)
     t.add_argument("--members", type=int, default=5, help="ensemble members (default arch)")
+    t.add_argument("--hidden", type=int, default=128, help="units per hidden layer (default arch; 3 layers)")
     t.add_argument("--batch", type=int, default=None, help="mini-batch size (default: 256 paper, 512 default)")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")

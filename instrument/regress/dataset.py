@@ -29,7 +29,7 @@ import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -373,3 +373,55 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             scene_hash=str(h5.attrs["scene_hash"]),
             scene=json.loads(h5.attrs["scene"]),
         )
+
+
+def combine_training_sets(sets: Sequence[TrainingSet], names: Sequence[str] | None = None) -> TrainingSet:
+    """One training set from several made with different seeds (more data without rebuilding).
+
+    The sets must share the feature schema, the scene (hash), the fitter preset and the
+    number of parameterizations per burst; transit ids are renumbered so that bursts stay
+    distinct (the validation split is by burst). The combined ``spec`` keeps the shared
+    fields, sums ``n_bursts`` and lists every part's seed under ``seeds`` (so ``angvel
+    evaluate`` refuses all of them). Raises DatasetError naming the first mismatching set.
+    """
+    if not sets:
+        raise DatasetError("no training set given")
+    labels = list(names) if names is not None else [f"set {k}" for k in range(len(sets))]
+    first = sets[0]
+    if len(sets) == 1:
+        return first
+    for label, ts in zip(labels[1:], sets[1:]):
+        for what, a, b in (
+            ("feature schema", first.schema, ts.schema),
+            ("scene", first.scene_hash, ts.scene_hash),
+            ("fitter preset", first.spec.get("preset"), ts.spec.get("preset")),
+            ("parameterizations per burst", first.spec.get("n_reparam"), ts.spec.get("n_reparam")),
+        ):
+            if a != b:
+                raise DatasetError(f"training set {label!r} has {what} {b!r}, {labels[0]!r} has {a!r}")
+    seeds = [s.spec.get("seed") for s in sets]
+    if len(set(seeds)) != len(seeds):
+        raise DatasetError(f"training sets share a seed ({seeds}): the same transits would be used twice")
+    offset = 0
+    bursts = []
+    for ts in sets:
+        bursts.append(ts.burst + offset)
+        offset += int(ts.spec.get("n_bursts", ts.n_transits))
+    spec = {k: v for k, v in first.spec.items() if k not in ("seed", "n_bursts")}
+    spec.update(n_bursts=offset, seeds=seeds, seed=None)
+    cat = lambda attr: np.concatenate([getattr(s, attr) for s in sets])  # noqa: E731
+    return TrainingSet(
+        features=cat("features"),
+        omega=cat("omega"),
+        R=cat("R"),
+        D=cat("D"),
+        phi=cat("phi"),
+        burst=np.concatenate(bursts),
+        reparam=cat("reparam"),
+        core_samples=cat("core_samples"),
+        status=[s for ts in sets for s in ts.status],
+        schema=first.schema,
+        spec=spec,
+        scene_hash=first.scene_hash,
+        scene=first.scene,
+    )

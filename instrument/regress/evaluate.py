@@ -28,15 +28,9 @@ BIN_WIDTH = 39.5
 N_BINS = 25
 
 
-def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
-    """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict)."""
-    ids, first = np.unique(ts.burst, return_index=True)
-    sets = [ts.features[ts.burst == i] for i in ids]
-    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
-    pred = np.array([e.omega for e in est])
-    sd = np.array([e.omega_std for e in est])
-    flagged = np.array([bool(e.flags) for e in est])
-    true = np.abs(ts.omega[first])
+def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
+    """The Fig. 5 bins and summary metrics of estimates ``pred`` ± ``sd`` against ``true``
+    (all rad/s, one per burst): see the module docstring."""
     bins = []
     edges = BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)
     for a, b in zip(edges[:-1], edges[1:]):
@@ -70,18 +64,43 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
         slope = icpt = float("nan")
     mid = (true >= 50.0) & (true <= 800.0)
     return {
-        "model": model.name,
-        "n_transits": ts.n_transits,
-        "n_bursts_estimated": int(ids.size),
-        "fit_acceptance": ts.acceptance,
         "average_relative_uncertainty_50_800": avg_rel,
         "limit_of_linearity_rad_s": limit,
         "linear_fit_below_500": {"slope": float(slope), "intercept": float(icpt)},
         "coverage_50_800": float(np.mean(np.abs(pred[mid] - true[mid]) <= sd[mid])) if mid.any() else None,
-        "coverage_all": float(np.mean(np.abs(pred - true) <= sd)),
-        "median_relative_error": float(np.median(np.abs(pred - true) / true)),
-        "flagged_fraction": float(flagged.mean()),
+        "coverage_all": float(np.mean(np.abs(pred - true) <= sd)) if pred.size else None,
+        "median_relative_error": float(np.median(np.abs(pred - true) / true)) if pred.size else None,
         "bins": bins,
+    }
+
+
+def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
+    """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
+    over every estimated burst, and under ``trusted`` the same over the estimates without a
+    flag (what the instrument reports as trustworthy), with the fraction of transits they are."""
+    ids, first = np.unique(ts.burst, return_index=True)
+    sets = [ts.features[ts.burst == i] for i in ids]
+    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
+    pred = np.array([e.omega for e in est])
+    sd = np.array([e.omega_std for e in est])
+    flagged = np.array([bool(e.flags) for e in est], dtype=bool)
+    true = np.abs(ts.omega[first])
+    reasons: dict[str, int] = {}
+    for e in est:
+        for f in e.flags:
+            reasons[f] = reasons.get(f, 0) + 1
+    ok = ~flagged
+    trusted = fig5_metrics(pred[ok], sd[ok], true[ok])
+    trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))
+    return {
+        "model": model.name,
+        "n_transits": ts.n_transits,
+        "n_bursts_estimated": int(ids.size),
+        "fit_acceptance": ts.acceptance,
+        **fig5_metrics(pred, sd, true),
+        "flagged_fraction": float(flagged.mean()) if flagged.size else 0.0,
+        "flag_counts": reasons,
+        "trusted": trusted,
     }
 
 
@@ -132,4 +151,11 @@ def format_table(report: dict) -> str:
         f"{100 * (report['coverage_50_800'] or 0):.1f} %; fit acceptance {100 * report['fit_acceptance']:.1f} %; "
         f"flagged {100 * report['flagged_fraction']:.1f} %"
     )
+    t = report.get("trusted")
+    if t and t.get("bins"):
+        lines.append(
+            f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
+            f"uncertainty {100 * t['average_relative_uncertainty_50_800']:.1f} %; limit of linearity "
+            f"{t['limit_of_linearity_rad_s']} rad/s; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
+        )
     return "\n".join(lines)

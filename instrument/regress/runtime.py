@@ -6,8 +6,9 @@ its training ranges, how its σ_Ω is obtained, its evaluation metrics and the s
 made it. The runtime refuses a model whose schema or scene does not match the data.
 
 Trust (paper Sec. 6.1): an estimate whose predicted R exceeds the scene's critical radius R_c,
-or whose burst lies outside the training ranges (duration, peak SNR, samples in the burst),
-is flagged, not silently reported.
+whose burst lies outside the training ranges (duration, peak SNR, samples in the burst), or
+whose relative uncertainty σ_Ω/Ω exceeds the model's trust limit (a nearly ambiguous burst,
+paper Fig. 6; the limit is in the model card) is flagged, not silently reported.
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ FLAG_OMEGA_RANGE = "Ω outside the training range"
 FLAG_DURATION = "duration outside the training range"
 FLAG_SNR = "peak SNR outside the training range"
 FLAG_SAMPLES = "samples outside the training range"
+FLAG_AMBIGUOUS = "σ_Ω/Ω above the model's trust limit"
 
 BUNDLED = ("default", "paper-mlp")
 
@@ -137,6 +139,7 @@ class OmegaModel:
         fr = self.card["feature_ranges"]
         tr = self.card["training_ranges"]
         rc = float(self.card.get("critical_radius", np.inf))
+        trust = float(self.card.get("trust_relative_sigma", np.inf))
         for k, r in enumerate(use):
             m = r.shape[0]
             o, s, rad = om[pos : pos + m], sd[pos : pos + m], rr[pos : pos + m]
@@ -147,6 +150,8 @@ class OmegaModel:
             flags = []
             if radius > rc:
                 flags.append(FLAG_R_CRITICAL)
+            if std > trust * omega:
+                flags.append(FLAG_AMBIGUOUS)
             if not tr["omega"][0] <= omega <= tr["omega"][1]:
                 flags.append(FLAG_OMEGA_RANGE)
             first = rows[k][0]

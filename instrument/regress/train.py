@@ -35,6 +35,10 @@ ARCHS = ("paper", "default")
 PAPER_TRAINABLE_WEIGHTS = 6210
 
 
+#: Fraction of validation bursts whose σ_Ω/Ω lies below the trust limit of a ``default`` model.
+TRUST_QUANTILE = 0.9
+
+
 def _torch():
     try:
         import torch
@@ -93,7 +97,8 @@ def _weights(seq) -> MLPWeights:
     return MLPWeights([(m.weight.detach().cpu().numpy().T.astype(np.float64), m.bias.detach().cpu().numpy().astype(np.float64)) for m in lin])
 
 
-def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag):
+def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag,
+         sched=None, clip=None):
     best, best_state, bad = math.inf, None, 0
     n = xt.shape[0]
     history = []
@@ -107,14 +112,19 @@ def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch
             opt.zero_grad()
             loss = loss_fn(model(xt[idx]), yt[idx])
             loss.backward()
+            if clip is not None:  # the Gaussian NLL has rare huge gradients (tiny σ, large miss)
+                torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
             opt.step()
             total += float(loss.detach()) * idx.numel()
         model.eval()
         with torch.no_grad():
             v = float(loss_fn(model(xv), yv))
-        history.append({"member": tag, "epoch": epoch, "train_loss": total / n, "val_loss": v})
+        lr = opt.param_groups[0]["lr"]
+        history.append({"member": tag, "epoch": epoch, "train_loss": total / n, "val_loss": v, "lr": lr})
         if log:
-            log(f"{tag} epoch {epoch:3d}  train {total / n:.5f}  val {v:.5f}")
+            log(f"{tag} epoch {epoch:3d}  train {total / n:.5f}  val {v:.5f}  lr {lr:.2g}")
+        if sched is not None:
+            sched.step(v)
         if best_state is None or v < best - 1e-6 * abs(best):
             best, bad = v, 0
             best_state = {k: t.clone() for k, t in model.state_dict().items()}
@@ -234,7 +244,12 @@ def train_model(
             torch.manual_seed(seed * 1000 + m)
             net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
             opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
-            history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log, f"member{m}")
+            # halve the step when validation stalls: the early-stopping patience then spans
+            # several rates, so training ends on a fine step rather than on a noisy plateau
+            sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, patience // 3),
+                                                               min_lr=2e-5)
+            history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log,
+                            f"member{m}", sched=sched, clip=5.0)
             mw.append(_weights(net))
             nets.append(net)
         raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
@@ -244,6 +259,9 @@ def train_model(
         ratio = np.abs(om_b - true_b) / np.maximum(sd_b, 1e-12)
         calib = float(np.quantile(ratio, 0.6827))  # so that ±σ covers 68.3 % of validation bursts
         model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib)
+        # Trust limit on σ_Ω/Ω: the least certain tenth of validation bursts are the nearly
+        # ambiguous ones (paper Fig. 6); their estimates are flagged rather than reported.
+        trust_limit = float(np.quantile(calib * sd_b / np.maximum(om_b, 1e-12), TRUST_QUANTILE))
 
         def torch_predict(feats: np.ndarray, nets=nets, transform=transform, calib=calib):
             with torch.no_grad():
@@ -264,6 +282,8 @@ def train_model(
             "hidden": [hidden] * 3,
             "trainable_weights": int(members * sum(W.size + b.size for l in mw[:1] for W, b in l.layers)),
             "std_calibration": calib,
+            "trust_relative_sigma": trust_limit,
+            "trust_quantile": TRUST_QUANTILE,
             "reparam_average": True,
         }
     card.update(
