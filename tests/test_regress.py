@@ -205,3 +205,32 @@ def test_training_sets_of_different_seeds_combine(small_set, tmp_path):
         combine_training_sets([a, a])
     with pytest.raises(DatasetError, match=r"training set 'x.h5' has fitter preset 'balanced', 'train.h5' has 'fast'"):
         combine_training_sets([a, dc_replace(b, spec={**b.spec, "preset": "balanced"})], ["train.h5", "x.h5"])
+
+
+def test_evaluate_compares_models_on_the_same_heldout_transits(small_set, tmp_path, capsys):
+    pytest.importorskip("torch")
+    import onnx
+
+    from instrument.cli import main as angvel
+    from instrument.regress.train import train_model
+
+    ts = load_dataset(small_set)
+    paths = []
+    for arch in ("paper", "default"):
+        res = train_model(ts, arch, seed=2, max_epochs=2, patience=1, members=2, hidden=16)
+        path = tmp_path / f"tiny-{arch}.onnx"
+        onnx.save(res.onnx_model, path)
+        write_card(make_card(f"tiny-{arch}", ts, res.card, "test", str(small_set)), path)
+        paths.append(str(path))
+    out = tmp_path / "eval"
+    assert angvel(["evaluate", "--model", paths[0], "--model", paths[1], "--n-bursts", "24", "--seed", "77",
+                   "--workers", "1", "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "tiny-paper" in printed and "tiny-default" in printed and "unflagged" in printed
+    comparison = json.loads((out / "comparison.json").read_text())
+    assert [r["model"] for r in comparison] == ["tiny-paper", "tiny-default"]
+    assert {r["heldout"]["file"] for r in comparison} == {"heldout_seed77_v1_fast_r2.h5"}  # one set, both models
+    assert (out / "fig5-comparison.png").exists() and (out / "tiny-default" / "report.json").exists()
+    # a training seed is refused, naming the model
+    assert angvel(["evaluate", "--model", paths[1], "--seed", "5", "--out", str(out)]) == 2
+    assert "is a seed model 'tiny-default' was trained on" in capsys.readouterr().err

@@ -58,47 +58,66 @@ def cmd_train(args: argparse.Namespace) -> int:
 
 
 def cmd_evaluate(args: argparse.Namespace) -> int:
+    """``angvel evaluate``: every ``--model`` on the same held-out transits (one seed; each
+    model gets them parameterized in its own feature schema). One model: ``report.json`` and
+    ``fig5.png`` in ``--out``; several: one folder per model plus ``comparison.json`` and
+    ``fig5-comparison.png``. Raises ModelMismatchError for a model that cannot be evaluated
+    here (another scene, a training seed, a training range that does not cover the scene's)."""
     from instrument.regress.card import write_card
     from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
     from instrument.regress.errors import ModelMismatchError
-    from instrument.regress.evaluate import evaluate_model, format_table, write_report
+    from instrument.regress.evaluate import evaluate_model, format_comparison, format_table, write_comparison, write_report
     from instrument.regress.runtime import resolve_model
+    from instrument.signal.features import FeatureSchema
     from instrument.sim.scene import load_scene
 
-    model = resolve_model(args.model)
-    if model is None:
-        raise ModelMismatchError("--model none cannot be evaluated")
     scene = load_scene(args.scene)
-    from instrument.signal.features import FeatureSchema
-
-    schema = FeatureSchema.from_id(model.card["schema"])
-    model.check_compatible(FeatureSchema(2 * abs(scene.beam.l), schema.version).id, scene.content_hash(), scene.name)
-    train_spec = model.card.get("dataset", {}).get("spec", {})
-    used = set(train_spec.get("seeds") or [train_spec.get("seed")])
-    if args.seed in used:
-        raise ModelMismatchError(f"--seed {args.seed} is a seed the model was trained on; use a fresh one")
-    lo, hi = scene.training.omega
-    mlo, mhi = model.card["training_ranges"]["omega"]
-    if lo < mlo or hi > mhi:
-        raise ModelMismatchError(
-            f"the model was trained on Ω in [{mlo}, {mhi}] rad/s, which does not cover the evaluation range [{lo}, {hi}]"
-        )
+    specs = args.model or ["default"]
+    models = []
+    for spec in specs:
+        model = resolve_model(spec)
+        if model is None:
+            raise ModelMismatchError("--model none cannot be evaluated")
+        schema = FeatureSchema.from_id(model.card["schema"])
+        model.check_compatible(FeatureSchema(2 * abs(scene.beam.l), schema.version).id, scene.content_hash(), scene.name)
+        train_spec = model.card.get("dataset", {}).get("spec", {})
+        used = set(train_spec.get("seeds") or [train_spec.get("seed")])
+        if args.seed in used:
+            raise ModelMismatchError(f"--seed {args.seed} is a seed model {model.name!r} was trained on; use a fresh one")
+        lo, hi = scene.training.omega
+        mlo, mhi = model.card["training_ranges"]["omega"]
+        if lo < mlo or hi > mhi:
+            raise ModelMismatchError(
+                f"model {model.name!r} was trained on Ω in [{mlo}, {mhi}] rad/s, which does not cover the "
+                f"evaluation range [{lo}, {hi}]"
+            )
+        models.append((model, schema, train_spec))
+    names = [m.name for m, _, _ in models]
+    if len(set(names)) != len(names):
+        raise ModelMismatchError(f"two --model options have the same name: {names}")
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    data = out / f"heldout_seed{args.seed}.h5"
-    train = model.card["dataset"]["spec"]
-    build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
-                              schema.version), data, workers=args.workers)
-    ts = load_dataset(data)
-    report = evaluate_model(model, ts)
-    report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
-    rj, png = write_report(report, out)
-    print(format_table(report))
-    print(f"wrote {rj}" + (f" and {png}" if png else " (no figure: matplotlib is not installed)"))
-    if args.update_card:
-        model.card["metrics"] = {k: v for k, v in report.items() if k != "bins"}
-        write_card(model.card, model.path)
-        print(f"updated the metrics in {model.path.with_suffix('.json')}")
+    reports = []
+    for model, schema, train in models:
+        # the same transits for every model (the seed); each model's own schema and preset
+        data = out / f"heldout_seed{args.seed}_v{schema.version}_{train['preset']}_r{train['n_reparam']}.h5"
+        build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
+                                  schema.version), data, workers=args.workers)
+        report = evaluate_model(model, load_dataset(data))
+        report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
+        where = out if len(models) == 1 else out / model.name
+        rj, png = write_report(report, where)
+        print(format_table(report))
+        print(f"wrote {rj}" + (f" and {png}" if png else " (no figure: matplotlib is not installed)"))
+        if args.update_card:
+            model.card["metrics"] = {k: v for k, v in report.items() if k != "bins"}
+            write_card(model.card, model.path)
+            print(f"updated the metrics in {model.path.with_suffix('.json')}")
+        reports.append(report)
+    if len(reports) > 1:
+        cj, cpng = write_comparison(reports, out)
+        print(format_comparison(reports))
+        print(f"wrote {cj}" + (f" and {cpng}" if cpng else ""))
     return 0
 
 
@@ -136,7 +155,8 @@ def add_subcommands(sub, float_type) -> None:
     t.set_defaults(func=cmd_train, command_line="angvel train …")
 
     e = sub.add_parser("evaluate", help="reproduce paper Fig. 5 on a fresh held-out set")
-    e.add_argument("--model", default="default", help="default | paper-mlp | FILE.onnx")
+    e.add_argument("--model", action="append", default=None,
+                   help="default | paper-mlp | FILE.onnx; repeat to compare models on the same held-out set")
     e.add_argument("--scene", default="paper")
     e.add_argument("--n-bursts", type=int, default=3000)
     e.add_argument("--seed", type=int, required=True, help="a seed never used for training")

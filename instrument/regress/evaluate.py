@@ -159,3 +159,54 @@ def format_table(report: dict) -> str:
             f"{t['limit_of_linearity_rad_s']} rad/s; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
         )
     return "\n".join(lines)
+
+
+def format_comparison(reports: list[dict]) -> str:
+    """One line per model: the summary metrics, over all estimates and over unflagged ones."""
+    head = (f"{'model':>14s} {'avg rel unc':>11s} {'linear to':>9s} {'cover':>6s} {'accept':>6s}   "
+            f"{'unflagged: avg rel unc':>22s} {'linear to':>9s} {'cover':>6s} {'kept':>6s}")
+    lines = [head]
+    for r in reports:
+        t = r.get("trusted") or {}
+        lines.append(
+            f"{r['model']:>14s} {100 * r['average_relative_uncertainty_50_800']:10.1f}% "
+            f"{str(r['limit_of_linearity_rad_s']):>9s} {100 * (r['coverage_50_800'] or 0):5.1f}% "
+            f"{100 * r['fit_acceptance']:5.1f}%   {100 * t.get('average_relative_uncertainty_50_800', float('nan')):21.1f}% "
+            f"{str(t.get('limit_of_linearity_rad_s')):>9s} {100 * (t.get('coverage_50_800') or 0):5.1f}% "
+            f"{100 * t.get('fraction_of_transits', 0):5.1f}%"
+        )
+    return "\n".join(lines)
+
+
+def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | None]:
+    """``comparison.json`` (the reports without their bins) and, with matplotlib,
+    ``fig5-comparison.png``: every model's bin means ± std on one Fig. 5."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    cj = out_dir / "comparison.json"
+    cj.write_text(json.dumps([{k: v for k, v in r.items() if k != "bins"} for r in reports], indent=2) + "\n")
+    try:
+        import matplotlib
+
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        return cj, None
+    fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    for k, r in enumerate(reports):
+        full = [b for b in r["bins"] if "mean" in b]
+        shift = (k - (len(reports) - 1) / 2) * 6.0  # side by side within a bin, so the bars do not hide each other
+        ax.errorbar([b["centre"] + shift for b in full], [b["mean"] for b in full], yerr=[b["std"] for b in full],
+                    fmt="o", ms=3, capsize=2,
+                    label=f"{r['model']}: ±{100 * r['average_relative_uncertainty_50_800']:.1f} %, "
+                          f"linear to {r['limit_of_linearity_rad_s']}")
+    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
+    ax.set_xlabel("actual Ω_A (rad/s)")
+    ax.set_ylabel("predicted Ω_P (rad/s)")
+    ax.set_xlim(0, 1100)
+    ax.set_ylim(0, 1300)
+    ax.legend(loc="upper left", fontsize=7)
+    fig.tight_layout()
+    png = out_dir / "fig5-comparison.png"
+    fig.savefig(png)
+    plt.close(fig)
+    return cj, png
