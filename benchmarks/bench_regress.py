@@ -18,7 +18,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from instrument.regress.evaluate import BIN_LOW, BIN_WIDTH, N_BINS  # noqa: E402
+from instrument.regress.evaluate import fig5_metrics  # noqa: E402
 from instrument.regress.runtime import BUNDLED, OmegaModel, bundled_model_path  # noqa: E402
 from instrument.signal.analysis import analyze_burst  # noqa: E402
 from instrument.signal.detector import DetectorSettings, detect_bursts  # noqa: E402
@@ -26,17 +26,6 @@ from instrument.signal.features import FeatureSchema  # noqa: E402
 from instrument.signal.presets import PRESETS  # noqa: E402
 from instrument.sim.scene import load_scene  # noqa: E402
 from instrument.sim.stream import FlowStream  # noqa: E402
-
-
-def avg_rel_uncertainty(true: np.ndarray, pred: np.ndarray) -> float:
-    rels = []
-    for k in range(N_BINS):
-        a = BIN_LOW + k * BIN_WIDTH
-        c = a + BIN_WIDTH / 2
-        sel = (true >= a) & (true < a + BIN_WIDTH)
-        if c <= 800 and sel.sum() >= 3:
-            rels.append(pred[sel].std(ddof=1) / c)
-    return float(np.mean(rels))
 
 
 def main() -> None:
@@ -56,7 +45,8 @@ def main() -> None:
     starts = np.array([t.start for t in stream.truth])
     models = {name: OmegaModel(bundled_model_path(name)) for name in BUNDLED}
     print(f"{len(bursts)} bursts from {args.bursts} transits; detection {t_detect / len(bursts) * 1e3:.2f} ms/burst")
-    print(f"{'preset':9s} {'model':10s} {'bursts/s':>9s} {'accepted':>9s} {'flagged':>8s} {'avg rel σ':>10s} {'median |err|':>13s}   (unflagged estimates)")
+    print(f"{'preset':9s} {'model':10s} {'bursts/s':>9s} {'accepted':>9s} {'flagged':>8s} {'avg rel σ':>10s} "
+          f"{'linear to':>10s} {'median |err|':>13s}   (unflagged estimates; one core)")
     for pname in args.presets.split(","):
         preset = PRESETS[pname]
         t0 = time.perf_counter()
@@ -71,10 +61,13 @@ def main() -> None:
             est = model.estimate(sets)
             t_pred = time.perf_counter() - t0
             pred = np.array([e.omega for e in est])
+            sd = np.array([e.omega_std for e in est])
             ok = np.array([not e.flags for e in est])
             total = t_detect + t_fit + t_pred
+            m = fig5_metrics(pred[ok], sd[ok], true[ok])
             print(f"{pname:9s} {mname:10s} {len(bursts) / total:9.0f} {len(acc) / len(bursts):9.3f} {1 - ok.mean():8.3f} "
-                  f"{100 * avg_rel_uncertainty(true[ok], pred[ok]):9.1f}% {100 * np.median(np.abs(pred[ok] - true[ok]) / true[ok]):12.1f}%")
+                  f"{100 * m['average_relative_uncertainty_50_800']:9.1f}% {str(m['limit_of_linearity_rad_s']):>10s} "
+                  f"{100 * m['median_relative_error']:12.1f}%")
 
 
 if __name__ == "__main__":

@@ -77,7 +77,9 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
 def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
     over every estimated burst, and under ``trusted`` the same over the estimates without a
-    flag (what the instrument reports as trustworthy), with the fraction of transits they are."""
+    flag (what the instrument reports as trustworthy), with the fraction of transits they are;
+    under ``single_parameterization`` both again from each burst's first parameterization
+    alone (what a live run with one fit per burst gets)."""
     ids, first = np.unique(ts.burst, return_index=True)
     sets = [ts.features[ts.burst == i] for i in ids]
     est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
@@ -92,6 +94,14 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     ok = ~flagged
     trusted = fig5_metrics(pred[ok], sd[ok], true[ok])
     trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))
+    # One parameterization per burst, as the live path fits with a preset of n_reparam = 1.
+    one = model.estimate([f[:1] for f in sets], n_samples=[int(ts.core_samples[j]) for j in first])
+    p1 = np.array([e.omega for e in one])
+    s1 = np.array([e.omega_std for e in one])
+    ok1 = np.array([not e.flags for e in one], dtype=bool)
+    single = {k: v for k, v in fig5_metrics(p1, s1, true).items() if k != "bins"}
+    single["trusted"] = {k: v for k, v in fig5_metrics(p1[ok1], s1[ok1], true[ok1]).items() if k != "bins"}
+    single["trusted"]["fraction_of_transits"] = float(ok1.sum() / max(ts.n_transits, 1))
     return {
         "model": model.name,
         "n_transits": ts.n_transits,
@@ -101,6 +111,7 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
         "flagged_fraction": float(flagged.mean()) if flagged.size else 0.0,
         "flag_counts": reasons,
         "trusted": trusted,
+        "single_parameterization": single,
     }
 
 
@@ -157,6 +168,14 @@ def format_table(report: dict) -> str:
             f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
             f"uncertainty {100 * t['average_relative_uncertainty_50_800']:.1f} %; limit of linearity "
             f"{t['limit_of_linearity_rad_s']} rad/s; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
+        )
+    one = report.get("single_parameterization")
+    if one:
+        lines.append(
+            f"one parameterization per burst (as live): {100 * one['average_relative_uncertainty_50_800']:.1f} %, "
+            f"linear to {one['limit_of_linearity_rad_s']} rad/s; unflagged: "
+            f"{100 * one['trusted']['average_relative_uncertainty_50_800']:.1f} %, linear to "
+            f"{one['trusted']['limit_of_linearity_rad_s']} rad/s ({100 * one['trusted']['fraction_of_transits']:.1f} % kept)"
         )
     return "\n".join(lines)
 
