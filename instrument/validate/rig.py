@@ -29,7 +29,7 @@ Rig file (TOML), one table per device; ``kind`` chooses real or simulated::
     [daq]
     kind = "serial"           # "bench" (the bench's simulated detector) | a drivers.daq registry name
     range_v = 5.0
-    options = { port = "/dev/ttyACM0" }
+    options = { url = "/dev/ttyACM0" }   # the driver's own options (serial: url)
 
 What may be combined, and why: a simulated detector (``daq.kind = "bench"``) sees only the
 simulated mirrors, so it needs ``dmd.kind = "simulated"``, and a real DAQ needs the real DMD;

@@ -1,0 +1,140 @@
+"""The device thread: SLM and DMD connect/disconnect and health polls off the GUI thread.
+
+:class:`DeviceWorker` lives in its own QThread and holds the :class:`~gui.devices.DeviceHandle`
+objects; :class:`DeviceManager` (GUI thread) sends it commands as queued signals and
+re-emits every :class:`~gui.devices.DeviceInfo` it reports. A QTimer in the device thread
+polls each connected device every ``poll_s`` (s), so an unplugged DMD turns ``failed`` in the
+panel without anyone pressing a button, and a hung device call stalls only this thread.
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Mapping
+from typing import Any
+
+from PySide6.QtCore import QObject, QThread, QTimer, Signal, Slot
+
+from gui.devices import CONNECTING, DeviceHandle, DeviceInfo
+
+log = logging.getLogger(__name__)
+
+
+class DeviceWorker(QObject):
+    """Runs device calls in the device thread (see the module docstring)."""
+
+    info = Signal(object)  # DeviceInfo
+
+    def __init__(self, handles: Mapping[str, DeviceHandle], poll_s: float = 1.0) -> None:
+        super().__init__()
+        self.handles = dict(handles)
+        self.poll_ms = max(50, int(poll_s * 1000))
+        self._timer: QTimer | None = None
+
+    @Slot()
+    def init(self) -> None:
+        """Make the poll timer (in this thread) and report every device."""
+        self._timer = QTimer(self)
+        self._timer.setInterval(self.poll_ms)
+        self._timer.timeout.connect(self._poll)
+        self._timer.start()
+        for h in self.handles.values():
+            self.info.emit(h.info())
+
+    @Slot(str)
+    def connect_device(self, name: str) -> None:
+        """Connect ``name`` (emits ``connecting``, then the result)."""
+        h = self.handles.get(name)
+        if h is None:
+            return
+        self.info.emit(DeviceInfo(name, CONNECTING))
+        self.info.emit(h.connect())
+
+    @Slot(str)
+    def disconnect_device(self, name: str) -> None:
+        """Disconnect ``name``."""
+        h = self.handles.get(name)
+        if h is not None:
+            self.info.emit(h.disconnect())
+
+    @Slot(object)
+    def run_call(self, call: Callable[[], Any]) -> None:
+        """Run ``call`` here (fault injection on the virtual bench: pull a cable), then poll."""
+        try:
+            call()
+        except Exception as exc:  # a fault hook of a simulator: show it, keep the thread alive
+            log.error("device action failed: %s", exc)
+        self._poll()
+
+    @Slot()
+    def shutdown(self) -> None:
+        """Close every device (before the thread quits)."""
+        if self._timer is not None:
+            self._timer.stop()
+        for h in self.handles.values():
+            h.close()
+
+    def _poll(self) -> None:
+        for h in self.handles.values():
+            if h.device is not None:
+                self.info.emit(h.check())
+
+
+class DeviceManager(QObject):
+    """GUI-thread handle on the device thread. ``handles``: name → DeviceHandle (SLM, DMD).
+    :meth:`shutdown` returns at once; :attr:`finished` fires when the thread has ended."""
+
+    info = Signal(object)
+    finished = Signal()
+    _connect = Signal(str)
+    _disconnect = Signal(str)
+    _call = Signal(object)
+    _shutdown = Signal()
+
+    def __init__(self, handles: Mapping[str, DeviceHandle], parent: QObject | None = None, poll_s: float = 1.0) -> None:
+        super().__init__(parent)
+        self.names = list(handles)
+        self.thread = QThread()
+        self.thread.setObjectName("angvel-devices")
+        self.worker = DeviceWorker(handles, poll_s)
+        self.worker.moveToThread(self.thread)
+        self.thread.started.connect(self.worker.init)
+        self.worker.info.connect(self.info)
+        self._connect.connect(self.worker.connect_device)
+        self._disconnect.connect(self.worker.disconnect_device)
+        self._call.connect(self.worker.run_call)
+        self._shutdown.connect(self.worker.shutdown)
+        self.worker.destroyed.connect(self.thread.quit)
+        self.thread.finished.connect(self.finished)
+        self._down = False
+        self.thread.start()
+
+    def connect_device(self, name: str) -> None:
+        """Queue a connect."""
+        if not self._down:
+            self._connect.emit(name)
+
+    def disconnect_device(self, name: str) -> None:
+        """Queue a disconnect."""
+        if not self._down:
+            self._disconnect.emit(name)
+
+    def run_in_device_thread(self, call: Callable[[], Any]) -> None:
+        """Queue ``call`` in the device thread (simulated faults)."""
+        if not self._down:
+            self._call.emit(call)
+
+    def shutdown(self) -> None:
+        """Queue closing every device and ending the thread (idempotent, non-blocking)."""
+        if self._down:
+            return
+        self._down = True
+        self._shutdown.emit()
+        self.worker.deleteLater()
+
+    def wait(self, timeout_ms: int) -> bool:
+        """Block until the thread has ended (app exit only)."""
+        return self.thread.wait(timeout_ms)
+
+
+

@@ -1,0 +1,228 @@
+"""The SLM and DMD as the device panel sees them (no Qt here).
+
+A :class:`DeviceHandle` wraps one device behind four calls — :meth:`~DeviceHandle.connect`,
+:meth:`~DeviceHandle.disconnect`, :meth:`~DeviceHandle.check` (a health poll) and
+:meth:`~DeviceHandle.info` — each of which may block on the device (USB transfers, building
+the SLM's optics), so they are only ever called from the device thread
+(:mod:`gui.device_worker`), never from the GUI thread. Every call returns a
+:class:`DeviceInfo` snapshot; a failure is caught (AngvelError family and OS errors) and
+becomes ``state = "failed"`` with the message as ``error``, so the panel shows it.
+
+The DAQ is not here: the acquisition engine owns it (:mod:`gui.engine`).
+"""
+
+from __future__ import annotations
+
+import abc
+import logging
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+from instrument.errors import AngvelError
+
+log = logging.getLogger(__name__)
+
+#: Device states shown in the panel.
+ABSENT = "absent"
+DISCONNECTED = "disconnected"
+CONNECTING = "connecting"
+CONNECTED = "connected"
+RUNNING = "running"
+FAILED = "failed"
+
+
+@dataclass(frozen=True)
+class DeviceInfo:
+    """What the device panel shows for one device: ``name`` (SLM, DMD, DAQ), ``state`` (one
+    of the module's state names or a run state), ``identity`` (as the device reports it),
+    ``error`` (the last error, "" if none) and ``detail`` (a short extra line)."""
+
+    name: str
+    state: str
+    identity: str = ""
+    error: str = ""
+    detail: str = ""
+
+
+#: Errors a device call may raise that the panel shows instead of propagating.
+DEVICE_ERRORS: tuple[type[BaseException], ...] = (AngvelError, OSError, RuntimeError, ValueError)
+
+
+class DeviceHandle(abc.ABC):
+    """One device of the panel. ``name``: its label; ``factory``: makes the (closed) device
+    object, or raises. Not thread-safe: use it from one thread."""
+
+    def __init__(self, name: str, factory: Callable[[], Any] | None) -> None:
+        self.name = name
+        self.factory = factory
+        self.device: Any = None
+        self.error = ""
+
+    # -- to implement -----------------------------------------------------------------------
+
+    @abc.abstractmethod
+    def _open(self, device: Any) -> None:
+        """Open ``device`` (raises on failure)."""
+
+    @abc.abstractmethod
+    def _close(self, device: Any) -> None:
+        """Close ``device`` (best effort)."""
+
+    @abc.abstractmethod
+    def _identity(self, device: Any) -> str:
+        """The open device's identity as one line."""
+
+    @abc.abstractmethod
+    def _state(self, device: Any) -> tuple[str, str]:
+        """(state, detail) of the open device; may raise when the device is gone."""
+
+    # -- used by the device thread --------------------------------------------------------------
+
+    def connect(self) -> DeviceInfo:
+        """Make and open the device (idempotent); errors become the ``failed`` state."""
+        if self.factory is None:
+            return self.info()
+        if self.device is not None:
+            return self.info()
+        try:
+            dev = self.factory()
+            self._open(dev)
+        except DEVICE_ERRORS as exc:
+            self.error = f"{type(exc).__name__}: {exc}"
+            log.error("%s: connect failed: %s", self.name, exc)
+            return DeviceInfo(self.name, FAILED, "", self.error)
+        self.device = dev
+        self.error = ""
+        log.info("%s connected: %s", self.name, self._safe_identity())
+        return self.info()
+
+    def disconnect(self) -> DeviceInfo:
+        """Close the device (idempotent; a close that fails is logged, the device is dropped)."""
+        dev, self.device = self.device, None
+        if dev is not None:
+            try:
+                self._close(dev)
+            except DEVICE_ERRORS as exc:
+                log.warning("%s: close failed: %s", self.name, exc)
+            log.info("%s disconnected", self.name)
+        return self.info()
+
+    def check(self) -> DeviceInfo:
+        """A health poll: reads the device's state; an error marks it ``failed`` (it stays
+        connected until disconnected, so the user sees what broke)."""
+        return self.info()
+
+    def info(self) -> DeviceInfo:
+        """The current snapshot (reads the device's state; errors become ``failed``)."""
+        if self.factory is None:
+            return DeviceInfo(self.name, ABSENT, "", "", "not part of this rig")
+        if self.device is None:
+            return DeviceInfo(self.name, DISCONNECTED, "", self.error)  # the last error stays shown
+        try:
+            state, detail = self._state(self.device)
+        except DEVICE_ERRORS as exc:
+            msg = f"{type(exc).__name__}: {exc}"
+            if msg != self.error:
+                log.error("%s: %s", self.name, exc)
+            self.error = msg
+            return DeviceInfo(self.name, FAILED, self._safe_identity(), self.error)
+        return DeviceInfo(self.name, state, self._safe_identity(), self.error if state == FAILED else "", detail)
+
+    def close(self) -> None:
+        """Release the device at shutdown."""
+        self.disconnect()
+
+    def _safe_identity(self) -> str:
+        try:
+            return self._identity(self.device) if self.device is not None else ""
+        except DEVICE_ERRORS as exc:
+            return f"(identity unavailable: {exc})"
+
+
+class SlmHandle(DeviceHandle):
+    """An SLM (:class:`drivers.slm.base.SpatialLightModulator`)."""
+
+    def __init__(self, factory: Callable[[], Any] | None, name: str = "SLM") -> None:
+        super().__init__(name, factory)
+        self._ident = ""
+
+    def _open(self, device: Any) -> None:
+        device.open()
+        i = device.identity()
+        self._ident = f"{i.vendor} {i.model} ({i.driver}), s/n {i.serial}"
+
+    def _close(self, device: Any) -> None:
+        device.close()
+
+    def _identity(self, device: Any) -> str:
+        return self._ident
+
+    def _state(self, device: Any) -> tuple[str, str]:
+        if not device.is_open:
+            return FAILED, ""
+        m = device.constraints
+        shown = "showing a hologram" if device.frame is not None else "no hologram shown"
+        return CONNECTED, f"{m.width}×{m.height} px, {m.bit_depth}-bit; {shown}"
+
+
+class DmdHandle(DeviceHandle):
+    """A DMD (:class:`drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500). The health
+    poll reads the playback status over USB, so an unplugged device shows as failed."""
+
+    def __init__(self, factory: Callable[[], Any] | None, name: str = "DMD") -> None:
+        super().__init__(name, factory)
+        self._ident = ""
+
+    def _open(self, device: Any) -> None:
+        device.open()
+        parts = [f"{type(device).__name__}, " + getattr(getattr(device, "transport", None), "description", "")]
+        controller = getattr(device, "controller", None)
+        if controller is not None:
+            try:
+                parts.append(f"firmware {controller.firmware_tag()}")
+            except DEVICE_ERRORS:
+                pass
+        self._ident = "; ".join(parts)
+
+    def _close(self, device: Any) -> None:
+        device.close()
+
+    def _identity(self, device: Any) -> str:
+        return self._ident
+
+    def _state(self, device: Any) -> tuple[str, str]:
+        state = device.state.value
+        if state in ("closed", "failed"):
+            return FAILED if state == "failed" else DISCONNECTED, ""
+        st = device.status()  # raises a DmdUsbError when the device is gone
+        c = device.constraints
+        play = "playing" if st.running else "not playing"
+        return (RUNNING if st.running else CONNECTED), f"{c.columns}×{c.rows} mirrors; {play}"
+
+
+def virtual_slm_factory() -> Callable[[], Any]:
+    """A factory of the virtual bench's SLM (the simulated SDE1024 behind its optics)."""
+
+    def make() -> Any:
+        from drivers.bench import BenchImperfections, BenchOptics, make_simulated_slm
+
+        return make_simulated_slm(BenchOptics(), BenchImperfections.default())
+
+    return make
+
+
+def virtual_dmd_factory(backend: Any | None = None) -> tuple[Callable[[], Any], Any]:
+    """A factory of the virtual bench's DMD: the real LightCrafter 4500 driver on the DLPC350
+    emulator's pyusb backend. Returns (factory, backend) — the backend's fault hooks
+    (``disconnect()``/``reconnect()``) simulate pulling the USB cable."""
+    from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+
+    be = backend if backend is not None else SimulatedDlpc350Backend()
+
+    def make() -> Any:
+        from drivers.dmd.lightcrafter import LightCrafter4500
+
+        return LightCrafter4500(backend=be)
+
+    return make, be

@@ -1,0 +1,159 @@
+"""Statistics: counts, acceptance, rates, overruns and lost samples from the session's status
+snapshot, and the mean Ω with its Student-t confidence interval
+(:func:`instrument.acquire.measure.student_t_interval`) over a chosen window — the last N
+unflagged estimates or those of the last T seconds of run time.
+
+Bounded: estimates kept for the window are capped at :data:`MAX_KEPT`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import deque
+from pathlib import Path
+
+import numpy as np
+from PySide6.QtCore import Qt, Signal
+from PySide6.QtGui import QFontDatabase
+from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel, QSizePolicy, QSpinBox,
+                               QWidget)
+
+from instrument.acquire.measure import student_t_interval
+from instrument.acquire.results import LiveResult
+
+#: Estimates kept for the window.
+MAX_KEPT = 20_000
+#: Window modes.
+MODE_LAST_N = "last N estimates"
+MODE_LAST_T = "last T seconds"
+#: Refreshes of the CI per second at most.
+CI_HZ = 4.0
+
+
+_ROWS = (("state", "run"), ("samples", "samples"), ("bursts", "bursts"), ("acceptance", "acceptance"),
+         ("verdicts", "accepted/rejected/skipped"), ("loss", "overruns / lost samples"),
+         ("latency", "latency p50 / p99"), ("recorder", "recording"))
+
+
+class StatsPanel(QWidget):
+    """Counters and the windowed mean Ω (see the module docstring). :attr:`windowChanged`
+    fires when the user changes the window (for the settings)."""
+
+    windowChanged = Signal()
+
+    def __init__(self, parent: QWidget | None = None) -> None:
+        super().__init__(parent)
+        self.fs = 1.0
+        self.estimates: deque[tuple[float, float]] = deque(maxlen=MAX_KEPT)  # (t s, Ω rad/s), unflagged
+        self.last_status: dict | None = None
+        self._ci_dirty = False
+        self._ci_at = 0.0
+        self._body_dirty = False
+        self.mode = QComboBox()
+        self.mode.addItems([MODE_LAST_N, MODE_LAST_T])
+        self.count = QSpinBox()
+        self.count.setRange(2, MAX_KEPT)
+        self.count.setValue(200)
+        self.seconds = QDoubleSpinBox()
+        self.seconds.setRange(0.5, 3600.0)
+        self.seconds.setValue(30.0)
+        self.seconds.setSuffix(" s")
+        for w in (self.mode, self.count, self.seconds):
+            sig = w.currentIndexChanged if isinstance(w, QComboBox) else w.valueChanged
+            sig.connect(self._window_changed)
+        win = QHBoxLayout()
+        win.addWidget(self.mode)
+        win.addWidget(self.count)
+        win.addWidget(self.seconds)
+        # one label for all counters: one text change and one repaint per update, and a fixed
+        # size so a change never re-lays out the window (that would repaint every plot)
+        self.mean = QLabel("—")
+        self.mean.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.body = QLabel("—")
+        self.body.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
+        self.body.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop)
+        self.body.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        self.body.setFixedHeight(self.body.fontMetrics().lineSpacing() * (len(_ROWS) + 1))
+        self.values: dict[str, str] = {k: "—" for k, _ in _ROWS}
+        form = QFormLayout(self)
+        form.addRow("window", win)
+        form.addRow("mean Ω (95 % CI)", self.mean)
+        form.addRow(self.body)
+        self._sync_mode()
+
+    def _window_changed(self, *_: object) -> None:
+        self._sync_mode()
+        self._ci_dirty = True
+        self._ci_at = 0.0
+        self.windowChanged.emit()
+
+    def _sync_mode(self) -> None:
+        by_n = self.mode.currentText() == MODE_LAST_N
+        self.count.setVisible(by_n)
+        self.seconds.setVisible(not by_n)
+
+    def reset(self, fs: float) -> None:
+        """A new run at ``fs`` (Hz)."""
+        self.fs = float(fs)
+        self.estimates.clear()
+        self._ci_dirty = True
+
+    def add_results(self, results: tuple[LiveResult, ...]) -> None:
+        """Keep the unflagged estimates of new results."""
+        for r in results:
+            if r.has_omega and not r.flags:
+                self.estimates.append((r.burst.start / self.fs, float(r.omega)))
+                self._ci_dirty = True
+
+    def window_values(self) -> np.ndarray:
+        """The Ω values (rad/s) in the chosen window."""
+        if not self.estimates:
+            return np.zeros(0)
+        a = np.array(self.estimates, dtype=np.float64)
+        if self.mode.currentText() == MODE_LAST_N:
+            return a[-int(self.count.value()):, 1]
+        t_end = a[-1, 0]
+        return a[a[:, 0] >= t_end - float(self.seconds.value()), 1]
+
+    def set_status(self, st: dict) -> None:
+        """Show a status snapshot (:meth:`LiveSession.status`)."""
+        self.last_status = st
+        L = self.values
+        d = st["daq"]
+        L["state"] = f"{st['state']}, {st['elapsed_s']:.1f} s"
+        L["samples"] = f"{d['samples']:,} at {d['sample_rate_hz'] / 1e3:.1f} kS/s (fs {d['fs_hz'] / 1e3:g} kHz)"
+        p = st.get("processing")
+        if p:
+            L["bursts"] = f"{p['bursts']:,} ({st['rates']['bursts_per_s']:.1f}/s)"
+            L["acceptance"] = f"{100 * p['acceptance']:.1f} %"
+            L["verdicts"] = f"{p['accepted']} / {p['rejected']} / {p['skipped_overload'] + p['skipped_stopped']}"
+            if p["latency_p50_s"] is not None:
+                L["latency"] = f"{1e3 * p['latency_p50_s']:.0f} / {1e3 * p['latency_p99_s']:.0f} ms"
+        L["loss"] = f"{st['overruns']} / {st['lost_samples']:,}"
+        rec = st.get("recorder")
+        L["recorder"] = "off" if not rec else f"{rec['state']}: {Path(rec['path'] or '').name} ({rec['bytes'] / 2**20:.1f} MiB)"
+        self._body_dirty = True
+
+    def text(self) -> str:
+        """The counters as shown (for tests and logs)."""
+        return "\n".join(f"{label:<26} {self.values[k]}" for k, label in _ROWS)
+
+    def render(self) -> bool:
+        """Show the latest counters and recompute the windowed mean Ω if needed (at most
+        :data:`CI_HZ` per s)."""
+        if self._body_dirty:
+            self._body_dirty = False
+            self.body.setText(self.text())
+        now = time.monotonic()
+        if not self._ci_dirty or now - self._ci_at < 1.0 / CI_HZ:
+            return False
+        self._ci_dirty = False
+        self._ci_at = now
+        ci = student_t_interval(self.window_values())
+        if ci is None:
+            self.mean.setText("— (no unflagged estimate in the window)")
+        elif ci.low is None:
+            self.mean.setText(f"{ci.mean:.1f} rad/s (n = {ci.n}; the CI needs 2)")
+        else:
+            self.mean.setText(f"{ci.mean:.1f} rad/s  [{ci.low:.1f}, {ci.high:.1f}]  n = {ci.n}")
+        return True
