@@ -40,3 +40,13 @@ def paper_detector_settings(paper_scene):
     from instrument.signal.detector import DetectorSettings
 
     return DetectorSettings.for_scene(paper_scene)
+
+
+@pytest.fixture(scope="module")
+def pool():
+    """A started fit-process pool (2 processes) shared by one test module's live sessions."""
+    from instrument.acquire.worker import make_fit_pool
+
+    p = make_fit_pool(2)
+    yield p
+    p.shutdown(wait=True, cancel_futures=True)

@@ -29,20 +29,13 @@ from instrument.acquire.results import FLAG_PREDICTOR_ERROR, REASON_OVERLOAD, Li
 from instrument.acquire.rig import RigConfig, virtual_bench
 from instrument.acquire.session import LiveSession
 from instrument.acquire.state import RunState
-from instrument.acquire.worker import ProcessingSettings, make_fit_pool
+from instrument.acquire.worker import ProcessingSettings
 from instrument.signal.features import FeatureSchema
 from instrument.sim.scene import load_scene
 from instrument.sim.stream import FlowStream
 
 DEADLINE_S = 60.0  # generous: a loaded 2-core machine
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def pool():
-    p = make_fit_pool(2)
-    yield p
-    p.shutdown(wait=True, cancel_futures=True)
 
 
 @pytest.fixture(autouse=True)

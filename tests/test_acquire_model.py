@@ -20,7 +20,7 @@ from instrument.acquire.recording import analyze_recording, open_recording
 from instrument.acquire.results import FLAG_BITS, LiveResult, flag_bits, flag_names
 from instrument.acquire.rig import load_rig, virtual_bench
 from instrument.acquire.session import LiveSession
-from instrument.acquire.worker import ProcessingSettings, make_fit_pool
+from instrument.acquire.worker import ProcessingSettings
 from instrument.cli import main as angvel
 from instrument.errors import ParameterError
 from instrument.regress.errors import ModelMismatchError
@@ -32,13 +32,6 @@ from instrument.sim.scene import load_scene
 from instrument.sim.stream import FlowStream
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-@pytest.fixture(scope="module")
-def pool():
-    p = make_fit_pool(2)
-    yield p
-    p.shutdown(wait=True, cancel_futures=True)
 
 
 def run(session: LiveSession) -> list[LiveResult]:

@@ -194,8 +194,9 @@ class LiveSession:
             start_unix=time.time(),
             fs_hz=fs,
             scene_name=self.scene.name,
-            scene_hash=self.scene.content_hash(),
-            scene=self.scene.to_dict(),
+            # the scene as measured: at the DAQ's rate (what a model's scene hash is checked against)
+            scene_hash=self.scene.with_fs(fs).content_hash(),
+            scene=self.scene.with_fs(fs).to_dict(),
             preset=preset.as_dict(),
             model=a.model if not self._predictor_given else getattr(self._predictor, "name", type(self._predictor).__name__),
             detector=detector_settings_to_dict(det),

@@ -131,20 +131,24 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
     full = [b for b in report["bins"] if "mean" in b]
     c = [b["centre"] for b in full]
     ax.errorbar(c, [b["mean"] for b in full], yerr=[b["std"] for b in full], fmt="o", ms=4, capsize=2, label="mean ± std per bin")
-    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
     if report["limit_of_linearity_rad_s"]:
         ax.axvline(report["limit_of_linearity_rad_s"], color="grey", lw=0.8, ls=":", label="limit of linearity")
+    ax.set_title(f"{report['model']}: ±{100 * report['average_relative_uncertainty_50_800']:.1f} % (50–800 rad/s)")
+    return rj, _finish_fig5(plt, fig, ax, out_dir / "fig5.png", legend_size=8)
+
+
+def _finish_fig5(plt, fig, ax, png: Path, legend_size: int) -> Path:
+    """The identity line, axes and legend of a Fig. 5 plot; saves it to ``png``."""
+    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
     ax.set_xlabel("actual Ω_A (rad/s)")
     ax.set_ylabel("predicted Ω_P (rad/s)")
-    ax.set_title(f"{report['model']}: ±{100 * report['average_relative_uncertainty_50_800']:.1f} % (50–800 rad/s)")
     ax.set_xlim(0, 1100)
     ax.set_ylim(0, 1300)
-    ax.legend(loc="upper left", fontsize=8)
+    ax.legend(loc="upper left", fontsize=legend_size)
     fig.tight_layout()
-    png = out_dir / "fig5.png"
     fig.savefig(png)
     plt.close(fig)
-    return rj, png
+    return png
 
 
 def format_table(report: dict) -> str:
@@ -218,14 +222,4 @@ def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | N
                     fmt="o", ms=3, capsize=2,
                     label=f"{r['model']}: ±{100 * r['average_relative_uncertainty_50_800']:.1f} %, "
                           f"linear to {r['limit_of_linearity_rad_s']}")
-    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
-    ax.set_xlabel("actual Ω_A (rad/s)")
-    ax.set_ylabel("predicted Ω_P (rad/s)")
-    ax.set_xlim(0, 1100)
-    ax.set_ylim(0, 1300)
-    ax.legend(loc="upper left", fontsize=7)
-    fig.tight_layout()
-    png = out_dir / "fig5-comparison.png"
-    fig.savefig(png)
-    plt.close(fig)
-    return cj, png
+    return cj, _finish_fig5(plt, fig, ax, out_dir / "fig5-comparison.png", legend_size=7)
