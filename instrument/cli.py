@@ -244,22 +244,23 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         f"({100 * summary.acceptance:.1f} %), preset {preset.name}; rejected: {rejected}; wrote {out}"
     )
     if model is not None:
-        print(_omega_summary(omegas, model.name))
+        print(omega_summary(omegas, model.name))
     return 0
 
 
-def _omega_summary(omegas: list[float], name: str) -> str:
-    """Mean Ω with a 95 % Student-t confidence interval (paper Sec. 5), over unflagged estimates."""
-    from scipy import stats
+def omega_summary(omegas: list[float], name: str, flagged: int | None = None) -> str:
+    """Mean Ω with its 95 % Student-t confidence interval (paper Sec. 5) over the unflagged
+    estimates ``omegas`` (rad/s) of model ``name``; ``flagged``: how many were left out."""
+    from instrument.acquire.measure import student_t_interval
 
-    if not omegas:
-        return f"model {name}: no unflagged Ω estimate"
-    v = np.asarray(omegas)
-    if v.size < 2:
-        return f"model {name}: 1 estimate, Ω = {v[0]:.1f} rad/s"
-    half = stats.t.ppf(0.975, v.size - 1) * v.std(ddof=1) / np.sqrt(v.size)
-    return (f"model {name}: {v.size} unflagged estimates, mean Ω = {v.mean():.1f} ± {half:.1f} rad/s "
-            f"(95 % Student-t), spread {v.std(ddof=1):.1f} rad/s")
+    left = f" ({flagged} flagged)" if flagged is not None else ""
+    ci = student_t_interval(np.asarray(omegas, dtype=np.float64)) if omegas else None
+    if ci is None:
+        return f"model {name}: no unflagged Ω estimate{left}"
+    if ci.low is None:
+        return f"model {name}: 1 unflagged estimate, Ω = {ci.mean:.1f} rad/s{left}"
+    return (f"model {name}: {ci.n} unflagged estimates{left}, mean Ω = {ci.mean:.1f} rad/s, "
+            f"{100 * ci.confidence:.0f} % Student-t CI [{ci.low:.1f}, {ci.high:.1f}], spread {ci.std:.1f} rad/s")
 
 
 #: Entry-point group of packages that add sub-commands (the GUI: ``gui.commands``), so that

@@ -50,3 +50,17 @@ def pool():
     p = make_fit_pool(2)
     yield p
     p.shutdown(wait=True, cancel_futures=True)
+
+
+@pytest.fixture
+def no_leaked_threads():
+    """Fails a test that leaves a thread running (each thread it started gets 5 s to end).
+    Modules use it with ``pytestmark = pytest.mark.usefixtures("no_leaked_threads")``."""
+    import threading
+
+    before = set(threading.enumerate())
+    yield
+    extra = [t for t in threading.enumerate() if t not in before]
+    for t in extra:
+        t.join(5.0)
+    assert not [t.name for t in extra if t.is_alive()]

@@ -13,14 +13,7 @@ from instrument.acquire.errors import StateError
 from instrument.errors import ParameterError
 
 
-@pytest.fixture(autouse=True)
-def no_leaked_threads():
-    before = set(threading.enumerate())
-    yield
-    extra = [t for t in threading.enumerate() if t not in before]
-    for t in extra:
-        t.join(5.0)
-    assert not [t.name for t in extra if t.is_alive()]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads")
 
 
 def test_block_policy_waits_raises_alarms_and_loses_nothing():

@@ -63,14 +63,7 @@ def meta(fs: float = 100_000.0) -> RunMetadata:
     )
 
 
-@pytest.fixture(autouse=True)
-def no_leaked_threads():
-    before = set(threading.enumerate())
-    yield
-    extra = [t for t in threading.enumerate() if t not in before]
-    for t in extra:
-        t.join(5.0)
-    assert not [t.name for t in extra if t.is_alive()]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads")
 
 
 def test_the_layout_round_trips(tmp_path, paper_detector_settings):

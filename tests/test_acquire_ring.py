@@ -20,14 +20,7 @@ from instrument.sim.stream import FlowStream
 DEADLINE_S = 30.0  # generous: a loaded 2-core machine
 
 
-@pytest.fixture(autouse=True)
-def no_leaked_threads():
-    before = set(threading.enumerate())
-    yield
-    extra = [t for t in threading.enumerate() if t not in before]
-    for t in extra:
-        t.join(5.0)
-    assert not [t.name for t in extra if t.is_alive()]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads")
 
 
 def test_indices_survive_wrap_around():

@@ -5,7 +5,6 @@ from __future__ import annotations
 import importlib
 import inspect
 import pkgutil
-import threading
 from collections.abc import Callable, Iterator
 
 import numpy as np
@@ -24,14 +23,7 @@ PUBLIC_API = ("open", "close", "configure", "start", "read", "stop", "reconnect"
 HOOKS = ("_do_open", "_do_close", "_do_configure", "_do_start", "_do_read", "_do_stop")
 
 
-@pytest.fixture(autouse=True)
-def no_leaked_threads():
-    before = set(threading.enumerate())
-    yield
-    extra = [t for t in threading.enumerate() if t not in before]
-    for t in extra:
-        t.join(5.0)
-    assert not [t for t in extra if t.is_alive()]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads")
 
 
 def test_registry_names_the_drivers():

@@ -15,9 +15,6 @@ from dataclasses import replace
 from pathlib import Path
 from typing import Sequence
 
-import numpy as np
-
-
 MEASURE_EPILOG = """\
 examples:
   angvel measure --duration 10                      the virtual bench (simulated DAQ), 10 s
@@ -131,7 +128,7 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
 
     from instrument.acquire.model import check_model_spec, load_predictor
     from instrument.acquire.recording import analyze_recording, open_recording
-    from instrument.acquire.measure import student_t_interval
+    from instrument.cli import omega_summary
     from instrument.signal.features import FeatureSchema
     from instrument.signal.presets import FitPreset
     from instrument.sim.scene import load_scene
@@ -169,14 +166,11 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
         reasons: dict[str, int] = {}
         omegas: list[float] = []
         flagged = 0
-        schema_id = ""
+        schema_id = FeatureSchema.from_id(predictor.schema_id).id if predictor is not None else cfg["schema"]["id"]
         with open(out, "w") as fh:
             for r in analyze_recording(rec, preset, args.scene, seed=args.seed, predictor=predictor,
                                        progress=bar.update if bar else None):
                 rec_json = r.to_json(rec.fs)
-                if not schema_id:
-                    schema_id = (FeatureSchema.from_id(predictor.schema_id).id if predictor is not None
-                                 else cfg["schema"]["id"])
                 rec_json["schema"] = schema_id
                 fh.write(json.dumps(rec_json) + "\n")
                 n += 1
@@ -197,15 +191,7 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
     print(f"{n} bursts in {dur:.4g} s of recorded signal; {accepted} accepted ({pct:.1f} %), preset "
           f"{chosen}; rejected: {rejected}; wrote {out}")
     if predictor is not None:
-        ci = student_t_interval(np.asarray(omegas)) if omegas else None
-        if ci is None:
-            print(f"model {predictor.name}: no unflagged Ω estimate ({flagged} flagged)")
-        elif ci.low is None:
-            print(f"model {predictor.name}: 1 unflagged estimate, Ω = {ci.mean:.1f} rad/s ({flagged} flagged)")
-        else:
-            print(f"model {predictor.name}: {ci.n} unflagged estimates ({flagged} flagged), mean Ω = {ci.mean:.1f} "
-                  f"rad/s, {100 * ci.confidence:.0f} % Student-t CI [{ci.low:.1f}, {ci.high:.1f}], "
-                  f"spread {ci.std:.1f} rad/s")
+        print(omega_summary(omegas, predictor.name, flagged))
     return 0
 
 

@@ -119,18 +119,32 @@ class ResultDigest:
                    r.omega if has else None, r.omega_std if has else None, r.flags)
 
 
+class TruthIndex:
+    """A simulated flow's transits ordered by start, for matching bursts by sample index."""
+
+    def __init__(self, truth: list[TransitTruth]) -> None:
+        self.ordered = sorted(truth, key=lambda t: t.start)
+        self._starts = np.array([t.start for t in self.ordered], dtype=np.int64)
+
+    def hits(self, core_start: int, core_stop: int) -> list[int]:
+        """Indices (into :attr:`ordered`) of the transits that the burst core
+        [core_start, core_stop) overlaps. Transits do not overlap one another, so only the few
+        that start before the core ends need looking at."""
+        k0 = int(np.searchsorted(self._starts, core_stop, side="left"))
+        return [k for k in range(max(0, k0 - 8), k0) if self.ordered[k].stop > core_start]
+
+
 def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], n_samples: int) -> TruthScore:
     """Match results to transits by sample index: a result belongs to every transit its burst
     core [core_start, core_stop) overlaps. Transits entirely inside [0, n_samples) are
     counted (detected, missed, split); a result on no transit at all is spurious."""
-    ordered = sorted(truth, key=lambda t: t.start)
-    starts = np.array([t.start for t in ordered], dtype=np.int64)
+    index = TruthIndex(truth)
+    ordered = index.ordered
     inside = {k for k, t in enumerate(ordered) if t.start >= 0 and t.stop <= n_samples}
     score = TruthScore(transits=len(inside))
     owners: dict[int, list[int]] = {k: [] for k in inside}
     for j, r in enumerate(results):
-        k0 = int(np.searchsorted(starts, r.core_stop, side="left"))  # transits starting before the core ends
-        hits = [k for k in range(max(0, k0 - 8), k0) if ordered[k].stop > r.core_start]
+        hits = index.hits(r.core_start, r.core_stop)
         if not hits:
             score.spurious += 1
             continue
@@ -333,12 +347,11 @@ def _truth_lines(t: TruthScore, recent: list[ResultDigest], session: LiveSession
     lines = []
     truth = session.truth if session is not None else None
     if recent and truth:
-        ordered = sorted(truth, key=lambda x: x.start)
-        starts = np.array([x.start for x in ordered], dtype=np.int64)
+        index = TruthIndex(truth)
+        ordered = index.ordered
         lines.append("latest Ω estimates (rad/s)   true Ω   error")
         for r in recent:
-            k0 = int(np.searchsorted(starts, r.core_stop, side="left"))
-            hits = [k for k in range(max(0, k0 - 8), k0) if ordered[k].stop > r.core_start]
+            hits = index.hits(r.core_start, r.core_stop)
             om = r.omega if r.omega is not None else math.nan
             if len(hits) == 1:
                 true_om = ordered[hits[0]].omega

@@ -90,7 +90,5 @@ class ModelPredictor:
 def load_predictor(spec: str) -> ModelPredictor | None:
     """The predictor for model ``spec`` (see :func:`check_model_spec`); None for ``"none"``.
     Raises ParameterError for an unknown name, ModelError for a missing or corrupt file."""
-    if spec not in MODEL_NAMES and not Path(spec).exists():
-        check_model_spec(spec)
-    model = resolve_model(spec)
+    model = resolve_model(check_model_spec(spec))
     return None if model is None else ModelPredictor(model)

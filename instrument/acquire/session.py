@@ -187,16 +187,16 @@ class LiveSession:
         elif det.fs != fs:
             raise SessionError(f"detector settings are for {det.fs:g} Hz but the DAQ samples at {fs:g} Hz")
         self._detector = det
+        measured = self.scene.with_fs(fs)  # the scene as measured, at the DAQ's rate
         if hasattr(self._predictor, "check_scene"):  # refuse a model trained for another scene or rate
-            self._predictor.check_scene(self.scene.with_fs(fs).content_hash(), self.scene.name)
+            self._predictor.check_scene(measured.content_hash(), self.scene.name)
         self.meta = RunMetadata(
             run_id=RunMetadata.new_id(),
             start_unix=time.time(),
             fs_hz=fs,
             scene_name=self.scene.name,
-            # the scene as measured: at the DAQ's rate (what a model's scene hash is checked against)
-            scene_hash=self.scene.with_fs(fs).content_hash(),
-            scene=self.scene.with_fs(fs).to_dict(),
+            scene_hash=measured.content_hash(),  # what a model's scene hash is checked against
+            scene=measured.to_dict(),
             preset=preset.as_dict(),
             model=a.model if not self._predictor_given else getattr(self._predictor, "name", type(self._predictor).__name__),
             detector=detector_settings_to_dict(det),
