@@ -13,9 +13,10 @@ import logging
 from collections.abc import Callable, Mapping
 from typing import Any
 
-from PySide6.QtCore import QObject, QThread, QTimer, Signal, Slot
+from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
 from gui.devices import CONNECTING, DeviceHandle, DeviceInfo
+from gui.threads import retire_worker, start_worker_thread
 
 log = logging.getLogger(__name__)
 
@@ -68,11 +69,12 @@ class DeviceWorker(QObject):
 
     @Slot()
     def shutdown(self) -> None:
-        """Close every device (before the thread quits)."""
+        """Close every device, then end the thread (see :mod:`gui.threads`)."""
         if self._timer is not None:
             self._timer.stop()
         for h in self.handles.values():
             h.close()
+        retire_worker(self)
 
     def _poll(self) -> None:
         for h in self.handles.values():
@@ -94,20 +96,15 @@ class DeviceManager(QObject):
     def __init__(self, handles: Mapping[str, DeviceHandle], parent: QObject | None = None, poll_s: float = 1.0) -> None:
         super().__init__(parent)
         self.names = list(handles)
-        self.thread = QThread()
-        self.thread.setObjectName("angvel-devices")
         self.worker = DeviceWorker(handles, poll_s)
-        self.worker.moveToThread(self.thread)
-        self.thread.started.connect(self.worker.init)
         self.worker.info.connect(self.info)
         self._connect.connect(self.worker.connect_device)
         self._disconnect.connect(self.worker.disconnect_device)
         self._call.connect(self.worker.run_call)
         self._shutdown.connect(self.worker.shutdown)
-        self.worker.destroyed.connect(self.thread.quit)
-        self.thread.finished.connect(self.finished)
         self._down = False
-        self.thread.start()
+        self.thread = start_worker_thread(self.worker, "angvel-devices")
+        self.thread.finished.connect(self.finished)
 
     def connect_device(self, name: str) -> None:
         """Queue a connect."""
@@ -129,8 +126,7 @@ class DeviceManager(QObject):
         if self._down:
             return
         self._down = True
-        self._shutdown.emit()
-        self.worker.deleteLater()
+        self._shutdown.emit()  # the worker's shutdown ends the thread
 
     def wait(self, timeout_ms: int) -> bool:
         """Block until the thread has ended (app exit only)."""

@@ -24,10 +24,11 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from PySide6.QtCore import QObject, QThread, QTimer, Signal, Slot
+from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
 from gui.decimate import TraceBins, TraceDecimator
 from gui.devices import CONNECTED, DISCONNECTED, FAILED, DeviceInfo
+from gui.threads import retire_worker, start_worker_thread
 from instrument.acquire.results import LiveResult, LostSamples
 from instrument.acquire.rig import RigConfig, build_driver
 from instrument.acquire.session import LiveSession, recording_settings_for
@@ -291,9 +292,10 @@ class EngineWorker(QObject):
 
     @Slot()
     def shutdown(self) -> None:
-        """Stop any run and close the DAQ probe (called before the thread quits)."""
+        """Stop any run, close the DAQ probe, then end the thread (see :mod:`gui.threads`)."""
         self._end_run("window closed")
         self._close_probe()
+        retire_worker(self)
 
     # -- timers -----------------------------------------------------------------------------------
 
@@ -389,21 +391,16 @@ class Engine(QObject):
     def __init__(self, rig: RigConfig, parent: QObject | None = None, poll_hz: float = 30.0) -> None:
         super().__init__(parent)
         self.rig = rig
-        self.thread = QThread()
-        self.thread.setObjectName("angvel-engine")
         self.worker = EngineWorker(rig, poll_hz=poll_hz)
-        self.worker.moveToThread(self.thread)
-        self.thread.started.connect(self.worker.init)
         self._start.connect(self.worker.start_run)
         self._stop.connect(self.worker.stop_run)
         self._connect_daq.connect(self.worker.connect_daq)
         self._disconnect_daq.connect(self.worker.disconnect_daq)
         self._unplug.connect(self.worker.simulate_daq_unplug)
         self._shutdown.connect(self.worker.shutdown)
-        self.worker.destroyed.connect(self.thread.quit)
-        self.thread.finished.connect(self.finished)
         self._down = False
-        self.thread.start()
+        self.thread = start_worker_thread(self.worker, "angvel-engine")
+        self.thread.finished.connect(self.finished)
 
     def start_run(self, spec: RunSpec) -> None:
         """Queue a start (returns at once)."""
@@ -440,8 +437,7 @@ class Engine(QObject):
         if self._down:
             return
         self._down = True
-        self._shutdown.emit()
-        self.worker.deleteLater()  # runs in the worker thread after shutdown; then the thread quits
+        self._shutdown.emit()  # the worker's shutdown ends the thread
 
     def wait(self, timeout_ms: int) -> bool:
         """Block until the thread has ended (for app exit only); True if it did."""

@@ -21,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from PySide6.QtCore import QObject, QSettings, Qt, QTimer
+from PySide6.QtCore import QCoreApplication, QObject, QSettings, Qt, QTimer
 from PySide6.QtGui import QKeySequence
 
 from drivers.daq.sim.core import FaultPlan
@@ -240,7 +240,6 @@ def test_daq_fault_during_a_run_shows_in_the_panel(qtbot, open_window):
 # --- responsiveness -----------------------------------------------------------------------------
 
 
-@pytest.mark.slow
 def serve_simulated_daq(scene: str, seed: int, conn) -> None:
     """Child process: the simulated serial DAQ streaming ``scene``'s flow in real time on a pty
     (its port sent through ``conn``) until told to stop."""
@@ -252,6 +251,7 @@ def serve_simulated_daq(scene: str, seed: int, conn) -> None:
         conn.recv()
 
 
+@pytest.mark.slow
 def test_event_loop_never_blocked_and_plots_refresh_at_100_bursts_per_s(qtbot, open_window, tmp_path, request):
     # The paper scene's flow is 20 particles/s. Its flow keeps a minimum gap between transits
     # (half the mean transit time), so [flow] rate_hz = 100 gives only ~54 bursts/s; 500 gives
@@ -315,6 +315,31 @@ def test_event_loop_never_blocked_and_plots_refresh_at_100_bursts_per_s(qtbot, o
     assert p99 < 0.050
     assert gap_after < 0.200
     assert fps >= 20.0
+
+
+# --- threads ----------------------------------------------------------------------------------
+
+
+def test_closing_hands_the_workers_back_to_the_gui_thread(qtbot, settings):
+    # A worker destroyed in its own thread deadlocked a closing window in CI (PySide6 takes the
+    # GIL in ~QObject under Qt's signal-slot locks; the GUI thread held the GIL, waiting on
+    # such a lock). The workers must end their threads alive, moved to the GUI thread, and be
+    # destroyed there. Many quick open/close cycles ran into the deadlock within ~200 cycles.
+    from shiboken6 import isValid
+
+    gui_thread = QCoreApplication.instance().thread()
+    for i in range(40):
+        win = MainWindow(virtual_bench(seed=1), settings=settings)
+        win.show()
+        qtbot.wait(1 + i % 5)
+        engine_worker, device_worker = win.engine.worker, win.devices.worker
+        engine_thread, device_thread = win.engine.thread, win.devices.thread
+        close_window(qtbot, win, timeout_ms=10_000)
+        assert engine_thread.isFinished() and device_thread.isFinished()
+        for w in (engine_worker, device_worker):
+            assert isValid(w), "a worker was destroyed in its thread"
+            assert w.thread() is gui_thread
+        win.deleteLater()
 
 
 # --- settings, shortcuts, bad input --------------------------------------------------------------
