@@ -27,13 +27,11 @@ sustained; p99 latency < 200 ms. Not part of the test suite (timings on shared m
 from __future__ import annotations
 
 import argparse
-import multiprocessing as mp
 import os
 import sys
 import tempfile
 import time
 from dataclasses import replace
-from multiprocessing.connection import Connection
 from pathlib import Path
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
@@ -42,6 +40,7 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 import numpy as np  # noqa: E402
 
 from drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
+from drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
 from drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
 from instrument.acquire.recorder import RecordingSettings  # noqa: E402
 from instrument.acquire.rig import virtual_bench  # noqa: E402
@@ -72,14 +71,6 @@ def flow_scene(rate_hz: float | None) -> Scene:
     )
 
 
-def serve(paced: bool, frame_samples: int, flow_rate: float | None, seed: int, conn: Connection) -> None:
-    """Child process: one simulated DAQ on a pty until told to stop."""
-    with SimulatedSerialDaq(flow_scene(flow_rate), np.random.default_rng(seed), paced=paced,
-                            frame_samples=frame_samples) as dev:
-        conn.send(dev.port)
-        conn.recv()
-
-
 class Device:
     """A simulated DAQ in a child process (or a thread here) and the port to open."""
 
@@ -91,18 +82,14 @@ class Device:
                                           frame_samples=frame_samples)
             self.port = self.dev.port
         else:
-            ctx = mp.get_context("spawn")
-            self.conn, child = ctx.Pipe()
-            self.proc = ctx.Process(target=serve, args=(paced, frame_samples, flow_rate, seed, child), daemon=True)
-            self.proc.start()
-            self.port = self.conn.recv()
+            self.proc = SimulatedDaqProcess(flow_scene(flow_rate), seed, paced=paced, frame_samples=frame_samples)
+            self.port = self.proc.port
 
     def close(self) -> None:
         if self.dev is not None:
             self.dev.close()
         if self.proc is not None:
-            self.conn.send("stop")
-            self.proc.join(10)
+            self.proc.close()
 
 
 def run_once(port: str, pool, detector: DetectorSettings, preset: str, model: str, seconds: float,

@@ -110,8 +110,8 @@ def _screenshot(app, win, path: Path, after_s: float) -> int:
         result["code"] = 1
         QTimer.singleShot(500, shoot)
 
-    # the window's own signals: emitted in the GUI thread (the worker's are emitted in the
-    # engine thread, and a plain function connected to them would run there)
+    # the window's own signals, emitted in the GUI thread once the window has taken the
+    # engine's news into account
     win.runStateChanged.connect(on_state)
     win.startFailed.connect(on_fail)
     win.connect_device("SLM")

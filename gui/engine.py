@@ -1,19 +1,20 @@
-"""The Qt bridge to the acquisition engine: :class:`Engine` (GUI thread) and
-:class:`EngineWorker` (its own QThread).
+"""The acquisition engine's logic object, :class:`EngineWorker`, run in a process of its own
+by :mod:`gui.engine_process` (the window talks to it through :class:`~gui.engine_process.EngineProcess`).
 
 The worker owns the :class:`~instrument.acquire.session.LiveSession` and the DAQ. Everything
 that may block — building the rig's driver, ``session.start()`` (opens the DAQ, spawns the fit
 processes: a second or more), ``session.stop()``, ``session.status()`` (reads the HDF5 file's
-size) — runs in the worker's thread; commands arrive as queued signals (Qudi-style logic
+size) — runs in the engine's event loop; commands arrive as messages (a Qudi-style logic
 object; INSTRUMENT_ANCHORS lessons 8, 9). The GUI thread never waits on it.
 
-While a run is on, a QTimer in the worker's thread (``poll_hz``, default 30 Hz) drains the
-display's bus subscription (bounded, keep-latest) and reads the display's own ring-buffer
-consumer, decimates the new samples min/max into fixed bins (:mod:`gui.decimate`) and emits
-*one* :class:`FrameBatch` per tick — never one signal per data chunk. A second timer
-(``status_hz``, default 5 Hz) emits the status snapshot and the DAQ's :class:`DeviceInfo`.
-A run that ends by itself (the DAQ failed and could not reconnect, or the worker failed) is
-stopped here and reported through :attr:`EngineWorker.stopped` with its error.
+While a run is on, a QTimer (``poll_hz``, default 30 Hz) drains the display's bus
+subscription (bounded, keep-latest) and reads the display's own ring-buffer consumer,
+decimates the new samples min/max into fixed bins (:mod:`gui.decimate`) and emits *one*
+:class:`FrameBatch` per tick — never one signal per data chunk. A second timer (``status_hz``,
+default 5 Hz) emits the status snapshot and the DAQ's :class:`DeviceInfo`. The fit processes
+start when the engine does and serve every run (new ones after a run that failed). A run that ends by
+itself (the DAQ failed and could not reconnect, or the worker failed) is stopped here and
+reported through :attr:`EngineWorker.stopped` with its error.
 """
 
 from __future__ import annotations
@@ -28,11 +29,11 @@ from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
 from gui.decimate import TraceBins, TraceDecimator
 from gui.devices import CONNECTED, DISCONNECTED, FAILED, DeviceInfo
-from gui.threads import retire_worker, start_worker_thread
 from instrument.acquire.results import LiveResult, LostSamples
 from instrument.acquire.rig import RigConfig, build_driver
 from instrument.acquire.session import LiveSession, recording_settings_for
 from instrument.acquire.state import FINAL_STATES, RunState
+from instrument.acquire.worker import start_fit_pool, wait_fit_pool
 from instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
@@ -93,8 +94,9 @@ def rig_for(base: RigConfig, spec: RunSpec) -> RigConfig:
 
 
 class EngineWorker(QObject):
-    """The logic object in the engine thread (see the module docstring). Signals carry plain
-    Python objects; slots are called through queued signals from :class:`Engine`."""
+    """The logic object in the engine process (see the module docstring). Signals carry plain
+    (picklable) Python objects; slots are called by :func:`gui.engine_process.engine_main` for
+    the window's commands."""
 
     runState = Signal(str)
     started = Signal(object)  # dict: fs_hz, run_id, record_path
@@ -103,6 +105,7 @@ class EngineWorker(QObject):
     frame = Signal(object)  # FrameBatch
     status = Signal(object)  # session.status() dict
     daqInfo = Signal(object)  # DeviceInfo
+    ready = Signal()  # the fit processes are up: a start now waits only for the DAQ
 
     def __init__(self, rig: RigConfig, poll_hz: float = 30.0, status_hz: float = 5.0) -> None:
         super().__init__()
@@ -115,6 +118,9 @@ class EngineWorker(QObject):
         self._poll: QTimer | None = None
         self._status: QTimer | None = None
         self.polls = 0
+        self._pool: Any = None  # the fit processes, kept from run to run
+        self._pool_warm_up: list[Any] = []
+        self._ready_check: QTimer | None = None
 
     # -- set-up in the thread ---------------------------------------------------------------------
 
@@ -129,6 +135,45 @@ class EngineWorker(QObject):
         self._status.timeout.connect(self._on_status)
         self.runState.emit(RunState.IDLE.value)
         self.daqInfo.emit(self._daq_idle_info())
+        try:
+            self._start_pool()
+        except ENGINE_ERRORS as exc:  # the first start tries again and reports it
+            log.error("the fit processes did not start: %s", exc)
+        self._ready_check = QTimer(self)
+        self._ready_check.setInterval(100)
+        self._ready_check.timeout.connect(self._check_ready)
+        self._ready_check.start()
+
+    def _check_ready(self) -> None:
+        if self._pool is not None and not all(f.done() for f in self._pool_warm_up):
+            return
+        assert self._ready_check is not None
+        self._ready_check.stop()
+        self.ready.emit()
+
+    # -- the fit processes ------------------------------------------------------------------------
+
+    def _start_pool(self) -> None:
+        # started while the window opens and kept for every run: a start does not wait for
+        # processes to import the fitter, and no run begins with the cores busy spawning them
+        if self._pool is None:
+            self._pool, self._pool_warm_up = start_fit_pool(self.rig.processing.fit_workers)
+
+    def _ready_pool(self) -> Any:
+        self._start_pool()
+        if self._pool_warm_up:
+            warm, self._pool_warm_up = self._pool_warm_up, []
+            try:
+                wait_fit_pool(self._pool, warm)
+            except BaseException:
+                self._pool = None  # wait_fit_pool shut it down
+                raise
+        return self._pool
+
+    def _drop_pool(self) -> None:
+        pool, self._pool, self._pool_warm_up = self._pool, None, []
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
 
     # -- DAQ probe ------------------------------------------------------------------------------
 
@@ -211,7 +256,7 @@ class EngineWorker(QObject):
             record = recording_settings_for(rig, path=spec.record_path) if spec.record_path is not None else None
             if spec.record_path is not None:
                 spec.record_path.parent.mkdir(parents=True, exist_ok=True)
-            session = LiveSession(rig, record=record)
+            session = LiveSession(rig, record=record, executor=self._ready_pool())
             sub = session.subscribe("gui", capacity=512, policy="latest")
             t0 = time.monotonic()
             session.start()
@@ -276,6 +321,8 @@ class EngineWorker(QObject):
         failure = s.failed
         if failure is not None and not err:
             err = f"{type(failure).__name__}: {failure}"
+        if err:  # the fit processes may be what failed: the next run gets new ones
+            self._drop_pool()
         status = s.status()
         rec = status.get("recorder") or {}
         files = list(rec.get("files") or ([rec["path"]] if rec.get("path") else []))
@@ -292,10 +339,11 @@ class EngineWorker(QObject):
 
     @Slot()
     def shutdown(self) -> None:
-        """Stop any run, close the DAQ probe, then end the thread (see :mod:`gui.threads`)."""
+        """Stop any run, close the DAQ probe and end the fit processes (before the engine
+        process ends)."""
         self._end_run("window closed")
         self._close_probe()
-        retire_worker(self)
+        self._drop_pool()
 
     # -- timers -----------------------------------------------------------------------------------
 
@@ -370,75 +418,3 @@ def _close_quietly(drv: Any) -> None:
         drv.close()
     except ENGINE_ERRORS as exc:
         log.warning("DAQ close failed: %s", exc)
-
-
-class Engine(QObject):
-    """The GUI thread's handle on the engine: commands are queued signals to the
-    :class:`EngineWorker` in its own QThread; its signals are re-exposed as :attr:`worker`'s.
-
-    rig: the rig to run. Call :meth:`shutdown` once (stops any run, ends the thread) — it
-    returns at once; :attr:`finished` fires when the thread has ended.
-    """
-
-    _start = Signal(object)
-    _stop = Signal()
-    _connect_daq = Signal()
-    _disconnect_daq = Signal()
-    _unplug = Signal()
-    _shutdown = Signal()
-    finished = Signal()
-
-    def __init__(self, rig: RigConfig, parent: QObject | None = None, poll_hz: float = 30.0) -> None:
-        super().__init__(parent)
-        self.rig = rig
-        self.worker = EngineWorker(rig, poll_hz=poll_hz)
-        self._start.connect(self.worker.start_run)
-        self._stop.connect(self.worker.stop_run)
-        self._connect_daq.connect(self.worker.connect_daq)
-        self._disconnect_daq.connect(self.worker.disconnect_daq)
-        self._unplug.connect(self.worker.simulate_daq_unplug)
-        self._shutdown.connect(self.worker.shutdown)
-        self._down = False
-        self.thread = start_worker_thread(self.worker, "angvel-engine")
-        self.thread.finished.connect(self.finished)
-
-    def start_run(self, spec: RunSpec) -> None:
-        """Queue a start (returns at once)."""
-        if self._down:
-            return
-        self._start.emit(spec)
-
-    def stop_run(self) -> None:
-        """Queue a stop (returns at once)."""
-        if self._down:
-            return
-        self._stop.emit()
-
-    def connect_daq(self) -> None:
-        """Queue a DAQ connect (identity check)."""
-        if self._down:
-            return
-        self._connect_daq.emit()
-
-    def disconnect_daq(self) -> None:
-        """Queue a DAQ disconnect (stops a run)."""
-        if self._down:
-            return
-        self._disconnect_daq.emit()
-
-    def simulate_daq_unplug(self) -> None:
-        """Queue pulling the simulated DAQ's cable (virtual bench)."""
-        if self._down:
-            return
-        self._unplug.emit()
-
-    def shutdown(self) -> None:
-        """Queue: stop any run, close the DAQ, then end the thread. Idempotent, non-blocking."""
-        if self._down:
-            return
-        self._down = True
-        self._shutdown.emit()  # the worker's shutdown ends the thread
-
-    def wait(self, timeout_ms: int) -> bool:
-        """Block until the thread has ended (for app exit only); True if it did."""
-        return self.thread.wait(timeout_ms)

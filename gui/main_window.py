@@ -1,10 +1,12 @@
 """The main window of ``angvel gui``: devices, acquisition controls, the live trace, the
 latest bursts with their fits, Ω over time with a histogram, statistics and the log.
 
-Threads. The window runs only Qt and drawing. The acquisition engine (:class:`gui.engine.Engine`)
-and the SLM/DMD (:class:`gui.device_worker.DeviceManager`) each live in their own QThread;
-the window sends them queued commands and receives snapshots through signals, so the GUI
-thread never waits on a device, a fit or the HDF5 file.
+Processes and threads. The window's process runs only Qt and drawing. The acquisition engine
+runs in a process of its own (:class:`gui.engine_process.EngineProcess`: its threads would
+otherwise hold the GIL against the GUI thread's painting), the SLM/DMD in a QThread
+(:class:`gui.device_worker.DeviceManager`); the window sends them commands and receives
+snapshots as Qt signals in the GUI thread, so it never waits on a device, a fit or the HDF5
+file.
 
 Drawing is driven by time, not by data: incoming batches only append to the panels' bounded
 buffers; a display QTimer (``render_hz``, default 25 Hz) redraws what changed: the trace on
@@ -12,8 +14,9 @@ every frame, the other panels in turn (Ω plot every 2nd frame, the burst plot a
 statistics every 4th), so one pass of the event loop never paints every plot at once.
 :attr:`MainWindow.frames` counts the trace redraws (for the responsiveness test).
 
-Closing the window during a run stops the run first (in the engine thread, the recording is
-closed complete) and closes the devices; the window closes when both threads have ended.
+Closing the window during a run stops the run first (in the engine, the recording is closed
+complete) and closes the devices; the window closes when the engine process and the device
+thread have ended.
 """
 
 from __future__ import annotations
@@ -30,7 +33,8 @@ from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QSplitter, QVBox
 
 from gui.device_worker import DeviceManager
 from gui.devices import DeviceHandle, DeviceInfo, DmdHandle, SlmHandle, virtual_dmd_factory, virtual_slm_factory
-from gui.engine import Engine, FrameBatch, RunSpec
+from gui.engine import FrameBatch, RunSpec
+from gui.engine_process import EngineProcess
 from gui.panels.bursts import BurstPanel
 from gui.panels.controls import ControlsPanel
 from gui.panels.devices import DevicePanel
@@ -45,7 +49,7 @@ log = logging.getLogger(__name__)
 
 #: Loggers whose records the log panel shows.
 LOGGERS = ("instrument", "drivers", "gui")
-#: Longest wait for the engine and device threads on close before the window closes anyway (ms).
+#: Longest wait for the engine process and the device thread on close before the window closes anyway (ms).
 CLOSE_DEADLINE_MS = 30_000
 
 
@@ -117,7 +121,7 @@ class MainWindow(QMainWindow):
             else:
                 dmd = DmdHandle(None)
         self.devices = DeviceManager({"SLM": slm, "DMD": dmd})
-        self.engine = Engine(rig, poll_hz=poll_hz)
+        self.engine = EngineProcess(rig, poll_hz=poll_hz)
 
         # -- panels
         data_dir = Path(self.settings.text("record/dir", str(default_data_dir())))
@@ -145,6 +149,7 @@ class MainWindow(QMainWindow):
         w.started.connect(self._on_started)
         w.stopped.connect(self._on_stopped)
         w.startFailed.connect(self._on_start_failed)
+        w.ready.connect(self._on_engine_ready)
         self.devices.info.connect(self._on_device_info)
         self.engine.finished.connect(self._thread_done)
         self.devices.finished.connect(self._thread_done)
@@ -276,7 +281,7 @@ class MainWindow(QMainWindow):
         )
 
     def start(self) -> None:
-        """Start a run (F5). Returns at once; the engine starts it in its thread."""
+        """Start a run (F5). Returns at once; the engine process starts it."""
         if self._closing or self.run_state not in ("idle", "stopped", "failed"):
             return
         spec = self.run_spec()
@@ -378,6 +383,10 @@ class MainWindow(QMainWindow):
         self.show_error(f"could not start: {message}")
         self.startFailed.emit(message)
 
+    def _on_engine_ready(self, _none: object = None) -> None:
+        if self.run_state == "idle":
+            self.statusBar().showMessage("engine ready (fit processes up)")
+
     def _on_device_info(self, info: DeviceInfo) -> None:
         self.device_panel.set_info(info)
 
@@ -403,8 +412,9 @@ class MainWindow(QMainWindow):
     # -- closing ---------------------------------------------------------------------------------
 
     def closeEvent(self, event: QCloseEvent) -> None:
-        """Stop a run and close the devices (in their threads), then close. The first close
-        request is deferred until both threads have ended (never blocks the event loop)."""
+        """Stop a run and close the devices (in the engine and the device thread), then close. The first close
+        request is deferred until the engine process and the device thread have ended (never
+        blocks the event loop)."""
         if self._close_ok:
             self._detach_logging()
             event.accept()
@@ -433,6 +443,7 @@ class MainWindow(QMainWindow):
     def _force_close(self) -> None:
         if not self._close_ok:
             log.error("the engine or device thread did not end within %d s; closing anyway", CLOSE_DEADLINE_MS // 1000)
+            self.engine.terminate()
             self._close_ok = True
             self.close()
 
@@ -445,5 +456,5 @@ class MainWindow(QMainWindow):
 
     @property
     def closed(self) -> bool:
-        """True once the window has really closed (both threads ended)."""
+        """True once the window has really closed (the engine and the device thread ended)."""
         return self._close_ok

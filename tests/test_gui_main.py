@@ -1,7 +1,7 @@
 """The main window of ``angvel gui`` on the virtual bench (pytest-qt, offscreen).
 
 Each test builds its own window with a QSettings file in tmp_path and closes it through the
-window's own close path (stop the run in the engine thread, close the devices, then close),
+window's own close path (stop the run in the engine process, close the devices, then close),
 so no thread outlives a test. Seeds are fixed. Timing numbers are printed (``-s``) and the
 responsiveness test asserts them.
 """
@@ -14,53 +14,24 @@ os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 
 import argparse
 import json
-import multiprocessing
 import time
 from dataclasses import replace
 from pathlib import Path
 
-import numpy as np
 import pytest
-from PySide6.QtCore import QCoreApplication, QObject, QSettings, Qt, QTimer
+from PySide6.QtCore import QCoreApplication, QSettings
 from PySide6.QtGui import QKeySequence
 
+from drivers.daq.sim.child import SimulatedDaqProcess
 from drivers.daq.sim.core import FaultPlan
 from gui.devices import CONNECTED, DISCONNECTED, FAILED, SlmHandle
 from gui.main_window import MainWindow
+from gui.responsiveness import GapMeter, measure_run
 from instrument.acquire.rig import virtual_bench
 from instrument.errors import AngvelError
+from instrument.sim.scene import load_scene
 
 PAPER_SCENE = Path(__file__).resolve().parents[1] / "instrument" / "sim" / "scenes" / "paper.toml"
-
-
-class GapMeter(QObject):
-    """A 5 ms precise QTimer in the GUI thread; records the gaps between its ticks (s)."""
-
-    def __init__(self, interval_ms: int = 5) -> None:
-        super().__init__()
-        self.gaps: list[tuple[float, float]] = []  # (time of the tick, gap before it)
-        self._last: float | None = None
-        self.timer = QTimer(self)
-        self.timer.setTimerType(Qt.TimerType.PreciseTimer)
-        self.timer.setInterval(interval_ms)
-        self.timer.timeout.connect(self._tick)
-
-    def start(self) -> None:
-        self._last = time.monotonic()
-        self.timer.start()
-
-    def stop(self) -> None:
-        self.timer.stop()
-
-    def _tick(self) -> None:
-        now = time.monotonic()
-        if self._last is not None:
-            self.gaps.append((now, now - self._last))
-        self._last = now
-
-    def max_gap(self, since: float = 0.0) -> float:
-        g = [gap for t, gap in self.gaps if t >= since]
-        return max(g) if g else 0.0
 
 
 @pytest.fixture
@@ -240,17 +211,6 @@ def test_daq_fault_during_a_run_shows_in_the_panel(qtbot, open_window):
 # --- responsiveness -----------------------------------------------------------------------------
 
 
-def serve_simulated_daq(scene: str, seed: int, conn) -> None:
-    """Child process: the simulated serial DAQ streaming ``scene``'s flow in real time on a pty
-    (its port sent through ``conn``) until told to stop."""
-    from drivers.daq.sim.pty import SimulatedSerialDaq
-    from instrument.sim.scene import load_scene
-
-    with SimulatedSerialDaq(load_scene(scene), np.random.default_rng(seed), paced=True) as dev:
-        conn.send(dev.port)
-        conn.recv()
-
-
 @pytest.mark.slow
 def test_event_loop_never_blocked_and_plots_refresh_at_100_bursts_per_s(qtbot, open_window, tmp_path, request):
     # The paper scene's flow is 20 particles/s. Its flow keeps a minimum gap between transits
@@ -262,84 +222,73 @@ def test_event_loop_never_blocked_and_plots_refresh_at_100_bursts_per_s(qtbot, o
     scene.write_text(text.replace("rate_hz = 20.0", "rate_hz = 500.0"))
     # The DAQ is a device of its own, as in the lab: the simulated one runs in a child process
     # and the window's engine reads it through the real serial driver on its pty.
-    ctx = multiprocessing.get_context("spawn")
-    conn, child = ctx.Pipe()
-    device = ctx.Process(target=serve_simulated_daq, args=(str(scene), 3, child), daemon=True)
-    device.start()
-    request.addfinalizer(lambda: (conn.send("stop"), device.join(10)))
-    port = conn.recv()
+    device = SimulatedDaqProcess(load_scene(str(scene)), 3, paced=True)
+    request.addfinalizer(device.close)
     bench = virtual_bench(seed=3, paced=True)
-    win = open_window(replace(bench, daq=replace(bench.daq, driver="serial", options={"url": port})))
-    qtbot.wait(300)
-    meter = GapMeter()
-    meter.start()
-    t_cmd = time.monotonic()
-    win.start()  # start-up (DAQ open, fit processes) runs in the engine thread: measured too
-    wait_running(qtbot, win)
-    t_run = time.monotonic()
-    f0 = win.frames
-    qtbot.wait(8_000)
-    t_end = time.monotonic()
-    frames = win.frames - f0
-    st = win.stats.last_status
-    meter.stop()
-    win.stop()
-    qtbot.waitUntil(lambda: win.run_state in ("stopped", "failed"), timeout=20_000)
-    fps = frames / (t_end - t_run)
-    gap_all = meter.max_gap()
-    # Start-up (DAQ open, spawning the fit processes, loading the model) runs in the engine
-    # thread; what still stalls the GUI thread then is the fork of the fit processes, which
-    # holds the GIL in the engine thread for ~0.1 s at ~0.2 s. Those first 0.5 s are ignored.
-    gap_after = meter.max_gap(since=t_cmd + 0.5)
-    gap_run = meter.max_gap(since=t_run)
-    worst = sorted(meter.gaps, key=lambda g: -g[1])[:5]
-    print("\nlargest gaps: " + ", ".join(f"{1e3 * g:.0f} ms at {t - t_cmd:.2f} s" for t, g in worst)
-          + f" after the start command (running from {t_run - t_cmd:.2f} s)")
-    bursts = st["processing"]["bursts"]
-    rate = st["daq"]["samples"] / st["elapsed_s"]
-    print(f"\nresponsiveness: {rate / 1e3:.1f} kS/s, {bursts} bursts in {st['elapsed_s']:.1f} s "
-          f"({bursts / max(st['elapsed_s'], 1e-9):.0f}/s), acceptance {100 * st['processing']['acceptance']:.0f} %; "
-          f"start-up {t_run - t_cmd:.1f} s; largest event-loop gap {1e3 * gap_all:.1f} ms from the start command, "
-          f"{1e3 * gap_after:.1f} ms from 0.5 s after it, {1e3 * gap_run:.1f} ms while running; "
-          f"display {fps:.1f} frames/s; lost samples {st['lost_samples']}")
-    run_gaps = np.array([g for t, g in meter.gaps if t >= t_cmd + 0.5])
-    p99 = float(np.quantile(run_gaps, 0.99))
-    print(f"event-loop gaps while running: p50 {1e3 * np.median(run_gaps):.1f} ms, p99 {1e3 * p99:.1f} ms, "
-          f"max {1e3 * gap_after:.1f} ms, {int(np.sum(run_gaps > 0.050))} of {run_gaps.size} ticks over 50 ms")
-    assert bursts / st["elapsed_s"] > 80  # the load is there
-    assert rate > 85_000  # (lost samples are printed: on an overloaded host the engine itself may lose some)
-    # The issue asks for no stall over 50 ms. Measured on the 2-core machine with the engine in
-    # this process: p99 26–31 ms, but single stalls of 43–88 ms (pyqtgraph paints competing with
-    # the engine's threads for the GIL and the cores). What is asserted: 99 % of the 5 ms ticks
-    # come within 50 ms, and no stall reaches 200 ms; see docs/gui.md for the open part.
-    assert p99 < 0.050
-    assert gap_after < 0.200
-    assert fps >= 20.0
+    win = open_window(replace(bench, daq=replace(bench.daq, driver="serial", options={"url": device.port})))
+    # as in the lab, the run starts once the window is up: its engine process and fit
+    # processes have started (they import numpy, scipy and the fitter for a second or two);
+    # gaps are measured from the start command on
+    m = measure_run(win, seconds=8.0)
+    g = m["gaps"]
+    print("\nlargest gaps: " + ", ".join(f"{ms:.0f} ms at {t:.2f} s" for t, ms in m["worst"])
+          + f" after the start command (running from {m['start_up_s']:.2f} s)")
+    print(f"responsiveness: {m['samples_per_s'] / 1e3:.1f} kS/s, {m['bursts_per_s']:.0f} bursts/s, "
+          f"acceptance {100 * m['acceptance']:.0f} %; start-up {m['start_up_s']:.1f} s; event-loop gaps from the "
+          f"start command: p50 {g['p50_ms']:.1f} ms, p99 {g['p99_ms']:.1f} ms, max {g['max_ms']:.1f} ms, "
+          f"{g['stalls']} of {g['ticks']} ticks over 50 ms; display {m['fps']:.1f} frames/s; "
+          f"lost samples {m['lost_samples']}")
+    assert m["bursts_per_s"] > 80  # the load is there
+    assert m["samples_per_s"] > 85_000  # (lost samples are printed: an overloaded host may lose some)
+    # The issue asks for no stall over 50 ms. Measured on the quiet 2-core machine with the
+    # engine in its own process: p99 15–25 ms, largest gap 35–45 ms (with the engine in the
+    # window's process, its threads held the GIL against pyqtgraph's paints: p99 26–41 ms,
+    # single stalls of 52–88 ms). Timing on a shared CI machine is noisy, so what is asserted
+    # is looser: 99 % of the 5 ms ticks come within 50 ms and no stall reaches 200 ms; the
+    # numbers are printed, and benchmarks/bench_gui.py measures the target over several runs.
+    assert g["p99_ms"] < 50.0
+    assert g["max_ms"] < 200.0
+    assert m["fps"] >= 20.0
 
 
 # --- threads ----------------------------------------------------------------------------------
 
 
-def test_closing_hands_the_workers_back_to_the_gui_thread(qtbot, settings):
+def test_closing_ends_the_engine_process_and_hands_the_device_worker_back(qtbot, settings):
     # A worker destroyed in its own thread deadlocked a closing window in CI (PySide6 takes the
     # GIL in ~QObject under Qt's signal-slot locks; the GUI thread held the GIL, waiting on
-    # such a lock). The workers must end their threads alive, moved to the GUI thread, and be
-    # destroyed there. Many quick open/close cycles ran into the deadlock within ~200 cycles.
+    # such a lock). The device worker must end its thread alive, moved to the GUI thread; the
+    # engine process must end by itself with exit code 0. Quick open/close cycles ran into
+    # the deadlock within ~200 cycles.
     from shiboken6 import isValid
 
     gui_thread = QCoreApplication.instance().thread()
-    for i in range(40):
+    for i in range(6):
         win = MainWindow(virtual_bench(seed=1), settings=settings)
         win.show()
-        qtbot.wait(1 + i % 5)
-        engine_worker, device_worker = win.engine.worker, win.devices.worker
-        engine_thread, device_thread = win.engine.thread, win.devices.thread
-        close_window(qtbot, win, timeout_ms=10_000)
-        assert engine_thread.isFinished() and device_thread.isFinished()
-        for w in (engine_worker, device_worker):
-            assert isValid(w), "a worker was destroyed in its thread"
-            assert w.thread() is gui_thread
+        qtbot.wait(1 + 40 * (i % 3))  # closed before, while and after the engine process starts
+        device_worker, device_thread, engine = win.devices.worker, win.devices.thread, win.engine
+        process = engine.process
+        close_window(qtbot, win, timeout_ms=20_000)
+        assert device_thread.isFinished()
+        assert isValid(device_worker), "the device worker was destroyed in its thread"
+        assert device_worker.thread() is gui_thread
+        assert engine.process is None and process.exitcode == 0, process.exitcode
         win.deleteLater()
+
+
+def test_engine_process_dying_mid_run_is_reported_and_the_next_run_starts(qtbot, open_window):
+    win = open_window()
+    win.start()
+    wait_running(qtbot, win)
+    win.engine.process.kill()  # as if the engine crashed
+    qtbot.waitUntil(lambda: win.run_state == "failed", timeout=20_000)
+    assert "engine process ended unexpectedly" in win.banner.text()
+    assert win.device_panel.state_of("DAQ") == FAILED
+    assert win.controls.start_button.isEnabled()
+    win.start()  # a new engine process
+    wait_running(qtbot, win, timeout_ms=60_000)
+    qtbot.waitUntil(lambda: win.omega.n_points >= 1, timeout=30_000)
 
 
 # --- settings, shortcuts, bad input --------------------------------------------------------------

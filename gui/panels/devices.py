@@ -1,6 +1,6 @@
 """The device panel: SLM, DMD and DAQ, each with connect / disconnect buttons, its identity,
 its state and its last error. The panel only shows :class:`~gui.devices.DeviceInfo`
-snapshots and emits requests; the device calls run in the device and engine threads.
+snapshots and emits requests; the device calls run in the device thread and the engine process.
 """
 
 from __future__ import annotations
