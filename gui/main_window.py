@@ -230,10 +230,10 @@ class MainWindow(QMainWindow):
     def _restore_settings(self, geometry: bool = True) -> None:
         s = self.settings
         c = self.controls
-        preset = s.text("run/preset", self.rig.analysis.preset)
+        c.model.setCurrentText(s.text("run/model", self.rig.analysis.model))  # (chooses its preset)
+        preset = s.text("run/preset", self.rig.analysis.preset)  # then the one last chosen
         if c.preset.findText(preset) >= 0:
             c.preset.setCurrentText(preset)
-        c.model.setCurrentText(s.text("run/model", self.rig.analysis.model))
         c.rate.setValue(s.number("run/rate_khz", self.rig.daq.rate_hz / 1e3))
         c.record.setChecked(s.flag("record/enabled", False))
         st = self.stats

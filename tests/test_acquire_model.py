@@ -151,3 +151,32 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     with pytest.raises(SessionError, match="trained on features of fitter preset 'balanced'; preset 'fast'"):
         session.start()
     assert session.stop(5.0)
+
+
+def test_a_model_chooses_the_preset_it_was_trained_on_unless_one_is_given(tmp_path):
+    import argparse
+    import shutil
+
+    from instrument.acquire.commands import _rig
+    from instrument.acquire.model import trained_preset_of
+    from instrument.regress.runtime import bundled_model_path
+
+    rig = tmp_path / "rig.toml"
+    rig.write_text('[daq]\ndriver = "sim-serial"\n\n[analysis]\npreset = "fast"\nmodel = "none"\n')
+    args = argparse.Namespace(rig=rig, seed=0, preset=None, model=None)
+    assert _rig(args).analysis.preset == "fast"  # the rig's
+    args.model = "paper-mlp"  # trained on balanced features
+    assert _rig(args).analysis.preset == "balanced"
+    args.preset = "accurate"  # asked for: kept (the session then refuses the mismatch)
+    assert _rig(args).analysis.preset == "accurate"
+
+    assert trained_preset_of("none") is None
+    copy = tmp_path / "m.onnx"
+    shutil.copy(bundled_model_path("paper-mlp"), copy)
+    assert trained_preset_of(str(copy)) is None  # no card beside it: nothing to say
+    card = json.loads(bundled_model_path("paper-mlp").with_suffix(".json").read_text())
+    card["dataset"]["spec"]["preset"] = "fast"
+    copy.with_suffix(".json").write_text(json.dumps(card))
+    assert trained_preset_of(str(copy)) == "fast"
+    copy.with_suffix(".json").write_text("{not json")
+    assert trained_preset_of(str(copy)) is None

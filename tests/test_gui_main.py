@@ -303,7 +303,9 @@ def test_settings_are_remembered_and_shortcuts_exist(qtbot, settings, open_windo
     assert shortcuts["&Quit"] == QKeySequence("Ctrl+Q")
     assert any(s == QKeySequence("Ctrl+W") for s in shortcuts.values())
     win.controls.preset.setCurrentText("fast")
-    win.controls.model.setCurrentText("paper-mlp")
+    win.controls.model.setCurrentText("paper-mlp")  # choosing a model chooses its preset
+    assert win.controls.preset.currentText() == "balanced"
+    win.controls.preset.setCurrentText("fast")  # which may still be changed
     win.controls.rate.setValue(50.0)
     win.stats.mode.setCurrentText("last T seconds")
     win.stats.seconds.setValue(12.5)

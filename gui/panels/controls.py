@@ -12,7 +12,7 @@ from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QHBoxLayout,
                                QLineEdit, QPushButton, QWidget)
 
-from instrument.acquire.model import MODEL_NAMES
+from instrument.acquire.model import MODEL_NAMES, trained_preset_of
 from instrument.signal.presets import PRESETS
 
 
@@ -45,6 +45,7 @@ class ControlsPanel(QWidget):
         self.model = QComboBox()
         self.model.setEditable(True)  # a path to an .onnx model may be typed in
         self.model.addItems(list(MODEL_NAMES))
+        self.model.currentTextChanged.connect(self._match_preset)
         self.rate = QDoubleSpinBox()
         self.rate.setRange(1.0, 2000.0)
         self.rate.setDecimals(1)
@@ -63,6 +64,13 @@ class ControlsPanel(QWidget):
         form.addRow("fitter preset", self.preset)
         form.addRow("Ω model", self.model)
         form.addRow("sample rate", self.rate)
+
+    def _match_preset(self, model: str) -> None:
+        # a model only knows the features of the fitter preset it was trained on: choosing it
+        # chooses that preset (its card says which; a typed path without a card changes nothing)
+        preset = trained_preset_of(model.strip()) if model.strip() else None
+        if preset is not None and preset in PRESETS:
+            self.preset.setCurrentText(preset)
 
     def choose_file(self) -> None:
         """Ask for the recording file (a save dialog starting in the data directory)."""

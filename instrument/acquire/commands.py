@@ -61,7 +61,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     src.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="rig configuration file")
     m.add_argument("--duration", type=_positive, default=10.0, metavar="S", help="how long to measure, s (default 10)")
     m.add_argument("--record", type=Path, default=None, metavar="FILE", help="record the run to this HDF5 file (new)")
-    m.add_argument("--preset", choices=list(PRESETS), default=None, help="fitter preset (default: the rig's)")
+    m.add_argument("--preset", choices=list(PRESETS), default=None,
+                   help="fitter preset (default: the one --model was trained on, else the rig's)")
     m.add_argument("--model", default=None, metavar="MODEL",
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file; 'none' stops after the fit "
                         "(default: the rig's, else 'default')")
@@ -82,7 +83,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     d.add_argument("--rotate-mb", type=_positive, default=None, metavar="MB", help="start a new file past this size, MiB")
     d.add_argument("--rotate-minutes", type=_positive, default=None, metavar="MIN",
                    help="start a new file after this many minutes")
-    d.add_argument("--preset", choices=list(PRESETS), default=None, help="fitter preset (default: the rig's)")
+    d.add_argument("--preset", choices=list(PRESETS), default=None,
+                   help="fitter preset (default: the one --model was trained on, else the rig's)")
     d.add_argument("--model", default=None, metavar="MODEL",
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file (default: the rig's)")
     d.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
@@ -97,9 +99,12 @@ def _rig(args: argparse.Namespace):
     if getattr(args, "preset", None):
         analysis = replace(analysis, preset=args.preset)
     if getattr(args, "model", None):
-        from instrument.acquire.model import check_model_spec
+        from instrument.acquire.model import check_model_spec, trained_preset_of
 
         analysis = replace(analysis, model=check_model_spec(args.model))
+        trained = trained_preset_of(analysis.model)
+        if trained and not getattr(args, "preset", None):
+            analysis = replace(analysis, preset=trained)  # the features the model knows
     return replace(rig, analysis=analysis)
 
 

@@ -9,6 +9,7 @@ validation, ``measure --model``, the daemon and the GUI all follow.
 
 from __future__ import annotations
 
+import json
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -16,7 +17,7 @@ import numpy as np
 
 from instrument.acquire.results import flag_bits
 from instrument.errors import ParameterError
-from instrument.regress.runtime import BUNDLED, OmegaModel, resolve_model
+from instrument.regress.runtime import BUNDLED, OmegaModel, bundled_model_path, resolve_model
 
 #: Model names the live path accepts besides a path to an .onnx file.
 MODEL_NAMES: tuple[str, ...] = ("none", *BUNDLED)
@@ -36,6 +37,27 @@ def check_model_spec(spec: str, base_dir: Path | None = None) -> str:
     raise ParameterError(
         f"unknown model {spec!r}; available: {', '.join(MODEL_NAMES)}, or the path of an existing .onnx model"
     )
+
+
+def card_trained_preset(card: dict) -> str | None:
+    """The fitter preset of the training set a model card describes (None if it does not say)."""
+    preset = card.get("dataset", {}).get("spec", {}).get("preset")
+    return str(preset) if preset else None
+
+
+def trained_preset_of(spec: str) -> str | None:
+    """The fitter preset model ``spec`` (as :func:`check_model_spec` returns it) was trained
+    on, read from its card without loading the model — so a command or the GUI can pick the
+    preset that goes with a model. None for ``none``, or when the card is missing, unreadable
+    or does not say (loading the model then reports what is wrong)."""
+    if spec == "none":
+        return None
+    path = bundled_model_path(spec) if spec in BUNDLED else Path(spec)
+    try:
+        card = json.loads(path.with_suffix(".json").read_text())
+    except (OSError, ValueError):
+        return None
+    return card_trained_preset(card) if isinstance(card, dict) else None
 
 
 class ModelPredictor:
@@ -59,7 +81,7 @@ class ModelPredictor:
     @property
     def trained_preset(self) -> str | None:
         """The fitter preset of the model's training set (None if the card does not say)."""
-        return self.model.card.get("dataset", {}).get("spec", {}).get("preset")
+        return card_trained_preset(self.model.card)
 
     def check_scene(self, scene_hash: str, scene_name: str) -> None:
         """Raise ModelMismatchError if the model was not trained for this scene (its content
