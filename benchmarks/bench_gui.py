@@ -1,6 +1,6 @@
 """The window's responsiveness during a live run (issue: never blocked > 50 ms, ≥ 20 frames/s).
 
-    python benchmarks/bench_gui.py [--runs 3] [--seconds 8] [--flow-rate 500] [--preset balanced]
+    python benchmarks/bench_gui.py [--runs 3] [--seconds 8] [--flow-rate 500] [--preset fast]
                                    [--model default]
 
 Each run opens a fresh main window (offscreen) on the virtual bench with its DAQ replaced by
@@ -40,7 +40,7 @@ def main() -> None:
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=8.0)
     ap.add_argument("--flow-rate", type=float, default=500.0, help="arrival rate of the paper scene's flow, 1/s")
-    ap.add_argument("--preset", default="balanced")
+    ap.add_argument("--preset", default="fast", help="fitter preset (the default model's: fast)")
     ap.add_argument("--model", default="default")
     args = ap.parse_args()
 
@@ -71,7 +71,7 @@ def main() -> None:
             worst = max(worst, g["max_ms"])
             print(f"{i + 1:>3} {m['samples_per_s'] / 1e3:6.1f} {m['bursts_per_s']:8.1f} {m['start_up_s']:7.2f} "
                   f"{m['fps']:5.1f} {g['p50_ms']:6.1f} {g['p99_ms']:6.1f} {g['max_ms']:6.1f} {g['stalls']:6d} "
-                  f"{m['lost_samples']:5d}")
+                  f"{m['lost_samples']:5d}  gc max {m['gc_max_ms']:5.1f} ms  largest at " + ", ".join(f"{s:.2f} s" for s, _ in m["worst"][:3]))
     print(f"\nlargest event-loop gap over {args.runs} runs, from the start command on: {worst:.1f} ms "
           f"(target: never over 50 ms)")
     del app

@@ -1,7 +1,7 @@
 """The live path end to end: simulated serial DAQ → ring → recorder (HDF5) + detector → fit pool.
 
     python benchmarks/bench_live.py [--paced-seconds 60 | --long] [--trial-seconds 8]
-                                    [--flow-rate 300] [--preset balanced] [--model default]
+                                    [--flow-rate 300] [--preset fast] [--model default]
                                     [--device-in-process]
 
 1. Free-running sweep. The simulated DAQ (paper scene, 100 kS/s stream, 4096-sample F32
@@ -138,7 +138,7 @@ def main() -> None:
     ap.add_argument("--paced-seconds", type=float, default=60.0)
     ap.add_argument("--long", action="store_true", help="paced run of 600 s")
     ap.add_argument("--flow-rate", type=float, default=300.0, help="arrival rate of the paced flow, 1/s")
-    ap.add_argument("--preset", default="balanced", help="fitter preset (the bundled models need balanced)")
+    ap.add_argument("--preset", default="fast", help="fitter preset (the default model needs fast, paper-mlp balanced)")
     ap.add_argument("--model", default="default", help="Ω model: default, paper-mlp, none or an .onnx file")
     ap.add_argument("--max-queued", type=int, default=64)
     ap.add_argument("--device-in-process", action="store_true")

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import multiprocessing
+import os
 import pickle
 import threading
 from typing import Any
@@ -40,6 +41,11 @@ log = logging.getLogger(__name__)
 ENGINE_SIGNALS = ("runState", "started", "stopped", "startFailed", "frame", "status", "daqInfo", "ready")
 #: Commands the engine process takes.
 COMMANDS = ("start", "stop", "connect_daq", "disconnect_daq", "unplug", "shutdown")
+#: Niceness the engine process adds to itself (its fit processes add theirs on top). When the
+#: cores are contended the window's paint gets them first: at 100 bursts/s on two cores this cut
+#: the largest event-loop gap from 50–81 ms in some runs to ≤ 45 ms, with no sample lost (the
+#: DAQ reader has the device FIFO and the ring's seconds to catch up; a loss would be reported).
+ENGINE_NICE = 3
 #: Messages read per wake-up of the window's notifier (the rest wait for the next pass of the
 #: event loop, so a burst of messages never holds the GUI thread).
 MAX_MESSAGES_PER_WAKE = 32
@@ -273,6 +279,8 @@ def engine_main(rig: RigConfig, poll_hz: float, conn: Any) -> None:
 
     from gui.engine import EngineWorker
 
+    if ENGINE_NICE:
+        os.nice(ENGINE_NICE)
     app = QCoreApplication.instance() or QCoreApplication([])
     wire = _Wire(conn)
     root = logging.getLogger()

@@ -9,6 +9,7 @@ the gaps from the start command on, the display's frames/s and the engine's load
 
 from __future__ import annotations
 
+import gc
 import time
 from collections.abc import Callable
 from typing import Any
@@ -92,11 +93,22 @@ def measure_run(win: Any, seconds: float = 8.0, ready_timeout_s: float = 60.0) -
     ready, let it run ``seconds`` (s), stop it, and report: ``start_up_s`` (start command to
     running), ``fps`` (trace redraws per second while running), ``gaps`` (:meth:`GapMeter.summary`
     from the start command on), ``worst`` (the five largest gaps: (s after the command, ms)),
-    ``samples_per_s``, ``bursts_per_s``, ``acceptance``, ``lost_samples``. Raises RuntimeError if
+    ``samples_per_s``, ``bursts_per_s``, ``acceptance``, ``lost_samples``, ``gc_collections`` and ``gc_max_ms`` (the garbage
+    collector's runs in this process and the longest, ms). Raises RuntimeError if
     the engine is not ready, the run does not start, or it does not stop."""
     if not wait_in_event_loop(ready_timeout_s, lambda: win.engine.ready):
         raise RuntimeError(f"the engine was not ready within {ready_timeout_s:g} s")
     wait_in_event_loop(0.3)
+    pauses: list[tuple[float, int]] = []  # the garbage collector's (duration s, generation)
+    began: list[float] = []
+
+    def on_gc(phase: str, info: dict) -> None:
+        if phase == "start":
+            began.append(time.perf_counter())
+        elif began:
+            pauses.append((time.perf_counter() - began.pop(), int(info.get("generation", -1))))
+
+    gc.callbacks.append(on_gc)
     meter = GapMeter()
     meter.start()
     t_cmd = time.monotonic()
@@ -110,6 +122,7 @@ def measure_run(win: Any, seconds: float = 8.0, ready_timeout_s: float = 60.0) -
     frames = win.frames - f0
     st = win.stats.last_status
     meter.stop()
+    gc.callbacks.remove(on_gc)
     win.stop()
     if not wait_in_event_loop(30.0, lambda: win.run_state in ("stopped", "failed")):
         raise RuntimeError("the run did not stop within 30 s")
@@ -125,4 +138,6 @@ def measure_run(win: Any, seconds: float = 8.0, ready_timeout_s: float = 60.0) -
         "bursts_per_s": st["processing"]["bursts"] / elapsed,
         "acceptance": st["processing"]["acceptance"],
         "lost_samples": st["lost_samples"],
+        "gc_collections": len(pauses),
+        "gc_max_ms": 1e3 * max((d for d, _ in pauses), default=0.0),
     }

@@ -76,12 +76,12 @@ def test_model_specs_are_names_or_existing_onnx_files(tmp_path):
 def test_the_adapter_matches_the_model_and_averages_parameterizations(paper_detector_settings):
     model = OmegaModel(bundled_model_path("default"))
     pred = ModelPredictor(model)
-    assert pred.schema_id == "angvel.features.v2/8" and pred.trained_preset == "balanced"
+    assert pred.schema_id == "angvel.features.v2/8" and pred.trained_preset == "fast"
     scene = load_scene("paper")
     flow = FlowStream(scene, np.random.default_rng(3))
     signal = flow.read(120_000)
     schema = FeatureSchema.from_id(pred.schema_id)
-    preset = replace(get_preset("balanced"), n_reparam=3)
+    preset = replace(get_preset("fast"), n_reparam=3)
     results = [r for r in analyze_signal(signal, paper_detector_settings, schema, preset) if r.accepted]
     assert len(results) >= 8 and all(len(r.reparam_features) == 2 for r in results)
     feats = np.stack([r.features for r in results])
@@ -100,7 +100,7 @@ def test_the_adapter_matches_the_model_and_averages_parameterizations(paper_dete
 def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, pool, paper_detector_settings, capsys):
     path = tmp_path / "run.h5"
     n = 600_000
-    rig = virtual_bench(seed=21, paced=False, frame_samples=1024, preset="balanced", model="default")
+    rig = virtual_bench(seed=21, paced=False, frame_samples=1024, preset="fast", model="default")
     session = LiveSession(
         rig, record=RecordingSettings(path=path), executor=pool, detector=paper_detector_settings,
         max_samples=n, throttle_hz=400_000.0, processing=ProcessingSettings(max_queued_bursts=1024, max_pending=2048),
@@ -121,7 +121,7 @@ def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, p
     out = tmp_path / "offline.jsonl"
     assert angvel(["analyze", str(path), "--out", str(out), "--quiet"]) == 0
     printed = capsys.readouterr().out
-    assert "preset balanced" in printed and "model default:" in printed and "Student-t CI" in printed
+    assert "preset fast" in printed and "model default:" in printed and "Student-t CI" in printed
     offline = [json.loads(line) for line in out.read_text().splitlines()]
     assert [r["omega"] for r in offline] == [r.omega for r in live]
     assert [r["flags"] for r in offline] == [flag_names(r.flags) for r in live]
@@ -132,8 +132,8 @@ def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, p
     paper = [json.loads(line) for line in out1.read_text().splitlines()]
     assert len(paper) == len(live) and all(len(r["features"]) == 29 for r in paper if r["features"])
     # a preset the model was not trained on is refused, naming both
-    assert angvel(["analyze", str(path), "--preset", "fast", "--out", str(out1)]) == 2
-    assert "trained on features of fitter preset 'balanced'" in capsys.readouterr().err
+    assert angvel(["analyze", str(path), "--preset", "balanced", "--out", str(out1)]) == 2
+    assert "trained on features of fitter preset 'fast'" in capsys.readouterr().err
 
 
 def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
@@ -141,14 +141,14 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     text = (ROOT / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
     assert "noise_std = 2.0" in text
     other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
-    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="balanced", model="default")
+    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
     session = LiveSession(rig, executor=pool, max_samples=50_000)
     with pytest.raises(ModelMismatchError, match="was trained for scene 'paper'"):
         session.start()
     assert session.stop(5.0)
-    rig = virtual_bench(seed=1, paced=False, preset="fast", model="default")
+    rig = virtual_bench(seed=1, paced=False, preset="balanced", model="default")
     session = LiveSession(rig, executor=pool, max_samples=50_000)
-    with pytest.raises(SessionError, match="trained on features of fitter preset 'balanced'; preset 'fast'"):
+    with pytest.raises(SessionError, match="trained on features of fitter preset 'fast'; preset 'balanced'"):
         session.start()
     assert session.stop(5.0)
 

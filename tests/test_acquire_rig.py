@@ -84,7 +84,7 @@ def test_a_valid_rig_file_loads_completely(tmp_path):
 
 def test_an_empty_file_is_the_virtual_bench(tmp_path):
     rig = load_rig(write(tmp_path, ""))
-    assert rig.daq.driver == "sim-serial" and rig.analysis.scene == "paper" and rig.analysis.model == "default" and rig.analysis.preset == "balanced"
+    assert rig.daq.driver == "sim-serial" and rig.analysis.scene == "paper" and rig.analysis.model == "default" and rig.analysis.preset == "fast"
     vb = virtual_bench(seed=3)
     assert vb.simulated and vb.daq.options["seed"] == 3 and vb.daq.options["paced"] is True
     assert isinstance(build_driver(vb), SimSerialDaqDriver)

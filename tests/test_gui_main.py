@@ -241,7 +241,7 @@ def test_event_loop_never_blocked_and_plots_refresh_at_100_bursts_per_s(qtbot, o
     assert m["bursts_per_s"] > 80  # the load is there
     assert m["samples_per_s"] > 85_000  # (lost samples are printed: an overloaded host may lose some)
     # The issue asks for no stall over 50 ms. Measured on the quiet 2-core machine with the
-    # engine in its own process: p99 15–25 ms, largest gap 35–45 ms (with the engine in the
+    # engine in its own process (nice +3): p99 21–32 ms, largest gap 35–45 ms (with the engine in the
     # window's process, its threads held the GIL against pyqtgraph's paints: p99 26–41 ms,
     # single stalls of 52–88 ms). Timing on a shared CI machine is noisy, so what is asserted
     # is looser: 99 % of the 5 ms ticks come within 50 ms and no stall reaches 200 ms; the

@@ -48,6 +48,6 @@ def test_model_for_another_scene_is_refused(tmp_path, capsys):
 def test_a_preset_the_model_was_not_trained_on_is_refused(tmp_path, capsys):
     sig = tmp_path / "s.npy"
     main(["simulate", "stream", "--n-bursts", "2", "--seed", "9", "--out", str(sig)])
-    rc = main(["analyze", str(sig), "--preset", "fast", "--out", str(tmp_path / "r.jsonl")])
+    rc = main(["analyze", str(sig), "--preset", "balanced", "--out", str(tmp_path / "r.jsonl")])
     assert rc == 2
-    assert "trained on features of fitter preset 'balanced'" in capsys.readouterr().err
+    assert "trained on features of fitter preset 'fast'" in capsys.readouterr().err

@@ -22,7 +22,7 @@ Example (docs/daemon.md has every key)::
 
     [analysis]
     scene = "paper"
-    preset = "balanced"
+    preset = "fast"            # the preset the default model was trained on
     model = "default"          # none, default, paper-mlp or a path to an .onnx model
 
     [recording]
@@ -46,8 +46,9 @@ from instrument.acquire.model import check_model_spec
 from instrument.errors import AngvelError
 from instrument.signal.presets import PRESETS
 
-#: The live path's default fitter preset (fast enough for ≥ 100 bursts/s on two cores).
-DEFAULT_PRESET = "balanced"
+#: The live path's default fitter preset: the one the default model was trained on (its fits
+#: cost ~2.5× less than ``balanced``, and that model on them is the more accurate one).
+DEFAULT_PRESET = "fast"
 #: Driver name of the virtual bench.
 VIRTUAL_DRIVER = "sim-serial"
 
