@@ -341,8 +341,9 @@ def test_bad_model_is_a_message_not_a_crash(qtbot, open_window):
     win = open_window()
     win.controls.model.setCurrentText("no-such-model")
     win.start()
-    qtbot.waitUntil(lambda: win.run_state == "failed", timeout=30_000)
-    assert "could not start" in win.banner.text() and "no-such-model" in win.banner.text()
+    # (the engine's "failed" state and its message arrive as two messages)
+    qtbot.waitUntil(lambda: win.run_state == "failed" and "could not start" in win.banner.text(), timeout=30_000)
+    assert "no-such-model" in win.banner.text()
     assert win.controls.start_button.isEnabled()
 
 
