@@ -39,8 +39,6 @@ log = logging.getLogger(__name__)
 
 #: EngineWorker's signals, forwarded by name.
 ENGINE_SIGNALS = ("runState", "started", "stopped", "startFailed", "frame", "status", "daqInfo", "ready")
-#: Commands the engine process takes.
-COMMANDS = ("start", "stop", "connect_daq", "disconnect_daq", "unplug", "shutdown")
 #: Niceness the engine process adds to itself (its fit processes add theirs on top). When the
 #: cores are contended the window's paint gets them first: at 100 bursts/s on two cores this cut
 #: the largest event-loop gap from 50–81 ms in some runs to ≤ 45 ms, with no sample lost (the
@@ -130,23 +128,11 @@ class EngineProcess(QObject):
         if self.process is None:  # already gone
             self.finished.emit()
 
-    def wait(self, timeout_ms: int) -> bool:
-        """Block until the process has ended (app exit only); True if it did."""
-        if self.process is None:
-            return True
-        self.process.join(timeout_ms / 1000.0)
-        return not self.process.is_alive()
-
     def terminate(self) -> None:
         """End the process now (when it did not end by itself after :meth:`shutdown`)."""
         if self.process is not None and self.process.is_alive():
             log.error("the engine process did not end; terminating it")
             self.process.terminate()
-
-    @property
-    def alive(self) -> bool:
-        """True while the engine process runs."""
-        return self.process is not None and self.process.is_alive()
 
     # -- the process ------------------------------------------------------------------------------
 

@@ -35,7 +35,6 @@ def retire_worker(worker: QObject) -> None:
     (and its children, e.g. stopped QTimers) to the application's thread and end this thread's
     event loop (the QThread then emits ``finished``)."""
     app = QCoreApplication.instance()
-    if app is None or QThread.currentThread() is app.thread():
-        return  # already in the application's thread: no thread of its own to end
-    worker.moveToThread(app.thread())
+    if app is not None:
+        worker.moveToThread(app.thread())
     QThread.currentThread().quit()
