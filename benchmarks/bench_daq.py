@@ -18,10 +18,10 @@ from multiprocessing.connection import Connection
 
 import numpy as np
 
-from drivers.daq.protocol import CRC_LEN, HEADER_LEN
-from drivers.daq.serial_driver import SerialDaqDriver
-from drivers.daq.sim.pty import SimulatedSerialDaq
-from instrument.sim.scene import load_scene
+from angvel.drivers.daq.protocol import CRC_LEN, HEADER_LEN
+from angvel.drivers.daq.serial_driver import SerialDaqDriver
+from angvel.drivers.daq.sim.pty import SimulatedSerialDaq
+from angvel.instrument.sim.scene import load_scene
 
 CASES = (("f32", 256), ("f32", 1024), ("f32", 4096), ("i16", 256), ("i16", 4096))
 

@@ -19,12 +19,12 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from instrument.signal.analysis import analyze_burst  # noqa: E402
-from instrument.signal.detector import DetectorSettings, detect_bursts  # noqa: E402
-from instrument.signal.features import FeatureSchema  # noqa: E402
-from instrument.signal.presets import PRESETS  # noqa: E402
-from instrument.sim.scene import load_scene  # noqa: E402
-from instrument.sim.stream import FlowStream  # noqa: E402
+from angvel.instrument.signal.analysis import analyze_burst  # noqa: E402
+from angvel.instrument.signal.detector import DetectorSettings, detect_bursts  # noqa: E402
+from angvel.instrument.signal.features import FeatureSchema  # noqa: E402
+from angvel.instrument.signal.presets import PRESETS  # noqa: E402
+from angvel.instrument.sim.scene import load_scene  # noqa: E402
+from angvel.instrument.sim.stream import FlowStream  # noqa: E402
 
 
 def main() -> None:

@@ -6,7 +6,7 @@
 Each run opens a fresh main window (offscreen) on the virtual bench with its DAQ replaced by
 the simulated serial DAQ in a child process (paper scene, paced 100 kS/s; a flow arrival rate
 of 500 /s gives ~96 detected bursts/s), waits until the engine process is ready, starts a run
-(no recording), lets it run ``--seconds`` and stops it — :func:`gui.responsiveness.measure_run`.
+(no recording), lets it run ``--seconds`` and stops it — :func:`angvel.gui.responsiveness.measure_run`.
 A 5 ms precise QTimer in the GUI thread records every gap between its ticks from the start
 command on. Prints one row per run and the worst over all runs. Not part of the test suite
 (timings on shared machines vary); ``tests/test_gui_main.py`` runs one such run with loose
@@ -28,11 +28,11 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 from PySide6.QtCore import QSettings  # noqa: E402
 from PySide6.QtWidgets import QApplication  # noqa: E402
 
-from drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
-from gui.main_window import MainWindow  # noqa: E402
-from gui.responsiveness import measure_run, wait_in_event_loop  # noqa: E402
-from instrument.acquire.rig import virtual_bench  # noqa: E402
-from instrument.sim.scene import FlowSettings, load_scene  # noqa: E402
+from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
+from angvel.gui.main_window import MainWindow  # noqa: E402
+from angvel.gui.responsiveness import measure_run, wait_in_event_loop  # noqa: E402
+from angvel.instrument.acquire.rig import virtual_bench  # noqa: E402
+from angvel.instrument.sim.scene import FlowSettings, load_scene  # noqa: E402
 
 
 def main() -> None:

@@ -39,15 +39,15 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
-from drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
-from drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
-from instrument.acquire.recorder import RecordingSettings  # noqa: E402
-from instrument.acquire.rig import virtual_bench  # noqa: E402
-from instrument.acquire.session import LiveSession  # noqa: E402
-from instrument.acquire.worker import ProcessingSettings, make_fit_pool  # noqa: E402
-from instrument.signal.detector import DetectorSettings  # noqa: E402
-from instrument.sim.scene import FlowSettings, Scene, load_scene  # noqa: E402
+from angvel.drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
+from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
+from angvel.drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
+from angvel.instrument.acquire.recorder import RecordingSettings  # noqa: E402
+from angvel.instrument.acquire.rig import virtual_bench  # noqa: E402
+from angvel.instrument.acquire.session import LiveSession  # noqa: E402
+from angvel.instrument.acquire.worker import ProcessingSettings, make_fit_pool  # noqa: E402
+from angvel.instrument.signal.detector import DetectorSettings  # noqa: E402
+from angvel.instrument.sim.scene import FlowSettings, Scene, load_scene  # noqa: E402
 
 RATE = 100_000.0
 

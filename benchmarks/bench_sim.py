@@ -18,11 +18,11 @@ os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
-from instrument.sim.field import build_field  # noqa: E402
-from instrument.sim.particle import blur_by_disc_naive, disc_kernel  # noqa: E402
-from instrument.sim.sampler import sample_orbits  # noqa: E402
-from instrument.sim.scene import load_scene  # noqa: E402
-from instrument.sim.simulator import Simulator  # noqa: E402
+from angvel.instrument.sim.field import build_field  # noqa: E402
+from angvel.instrument.sim.particle import blur_by_disc_naive, disc_kernel  # noqa: E402
+from angvel.instrument.sim.sampler import sample_orbits  # noqa: E402
+from angvel.instrument.sim.scene import load_scene  # noqa: E402
+from angvel.instrument.sim.simulator import Simulator  # noqa: E402
 
 
 def best_of(fn, repeat: int = 3) -> float:

@@ -1,9 +1,9 @@
 """The virtual bench: simulated SLM → simulated DMD → photodetector → simulated DAQ, on one clock.
 
 Physics (paper Sec. 3.1, Fig. 3a). The SLM's hologram sets the beam at the DMD through the
-computed optics of :class:`~drivers.slm.simulated.SimulatedSLM` (input beam → panel → 4f
+computed optics of :class:`~angvel.drivers.slm.simulated.SimulatedSLM` (input beam → panel → 4f
 relay with iris); the DMD — the DLPC350 emulator, configured by the real
-:class:`~drivers.dmd.lightcrafter.LightCrafter4500` driver over its pyusb backend — shows, one
+:class:`~angvel.drivers.dmd.lightcrafter.LightCrafter4500` driver over its pyusb backend — shows, one
 VSYNC after each video-port frame, the binary mirror images of its LUT; the photodetector sees
 
     P(t) = Σ_{mirrors on at t} I(mirror) · A_mirror          (W)
@@ -28,7 +28,7 @@ drift (both 1/f-ish from 1.6 mHz to 16 Hz). :meth:`BenchImperfections.none` remo
 them (a Gaussian beam, a 16-bit panel, a noiseless detector).
 
 :func:`build_rig` makes a rig (this bench, or real devices) from an
-:class:`instrument.validate.rig.RigConfig`.
+:class:`angvel.instrument.validate.rig.RigConfig`.
 """
 
 from __future__ import annotations
@@ -42,23 +42,23 @@ from typing import Any, Callable
 import numpy as np
 from scipy import ndimage, signal
 
-from instrument.checks import nonnegative_float, positive_float
-from instrument.errors import AngvelError, ParameterError
-from instrument.sim.grid import Grid
-from instrument.validate.rig import AcquisitionSettings, RigConfig, RigConfigError, Recording
+from angvel.instrument.checks import nonnegative_float, positive_float
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.validate.rig import AcquisitionSettings, RigConfig, RigConfigError, Recording
 
-from drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
-from drivers.dmd.emulator import MirrorState
-from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
-from drivers.dmd.geometry import BeamOnDmd
-from drivers.dmd.lightcrafter import LightCrafter4500
-from drivers.dmd.video import DmdVideo, PlaybackMode
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.fields import InputBeam
-from drivers.slm.hologram import Hologram
-from drivers.slm.models import SLMModel, slm_model
-from drivers.slm.optics import Iris, Telescope4f
-from drivers.slm.simulated import SimulatedSLM
+from angvel.drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
+from angvel.drivers.dmd.emulator import MirrorState
+from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+from angvel.drivers.dmd.geometry import BeamOnDmd
+from angvel.drivers.dmd.lightcrafter import LightCrafter4500
+from angvel.drivers.dmd.video import DmdVideo, PlaybackMode
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.fields import InputBeam
+from angvel.drivers.slm.hologram import Hologram
+from angvel.drivers.slm.models import SLMModel, slm_model
+from angvel.drivers.slm.optics import Iris, Telescope4f
+from angvel.drivers.slm.simulated import SimulatedSLM
 
 #: Video-port frame rate of the LightCrafter 4500, Hz.
 VSYNC_HZ = 60.0
@@ -238,7 +238,7 @@ class BenchClock:
     VSYNC crossed (k-th VSYNC at k/tick_hz s), with ``now()`` equal to that VSYNC's time while
     it runs; a paced clock first catches up with the wall clock (ticks that fell due while
     the host computed are handled then, each at its own time). Implements the
-    :class:`drivers.dmd.clock.Clock` protocol. Thread-safe.
+    :class:`angvel.drivers.dmd.clock.Clock` protocol. Thread-safe.
     """
 
     def __init__(self, paced: bool = False, tick_hz: float = VSYNC_HZ) -> None:
@@ -660,7 +660,7 @@ class VirtualBench:
 
 class HardwareRig:
     """Real devices: an SLM on a screen (or external), the LightCrafter 4500 over USB with its
-    video port on a screen, and a DAQ driver from :mod:`drivers.daq`. The DAQ is read on a
+    video port on a screen, and a DAQ driver from :mod:`angvel.drivers.daq`. The DAQ is read on a
     thread while the video plays on the GUI thread; frame times come from the flip times
     plus one VSYNC of DMD latency, aligned to the DAQ's sample 0 by the host clocks (good to a
     block's latency, which the middle-of-frame averaging absorbs at slow frame rates).
@@ -756,7 +756,7 @@ def build_rig(config: RigConfig, optics: BenchOptics | None = None) -> VirtualBe
     real_slm = None
     slm = config.slm
     if slm.kind == "qt":
-        from drivers.slm.qt_slm import QtSLM
+        from angvel.drivers.slm.qt_slm import QtSLM
 
         model = slm_model(slm.options.get("model", "SDE1024"))
         real_slm = QtSLM(model, slm.options["screen"], serial=str(slm.options.get("serial", "")),
@@ -769,9 +769,9 @@ def build_rig(config: RigConfig, optics: BenchOptics | None = None) -> VirtualBe
             paced=config.clock == "paced",
             real_slm=real_slm,
         )
-    from drivers.daq import create_driver
-    from drivers.daq.errors import DaqDriverError
-    from drivers.dmd.qt_video import QtVideoPort
+    from angvel.drivers.daq import create_driver
+    from angvel.drivers.daq.errors import DaqDriverError
+    from angvel.drivers.dmd.qt_video import QtVideoPort
 
     try:
         daq = create_driver(config.daq.kind, **config.daq.options.get("options", {}))

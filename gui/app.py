@@ -6,7 +6,7 @@
   never as a traceback, and the command exits with status 2;
 - ``--screenshot FILE --after S``: start acquiring, after S seconds save a PNG of the main
   window, close it (the run stops cleanly) and exit 0;
-- ``--wizard-screenshots DIR``: :func:`gui.wizard.save_wizard_screenshots` saves one PNG per
+- ``--wizard-screenshots DIR``: :func:`angvel.gui.wizard.save_wizard_screenshots` saves one PNG per
   wizard page; exit 0.
 """
 
@@ -19,7 +19,7 @@ import sys
 import tempfile
 from pathlib import Path
 
-from instrument.errors import AngvelError
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
 
@@ -37,7 +37,7 @@ def _app():
 
 def _rig(args: argparse.Namespace):
     """The rig to run; raises RigConfigError for a bad rig file."""
-    from instrument.acquire.rig import load_rig, virtual_bench
+    from angvel.instrument.acquire.rig import load_rig, virtual_bench
 
     if getattr(args, "rig", None) is not None:
         return load_rig(args.rig), False
@@ -64,7 +64,7 @@ def run_gui(args: argparse.Namespace) -> int:
             QMessageBox.critical(None, "angvel — rig file", f"The rig file cannot be used:\n\n{exc}")
         return 2
 
-    from gui.main_window import MainWindow
+    from angvel.gui.main_window import MainWindow
 
     shot = getattr(args, "screenshot", None)
     settings = None
@@ -123,7 +123,7 @@ def _screenshot(app, win, path: Path, after_s: float) -> int:
 
 def _wizard_screenshots(directory: Path, seed: int) -> int:
     try:
-        from gui.wizard import save_wizard_screenshots
+        from angvel.gui.wizard import save_wizard_screenshots
     except ImportError as exc:
         print(f"angvel gui: the validation wizard is not available: {exc}", file=sys.stderr)
         return 1

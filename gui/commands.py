@@ -10,7 +10,7 @@ import argparse
 import math
 from pathlib import Path
 
-from instrument.errors import AngvelError
+from angvel.instrument.errors import AngvelError
 
 GUI_EPILOG = """\
 examples:
@@ -65,6 +65,6 @@ def cmd_gui(args: argparse.Namespace) -> int:
         raise GuiUnavailableError(
             f"the GUI needs the gui extra ({exc.name} is missing): pip install 'angvel[gui]'"
         ) from None
-    from gui.app import run_gui
+    from angvel.gui.app import run_gui
 
     return run_gui(args)

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.errors import ParameterError
+from angvel.instrument.errors import ParameterError
 
 
 @dataclass(frozen=True)

@@ -1,8 +1,8 @@
 """The device thread: SLM and DMD connect/disconnect and health polls off the GUI thread.
 
-:class:`DeviceWorker` lives in its own QThread and holds the :class:`~gui.devices.DeviceHandle`
+:class:`DeviceWorker` lives in its own QThread and holds the :class:`~angvel.gui.devices.DeviceHandle`
 objects; :class:`DeviceManager` (GUI thread) sends it commands as queued signals and
-re-emits every :class:`~gui.devices.DeviceInfo` it reports. A QTimer in the device thread
+re-emits every :class:`~angvel.gui.devices.DeviceInfo` it reports. A QTimer in the device thread
 polls each connected device every ``poll_s`` (s), so an unplugged DMD turns ``failed`` in the
 panel without anyone pressing a button, and a hung device call stalls only this thread.
 """
@@ -15,8 +15,8 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
-from gui.devices import CONNECTING, DeviceHandle, DeviceInfo
-from gui.threads import retire_worker, start_worker_thread
+from angvel.gui.devices import CONNECTING, DeviceHandle, DeviceInfo
+from angvel.gui.threads import retire_worker, start_worker_thread
 
 log = logging.getLogger(__name__)
 
@@ -69,7 +69,7 @@ class DeviceWorker(QObject):
 
     @Slot()
     def shutdown(self) -> None:
-        """Close every device, then end the thread (see :mod:`gui.threads`)."""
+        """Close every device, then end the thread (see :mod:`angvel.gui.threads`)."""
         if self._timer is not None:
             self._timer.stop()
         for h in self.handles.values():

@@ -4,11 +4,11 @@ A :class:`DeviceHandle` wraps one device behind four calls — :meth:`~DeviceHan
 :meth:`~DeviceHandle.disconnect`, :meth:`~DeviceHandle.check` (a health poll) and
 :meth:`~DeviceHandle.info` — each of which may block on the device (USB transfers, building
 the SLM's optics), so they are only ever called from the device thread
-(:mod:`gui.device_worker`), never from the GUI thread. Every call returns a
+(:mod:`angvel.gui.device_worker`), never from the GUI thread. Every call returns a
 :class:`DeviceInfo` snapshot; a failure is caught (AngvelError family and OS errors) and
 becomes ``state = "failed"`` with the message as ``error``, so the panel shows it.
 
-The DAQ is not here: the acquisition engine owns it (:mod:`gui.engine`).
+The DAQ is not here: the acquisition engine owns it (:mod:`angvel.gui.engine`).
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from instrument.errors import AngvelError
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
 
@@ -141,7 +141,7 @@ class DeviceHandle(abc.ABC):
 
 
 class SlmHandle(DeviceHandle):
-    """An SLM (:class:`drivers.slm.base.SpatialLightModulator`)."""
+    """An SLM (:class:`angvel.drivers.slm.base.SpatialLightModulator`)."""
 
     def __init__(self, factory: Callable[[], Any] | None, name: str = "SLM") -> None:
         super().__init__(name, factory)
@@ -167,7 +167,7 @@ class SlmHandle(DeviceHandle):
 
 
 class DmdHandle(DeviceHandle):
-    """A DMD (:class:`drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500). The health
+    """A DMD (:class:`angvel.drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500). The health
     poll reads the playback status over USB, so an unplugged device shows as failed."""
 
     def __init__(self, factory: Callable[[], Any] | None, name: str = "DMD") -> None:
@@ -205,7 +205,7 @@ def virtual_slm_factory() -> Callable[[], Any]:
     """A factory of the virtual bench's SLM (the simulated SDE1024 behind its optics)."""
 
     def make() -> Any:
-        from drivers.bench import BenchImperfections, BenchOptics, make_simulated_slm
+        from angvel.drivers.bench import BenchImperfections, BenchOptics, make_simulated_slm
 
         return make_simulated_slm(BenchOptics(), BenchImperfections.default())
 
@@ -216,12 +216,12 @@ def virtual_dmd_factory(backend: Any | None = None) -> tuple[Callable[[], Any], 
     """A factory of the virtual bench's DMD: the real LightCrafter 4500 driver on the DLPC350
     emulator's pyusb backend. Returns (factory, backend) — the backend's fault hooks
     (``disconnect()``/``reconnect()``) simulate pulling the USB cable."""
-    from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+    from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
 
     be = backend if backend is not None else SimulatedDlpc350Backend()
 
     def make() -> Any:
-        from drivers.dmd.lightcrafter import LightCrafter4500
+        from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 
         return LightCrafter4500(backend=be)
 

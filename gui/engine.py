@@ -1,7 +1,7 @@
 """The acquisition engine's logic object, :class:`EngineWorker`, run in a process of its own
-by :mod:`gui.engine_process` (the window talks to it through :class:`~gui.engine_process.EngineProcess`).
+by :mod:`angvel.gui.engine_process` (the window talks to it through :class:`~angvel.gui.engine_process.EngineProcess`).
 
-The worker owns the :class:`~instrument.acquire.session.LiveSession` and the DAQ. Everything
+The worker owns the :class:`~angvel.instrument.acquire.session.LiveSession` and the DAQ. Everything
 that may block — building the rig's driver, ``session.start()`` (opens the DAQ, spawns the fit
 processes: a second or more), ``session.stop()``, ``session.status()`` (reads the HDF5 file's
 size) — runs in the engine's event loop; commands arrive as messages (a Qudi-style logic
@@ -9,7 +9,7 @@ object; INSTRUMENT_ANCHORS lessons 8, 9). The GUI thread never waits on it.
 
 While a run is on, a QTimer (``poll_hz``, default 30 Hz) drains the display's bus
 subscription (bounded, keep-latest) and reads the display's own ring-buffer consumer,
-decimates the new samples min/max into fixed bins (:mod:`gui.decimate`) and emits *one*
+decimates the new samples min/max into fixed bins (:mod:`angvel.gui.decimate`) and emits *one*
 :class:`FrameBatch` per tick — never one signal per data chunk. A second timer (``status_hz``,
 default 5 Hz) emits the status snapshot and the DAQ's :class:`DeviceInfo`. The fit processes
 start when the engine does and serve every run (new ones after a run that failed). A run that ends by
@@ -27,14 +27,14 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QTimer, Signal, Slot
 
-from gui.decimate import TraceBins, TraceDecimator
-from gui.devices import CONNECTED, DISCONNECTED, FAILED, DeviceInfo
-from instrument.acquire.results import LiveResult, LostSamples
-from instrument.acquire.rig import RigConfig, build_driver
-from instrument.acquire.session import LiveSession, recording_settings_for
-from instrument.acquire.state import FINAL_STATES, RunState
-from instrument.acquire.worker import start_fit_pool, wait_fit_pool
-from instrument.errors import AngvelError
+from angvel.gui.decimate import TraceBins, TraceDecimator
+from angvel.gui.devices import CONNECTED, DISCONNECTED, FAILED, DeviceInfo
+from angvel.instrument.acquire.results import LiveResult, LostSamples
+from angvel.instrument.acquire.rig import RigConfig, build_driver
+from angvel.instrument.acquire.session import LiveSession, recording_settings_for
+from angvel.instrument.acquire.state import FINAL_STATES, RunState
+from angvel.instrument.acquire.worker import start_fit_pool, wait_fit_pool
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
 
@@ -95,7 +95,7 @@ def rig_for(base: RigConfig, spec: RunSpec) -> RigConfig:
 
 class EngineWorker(QObject):
     """The logic object in the engine process (see the module docstring). Signals carry plain
-    (picklable) Python objects; slots are called by :func:`gui.engine_process.engine_main` for
+    (picklable) Python objects; slots are called by :func:`angvel.gui.engine_process.engine_main` for
     the window's commands."""
 
     runState = Signal(str)

@@ -1,5 +1,5 @@
 """The acquisition engine in a process of its own: :class:`EngineProcess` (the window's side)
-and :func:`engine_main` (the child process, running :class:`~gui.engine.EngineWorker`).
+and :func:`engine_main` (the child process, running :class:`~angvel.gui.engine.EngineWorker`).
 
 Why a process and not a thread: the engine's threads (DAQ reader, streaming detector, result
 publisher, display poll) run Python most of the time. In the window's process every Python call
@@ -9,9 +9,9 @@ them: single paint passes took 20–30 ms and the event loop stalled for more th
 
 The wire is one duplex :func:`multiprocessing.Pipe`:
 
-- window → engine: ``(command, argument)`` — ``start`` (a :class:`~gui.engine.RunSpec`),
+- window → engine: ``(command, argument)`` — ``start`` (a :class:`~angvel.gui.engine.RunSpec`),
   ``stop``, ``connect_daq``, ``disconnect_daq``, ``unplug``, ``shutdown``;
-- engine → window: ``(signal, payload)`` for each signal of :class:`~gui.engine.EngineWorker`
+- engine → window: ``(signal, payload)`` for each signal of :class:`~angvel.gui.engine.EngineWorker`
   (re-emitted by :attr:`EngineProcess.worker`), ``("log", (logger, level, text))`` for the
   engine's log records, and ``("bye", None)`` as its last message.
 
@@ -32,8 +32,8 @@ from typing import Any
 
 from PySide6.QtCore import QObject, QSocketNotifier, Signal
 
-from gui.devices import FAILED, DeviceInfo
-from instrument.acquire.rig import RigConfig
+from angvel.gui.devices import FAILED, DeviceInfo
+from angvel.instrument.acquire.rig import RigConfig
 
 log = logging.getLogger(__name__)
 
@@ -51,7 +51,7 @@ MAX_MESSAGES_PER_WAKE = 32
 
 class EngineSignals(QObject):
     """The engine's signals in the window's process (the same names and payloads as
-    :class:`~gui.engine.EngineWorker`'s), emitted in the GUI thread."""
+    :class:`~angvel.gui.engine.EngineWorker`'s), emitted in the GUI thread."""
 
     runState = Signal(str)
     started = Signal(object)  # dict: fs_hz, run_id, record_path, seconds_per_bin
@@ -94,7 +94,7 @@ class EngineProcess(QObject):
     # -- commands (return at once) ---------------------------------------------------------------
 
     def start_run(self, spec: Any) -> None:
-        """Queue a start (a :class:`~gui.engine.RunSpec`); restarts a dead engine first."""
+        """Queue a start (a :class:`~angvel.gui.engine.RunSpec`); restarts a dead engine first."""
         if self._down:
             return
         if self.process is None:
@@ -257,13 +257,13 @@ class _LogForwarder(logging.Handler):
 
 
 def engine_main(rig: RigConfig, poll_hz: float, conn: Any) -> None:
-    """The engine process: a QCoreApplication running :class:`~gui.engine.EngineWorker` for
+    """The engine process: a QCoreApplication running :class:`~angvel.gui.engine.EngineWorker` for
     ``rig``, its signals and log records sent on ``conn``, commands read from it (see the
     module docstring). Returns (the process exits 0) after ``shutdown`` or when the window's
     end of the pipe closes."""
     from PySide6.QtCore import QCoreApplication
 
-    from gui.engine import EngineWorker
+    from angvel.gui.engine import EngineWorker
 
     if ENGINE_NICE:
         os.nice(ENGINE_NICE)

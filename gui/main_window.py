@@ -2,9 +2,9 @@
 latest bursts with their fits, Ω over time with a histogram, statistics and the log.
 
 Processes and threads. The window's process runs only Qt and drawing. The acquisition engine
-runs in a process of its own (:class:`gui.engine_process.EngineProcess`: its threads would
+runs in a process of its own (:class:`angvel.gui.engine_process.EngineProcess`: its threads would
 otherwise hold the GIL against the GUI thread's painting), the SLM/DMD in a QThread
-(:class:`gui.device_worker.DeviceManager`); the window sends them commands and receives
+(:class:`angvel.gui.device_worker.DeviceManager`); the window sends them commands and receives
 snapshots as Qt signals in the GUI thread, so it never waits on a device, a fit or the HDF5
 file.
 
@@ -31,24 +31,24 @@ from PySide6.QtCore import QSettings, Qt, QTimer, Signal
 from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
 from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QSplitter, QVBoxLayout, QWidget
 
-from gui.device_worker import DeviceManager
-from gui.devices import DeviceHandle, DeviceInfo, DmdHandle, SlmHandle, virtual_dmd_factory, virtual_slm_factory
-from gui.engine import FrameBatch, RunSpec
-from gui.engine_process import EngineProcess
-from gui.panels.bursts import BurstPanel
-from gui.panels.controls import ControlsPanel
-from gui.panels.devices import DevicePanel
-from gui.panels.log import BufferedLogHandler, LogPanel
-from gui.panels.omega import OmegaPanel
-from gui.panels.stats import StatsPanel
-from gui.panels.trace import TracePanel
-from gui.settings import GuiSettings, default_data_dir, default_settings
-from instrument.acquire.rig import RigConfig
+from angvel.gui.device_worker import DeviceManager
+from angvel.gui.devices import DeviceHandle, DeviceInfo, DmdHandle, SlmHandle, virtual_dmd_factory, virtual_slm_factory
+from angvel.gui.engine import FrameBatch, RunSpec
+from angvel.gui.engine_process import EngineProcess
+from angvel.gui.panels.bursts import BurstPanel
+from angvel.gui.panels.controls import ControlsPanel
+from angvel.gui.panels.devices import DevicePanel
+from angvel.gui.panels.log import BufferedLogHandler, LogPanel
+from angvel.gui.panels.omega import OmegaPanel
+from angvel.gui.panels.stats import StatsPanel
+from angvel.gui.panels.trace import TracePanel
+from angvel.gui.settings import GuiSettings, default_data_dir, default_settings
+from angvel.instrument.acquire.rig import RigConfig
 
 log = logging.getLogger(__name__)
 
 #: Loggers whose records the log panel shows.
-LOGGERS = ("instrument", "drivers", "gui")
+LOGGERS = ("angvel",)
 #: Longest wait for the engine process and the device thread on close before the window closes anyway (ms).
 CLOSE_DEADLINE_MS = 30_000
 
@@ -327,7 +327,7 @@ class MainWindow(QMainWindow):
     def open_wizard(self) -> Any:
         """Ctrl+W: open the DMD validation wizard (non-modal). Returns it, or None."""
         try:
-            from gui.wizard import ValidationWizard
+            from angvel.gui.wizard import ValidationWizard
         except ImportError as exc:
             self.show_error(f"the validation wizard is not available: {exc}")
             return None

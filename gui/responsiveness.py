@@ -89,7 +89,7 @@ def wait_in_event_loop(seconds: float, until: Callable[[], bool] | None = None) 
 
 
 def measure_run(win: Any, seconds: float = 8.0, ready_timeout_s: float = 60.0) -> dict[str, Any]:
-    """Start a run in ``win`` (a shown :class:`~gui.main_window.MainWindow`) once its engine is
+    """Start a run in ``win`` (a shown :class:`~angvel.gui.main_window.MainWindow`) once its engine is
     ready, let it run ``seconds`` (s), stop it, and report: ``start_up_s`` (start command to
     running), ``fps`` (trace redraws per second while running), ``gaps`` (:meth:`GapMeter.summary`
     from the start command on), ``worst`` (the five largest gaps: (s after the command, ms)),

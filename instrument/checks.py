@@ -10,7 +10,7 @@ import math
 import numbers
 from typing import Any
 
-from instrument.errors import ParameterError
+from angvel.instrument.errors import ParameterError
 
 
 def finite_float(name: str, value: Any) -> float:

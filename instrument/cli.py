@@ -15,8 +15,8 @@ from typing import Sequence
 
 import numpy as np
 
-from instrument import __version__
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument import __version__
+from angvel.instrument.errors import AngvelError, ParameterError
 
 #: File suffixes ``angvel analyze`` reads as HDF5 recordings (others: .npy signals).
 RECORDING_SUFFIXES = (".h5", ".hdf5")
@@ -32,7 +32,7 @@ units and conventions:
 """
 
 
-from instrument.checks import finite_float_arg  # noqa: E402
+from angvel.instrument.checks import finite_float_arg  # noqa: E402
 
 _float = finite_float_arg
 
@@ -56,7 +56,7 @@ def _rng(seed: int | None) -> np.random.Generator:
 
 
 def _scene_with_overrides(args: argparse.Namespace):
-    from instrument.sim.scene import load_scene
+    from angvel.instrument.sim.scene import load_scene
 
     scene = load_scene(args.scene)
     if getattr(args, "fs", None) is not None:
@@ -73,8 +73,8 @@ def _scene_with_overrides(args: argparse.Namespace):
 
 
 def cmd_simulate_burst(args: argparse.Namespace) -> int:
-    from instrument.sim.simulator import Simulator
-    from instrument.sim.trajectory import ArcTrajectory
+    from angvel.instrument.sim.simulator import Simulator
+    from angvel.instrument.sim.trajectory import ArcTrajectory
 
     scene = _scene_with_overrides(args)
     trajectory = ArcTrajectory(R=args.R, D=args.D, phi=args.phi, omega=args.omega)
@@ -101,7 +101,7 @@ def cmd_simulate_burst(args: argparse.Namespace) -> int:
 
 
 def cmd_simulate_stream(args: argparse.Namespace) -> int:
-    from instrument.sim.stream import FlowStream, write_truth_csv
+    from angvel.instrument.sim.stream import FlowStream, write_truth_csv
 
     if args.n_bursts < 0:
         raise ParameterError(f"--n-bursts must be >= 0, got {args.n_bursts}")
@@ -163,14 +163,14 @@ def _sidecar_fs(path: str) -> float | None:
 
 
 def cmd_analyze(args: argparse.Namespace) -> int:
-    from instrument.signal.analysis import AnalysisSummary, analyze_signal, check_signal
-    from instrument.signal.detector import DetectorSettings
-    from instrument.signal.features import FeatureSchema
-    from instrument.signal.presets import get_preset
-    from instrument.sim.scene import load_scene
+    from angvel.instrument.signal.analysis import AnalysisSummary, analyze_signal, check_signal
+    from angvel.instrument.signal.detector import DetectorSettings
+    from angvel.instrument.signal.features import FeatureSchema
+    from angvel.instrument.signal.presets import get_preset
+    from angvel.instrument.sim.scene import load_scene
 
     if Path(args.input).suffix in RECORDING_SUFFIXES:
-        from instrument.acquire.commands import cmd_analyze_recording
+        from angvel.instrument.acquire.commands import cmd_analyze_recording
 
         if args.fs is not None:
             raise ParameterError(f"--fs does not apply to the recording {args.input!r} (it records its rate)")
@@ -183,7 +183,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     preset = get_preset(args.preset or "balanced")
     scene = load_scene(args.scene or "paper")
     settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed or 0)
-    from instrument.regress.runtime import resolve_model
+    from angvel.instrument.regress.runtime import resolve_model
 
     model = resolve_model(args.model)
     version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
@@ -194,7 +194,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         if args.preset is None:
             preset = get_preset(trained or "balanced")
         elif trained and trained != preset.name:
-            from instrument.regress.errors import ModelMismatchError
+            from angvel.instrument.regress.errors import ModelMismatchError
 
             raise ModelMismatchError(
                 f"model {model.name!r} was trained on features of fitter preset {trained!r}; "
@@ -251,7 +251,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 def omega_summary(omegas: list[float], name: str, flagged: int | None = None) -> str:
     """Mean Ω with its 95 % Student-t confidence interval (paper Sec. 5) over the unflagged
     estimates ``omegas`` (rad/s) of model ``name``; ``flagged``: how many were left out."""
-    from instrument.acquire.measure import student_t_interval
+    from angvel.instrument.acquire.measure import student_t_interval
 
     left = f" ({flagged} flagged)" if flagged is not None else ""
     ci = student_t_interval(np.asarray(omegas, dtype=np.float64)) if omegas else None
@@ -263,7 +263,7 @@ def omega_summary(omegas: list[float], name: str, flagged: int | None = None) ->
             f"{100 * ci.confidence:.0f} % Student-t CI [{ci.low:.1f}, {ci.high:.1f}], spread {ci.std:.1f} rad/s")
 
 
-#: Entry-point group of packages that add sub-commands (the GUI: ``gui.commands``), so that
+#: Entry-point group of packages that add sub-commands (the GUI: ``angvel.gui.commands``), so that
 #: ``instrument`` never imports them (DESIGN.md: dependencies point one way).
 COMMAND_PLUGINS = "angvel.commands"
 
@@ -281,7 +281,7 @@ def add_plugin_commands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def cmd_scene_list(args: argparse.Namespace) -> int:
-    from instrument.sim.scene import builtin_scene_names, load_scene
+    from angvel.instrument.sim.scene import builtin_scene_names, load_scene
 
     for name in builtin_scene_names():
         print(f"{name:12s} {load_scene(name).description}")
@@ -289,7 +289,7 @@ def cmd_scene_list(args: argparse.Namespace) -> int:
 
 
 def cmd_scene_show(args: argparse.Namespace) -> int:
-    from instrument.sim.scene import load_scene
+    from angvel.instrument.sim.scene import load_scene
 
     scene = load_scene(args.scene)
     print(json.dumps(scene.to_dict(), indent=2))
@@ -349,7 +349,7 @@ def build_parser() -> argparse.ArgumentParser:
     stream.add_argument("--out", required=True, help="output .npy")
     stream.set_defaults(func=cmd_simulate_stream)
 
-    from instrument.signal.presets import PRESETS, describe_presets
+    from angvel.instrument.signal.presets import PRESETS, describe_presets
 
     analyze = sub.add_parser(
         "analyze", help="detect, fit and parameterize the bursts of a recorded signal (paper Sec. 4.1)",
@@ -374,9 +374,9 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--out", required=True, help="output .jsonl")
     analyze.set_defaults(func=cmd_analyze)
 
-    from instrument.acquire.commands import add_subcommands as add_acquire
-    from instrument.regress.commands import add_subcommands as add_regress
-    from instrument.validate.commands import add_subcommands as add_validate
+    from angvel.instrument.acquire.commands import add_subcommands as add_acquire
+    from angvel.instrument.regress.commands import add_subcommands as add_regress
+    from angvel.instrument.validate.commands import add_subcommands as add_validate
 
     add_acquire(sub)
     add_regress(sub, _float)

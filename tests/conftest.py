@@ -1,21 +1,16 @@
 """Shared fixtures: the paper scene and its simulator are built once per test session.
 
-Subprocesses the tests start (``python -m instrument...``) import this checkout, not whatever
-copy of angvel happens to be installed: the checkout goes first on their PYTHONPATH.
+The tests import the installed ``angvel`` package (``pip install ".[test]"``, or ``-e`` while
+developing); the checkout's top-level folders are never imported by their own names, and the
+subprocesses the tests start (``python -m angvel.instrument...``) import the same installation.
 """
 
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import pytest
 
-_ROOT = str(Path(__file__).resolve().parents[1])
-os.environ["PYTHONPATH"] = os.pathsep.join(p for p in (_ROOT, os.environ.get("PYTHONPATH", "")) if p)
-
-from instrument.sim.scene import Scene, load_scene
-from instrument.sim.simulator import Simulator
+from angvel.instrument.sim.scene import Scene, load_scene
+from angvel.instrument.sim.simulator import Simulator
 
 
 @pytest.fixture(scope="session")
@@ -37,7 +32,7 @@ def paper_sim(quiet_paper_scene: Scene) -> Simulator:
 
 @pytest.fixture(scope="session")
 def paper_detector_settings(paper_scene):
-    from instrument.signal.detector import DetectorSettings
+    from angvel.instrument.signal.detector import DetectorSettings
 
     return DetectorSettings.for_scene(paper_scene)
 
@@ -45,7 +40,7 @@ def paper_detector_settings(paper_scene):
 @pytest.fixture(scope="module")
 def pool():
     """A started fit-process pool (2 processes) shared by one test module's live sessions."""
-    from instrument.acquire.worker import make_fit_pool
+    from angvel.instrument.acquire.worker import make_fit_pool
 
     p = make_fit_pool(2)
     yield p

@@ -8,9 +8,9 @@ import time
 
 import pytest
 
-from instrument.acquire.bus import FullPolicy, ResultsBus
-from instrument.acquire.errors import StateError
-from instrument.errors import ParameterError
+from angvel.instrument.acquire.bus import FullPolicy, ResultsBus
+from angvel.instrument.acquire.errors import StateError
+from angvel.instrument.errors import ParameterError
 
 
 pytestmark = pytest.mark.usefixtures("no_leaked_threads")

@@ -14,9 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.acquire.recording import open_recording
-from instrument.sim.scene import load_scene
-from instrument.sim.stream import FlowStream
+from angvel.instrument.acquire.recording import open_recording
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 DEADLINE_S = 60.0  # generous: a loaded 2-core machine
 ROOT = Path(__file__).resolve().parents[1]
@@ -25,7 +25,7 @@ STATUS_KEYS = {"state", "daq", "processing", "recorder", "rates", "overruns", "l
 
 
 def daemon(*args: str, cwd: Path) -> subprocess.Popen:
-    return subprocess.Popen([sys.executable, "-m", "instrument.acquire.commands", "daemon", *args], cwd=cwd,
+    return subprocess.Popen([sys.executable, "-m", "angvel.instrument.acquire.commands", "daemon", *args], cwd=cwd,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 

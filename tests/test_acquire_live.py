@@ -20,19 +20,19 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from drivers.daq.sim.core import FaultPlan
-from instrument.acquire.bus import FullPolicy
-from instrument.acquire.measure import ResultDigest, score_against_truth, student_t_interval
-from instrument.acquire.recorder import RecordingSettings
-from instrument.acquire.recording import analyze_recording, open_recording
-from instrument.acquire.results import FLAG_PREDICTOR_ERROR, REASON_OVERLOAD, LiveResult
-from instrument.acquire.rig import RigConfig, virtual_bench
-from instrument.acquire.session import LiveSession
-from instrument.acquire.state import RunState
-from instrument.acquire.worker import ProcessingSettings
-from instrument.signal.features import FeatureSchema
-from instrument.sim.scene import load_scene
-from instrument.sim.stream import FlowStream
+from angvel.drivers.daq.sim.core import FaultPlan
+from angvel.instrument.acquire.bus import FullPolicy
+from angvel.instrument.acquire.measure import ResultDigest, score_against_truth, student_t_interval
+from angvel.instrument.acquire.recorder import RecordingSettings
+from angvel.instrument.acquire.recording import analyze_recording, open_recording
+from angvel.instrument.acquire.results import FLAG_PREDICTOR_ERROR, REASON_OVERLOAD, LiveResult
+from angvel.instrument.acquire.rig import RigConfig, virtual_bench
+from angvel.instrument.acquire.session import LiveSession
+from angvel.instrument.acquire.state import RunState
+from angvel.instrument.acquire.worker import ProcessingSettings
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 DEADLINE_S = 60.0  # generous: a loaded 2-core machine
 ROOT = Path(__file__).resolve().parents[1]
@@ -308,7 +308,7 @@ def test_measure_runs_on_the_virtual_bench(tmp_path):
     """The Quick start line: ``angvel measure`` on the virtual bench of a fresh install."""
     path = tmp_path / "m.h5"
     proc = subprocess.run(
-        [sys.executable, "-m", "instrument.acquire.commands", "measure", "--duration", "3", "--record", str(path)],
+        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--duration", "3", "--record", str(path)],
         cwd=tmp_path, capture_output=True, text=True, timeout=120,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr

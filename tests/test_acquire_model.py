@@ -11,25 +11,25 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from instrument.acquire.bus import FullPolicy
-from instrument.acquire.errors import RigConfigError, SessionError
-from instrument.acquire.measure import ResultDigest, score_against_truth
-from instrument.acquire.model import MODEL_NAMES, ModelPredictor, check_model_spec, load_predictor
-from instrument.acquire.recorder import RecordingSettings
-from instrument.acquire.recording import analyze_recording, open_recording
-from instrument.acquire.results import FLAG_BITS, LiveResult, flag_bits, flag_names
-from instrument.acquire.rig import load_rig, virtual_bench
-from instrument.acquire.session import LiveSession
-from instrument.acquire.worker import ProcessingSettings
-from instrument.cli import main as angvel
-from instrument.errors import ParameterError
-from instrument.regress.errors import ModelMismatchError
-from instrument.regress.runtime import FLAG_R_CRITICAL, FLAG_SNR, OmegaModel, bundled_model_path
-from instrument.signal.analysis import analyze_signal
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import get_preset
-from instrument.sim.scene import load_scene
-from instrument.sim.stream import FlowStream
+from angvel.instrument.acquire.bus import FullPolicy
+from angvel.instrument.acquire.errors import RigConfigError, SessionError
+from angvel.instrument.acquire.measure import ResultDigest, score_against_truth
+from angvel.instrument.acquire.model import MODEL_NAMES, ModelPredictor, check_model_spec, load_predictor
+from angvel.instrument.acquire.recorder import RecordingSettings
+from angvel.instrument.acquire.recording import analyze_recording, open_recording
+from angvel.instrument.acquire.results import FLAG_BITS, LiveResult, flag_bits, flag_names
+from angvel.instrument.acquire.rig import load_rig, virtual_bench
+from angvel.instrument.acquire.session import LiveSession
+from angvel.instrument.acquire.worker import ProcessingSettings
+from angvel.instrument.cli import main as angvel
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.errors import ModelMismatchError
+from angvel.instrument.regress.runtime import FLAG_R_CRITICAL, FLAG_SNR, OmegaModel, bundled_model_path
+from angvel.instrument.signal.analysis import analyze_signal
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import get_preset
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -157,9 +157,9 @@ def test_a_model_chooses_the_preset_it_was_trained_on_unless_one_is_given(tmp_pa
     import argparse
     import shutil
 
-    from instrument.acquire.commands import _rig
-    from instrument.acquire.model import trained_preset_of
-    from instrument.regress.runtime import bundled_model_path
+    from angvel.instrument.acquire.commands import _rig
+    from angvel.instrument.acquire.model import trained_preset_of
+    from angvel.instrument.regress.runtime import bundled_model_path
 
     rig = tmp_path / "rig.toml"
     rig.write_text('[daq]\ndriver = "sim-serial"\n\n[analysis]\npreset = "fast"\nmodel = "none"\n')

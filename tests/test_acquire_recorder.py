@@ -20,16 +20,16 @@ import h5py
 import numpy as np
 import pytest
 
-from instrument.acquire.errors import RecorderError, RecordingFormatError
-from instrument.acquire.h5layout import RunMetadata
-from instrument.acquire.recording import analyze_recording, open_recording
-from instrument.acquire.runfile import RunFile
-from instrument.acquire.results import LiveResult, skipped
-from instrument.signal.analysis import analyze_signal
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import get_preset
-from instrument.sim.scene import load_scene
-from instrument.sim.stream import FlowStream
+from angvel.instrument.acquire.errors import RecorderError, RecordingFormatError
+from angvel.instrument.acquire.h5layout import RunMetadata
+from angvel.instrument.acquire.recording import analyze_recording, open_recording
+from angvel.instrument.acquire.runfile import RunFile
+from angvel.instrument.acquire.results import LiveResult, skipped
+from angvel.instrument.signal.analysis import analyze_signal
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import get_preset
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 DEADLINE_S = 60.0  # generous: a loaded 2-core machine
 ROOT = Path(__file__).resolve().parents[1]
@@ -133,9 +133,9 @@ def test_not_a_recording_is_refused(tmp_path):
 WRITER = r"""
 import sys
 from pathlib import Path
-from instrument.acquire.recorder import RecordingSettings
-from instrument.acquire.rig import virtual_bench
-from instrument.acquire.session import LiveSession
+from angvel.instrument.acquire.recorder import RecordingSettings
+from angvel.instrument.acquire.rig import virtual_bench
+from angvel.instrument.acquire.session import LiveSession
 
 path, seed = Path(sys.argv[1]), int(sys.argv[2])
 rig = virtual_bench(seed=seed, paced=False, frame_samples=1024, model="none")
@@ -212,10 +212,10 @@ def test_a_recording_survives_sigkill_bit_for_bit_up_to_the_last_flush(tmp_path)
 LIMITED = r"""
 import sys
 from pathlib import Path
-from instrument.acquire.measure import run_measure
-from instrument.acquire.recorder import RecordingSettings
-from instrument.acquire.rig import virtual_bench
-from instrument.acquire.session import LiveSession
+from angvel.instrument.acquire.measure import run_measure
+from angvel.instrument.acquire.recorder import RecordingSettings
+from angvel.instrument.acquire.rig import virtual_bench
+from angvel.instrument.acquire.session import LiveSession
 
 path = Path(sys.argv[1])
 rig = virtual_bench(seed=4, paced=False, frame_samples=1024, model="none")
@@ -258,7 +258,7 @@ def test_a_write_error_stops_the_recorder_cleanly_and_processing_goes_on(tmp_pat
 def test_the_superblock_checksum_matches_what_hdf5_writes(tmp_path):
     """The guard patches the superblock's flags and re-checksums it: its lookup3 must be the
     one the HDF5 library writes (checked on files written by the library's own driver)."""
-    from instrument.acquire.runfile import _lookup3
+    from angvel.instrument.acquire.runfile import _lookup3
 
     for k, n in enumerate((1, 1000, 123_457)):
         p = tmp_path / f"lib{k}.h5"

@@ -8,12 +8,12 @@ from pathlib import Path
 
 import pytest
 
-from drivers.daq.sim.core import FaultPlan
-from drivers.daq.sim.pty import SimSerialDaqDriver
-from instrument.acquire.commands import main as commands_main
-from instrument.acquire.errors import RigConfigError
-from instrument.acquire.rig import build_driver, load_rig, rig_from_dict, virtual_bench
-from instrument.errors import AngvelError
+from angvel.drivers.daq.sim.core import FaultPlan
+from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
+from angvel.instrument.acquire.commands import main as commands_main
+from angvel.instrument.acquire.errors import RigConfigError
+from angvel.instrument.acquire.rig import build_driver, load_rig, rig_from_dict, virtual_bench
+from angvel.instrument.errors import AngvelError
 
 VALID = """
 [rig]

@@ -9,13 +9,13 @@ import time
 import numpy as np
 import pytest
 
-from drivers.daq import create_driver
-from instrument.acquire.errors import StateError
-from instrument.acquire.ring import REASON_OVERRUN, RingBuffer
-from instrument.acquire.source import DaqSettings, DaqSource
-from instrument.errors import ParameterError
-from instrument.sim.scene import load_scene
-from instrument.sim.stream import FlowStream
+from angvel.drivers.daq import create_driver
+from angvel.instrument.acquire.errors import StateError
+from angvel.instrument.acquire.ring import REASON_OVERRUN, RingBuffer
+from angvel.instrument.acquire.source import DaqSettings, DaqSource
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 DEADLINE_S = 30.0  # generous: a loaded 2-core machine
 

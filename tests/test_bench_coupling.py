@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from instrument.sim.grid import Grid
-from instrument.sim.trajectory import ArcTrajectory
-from instrument.validate.rig import AcquisitionSettings
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.validate.rig import AcquisitionSettings
 
-from drivers.bench import (
+from angvel.drivers.bench import (
     DMD_LATENCY_VSYNCS,
     BenchImperfections,
     OneOverFDrift,
@@ -23,11 +23,11 @@ from drivers.bench import (
     BenchOptics,
     VirtualBench,
 )
-from drivers.daq.errors import DaqConfigError
-from drivers.dmd.render import DiscTransit
-from drivers.dmd.video import Playback, PlaybackMode, make_video
-from drivers.slm import InputBeam, petal_hologram
-from drivers.slm.fields import gaussian_area_deviation
+from angvel.drivers.daq.errors import DaqConfigError
+from angvel.drivers.dmd.render import DiscTransit
+from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
+from angvel.drivers.slm import InputBeam, petal_hologram
+from angvel.drivers.slm.fields import gaussian_area_deviation
 
 PAPER_GRID = Grid(986, 616)
 

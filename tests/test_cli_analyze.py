@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from instrument.cli import main
+from angvel.instrument.cli import main
 
 
 def test_analyze_a_simulated_stream(tmp_path, capsys):

@@ -9,9 +9,9 @@ import sys
 import numpy as np
 import pytest
 
-from instrument import __version__
-from instrument.cli import main
-from instrument.sim.stream import read_truth_csv
+from angvel.instrument import __version__
+from angvel.instrument.cli import main
+from angvel.instrument.sim.stream import read_truth_csv
 
 
 def test_version(capsys):
@@ -93,5 +93,5 @@ def test_scene_list_and_show(capsys):
 
 
 def test_console_script_runs():
-    res = subprocess.run([sys.executable, "-m", "instrument.cli", "--version"], capture_output=True, text=True)
+    res = subprocess.run([sys.executable, "-m", "angvel.instrument.cli", "--version"], capture_output=True, text=True)
     assert res.returncode == 0 and __version__ in res.stdout

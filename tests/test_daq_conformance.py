@@ -10,14 +10,14 @@ from collections.abc import Callable, Iterator
 import numpy as np
 import pytest
 
-import drivers.daq
-from drivers.daq import DaqDriver, DaqState, create_driver, driver_registry
-from drivers.daq.errors import DaqDriverError, DaqRuntimeMissingError, DaqStateError
-from drivers.daq.serial_driver import SerialDaqDriver
-from drivers.daq.sim.core import SimDaqCore
-from drivers.daq.sim.pty import SimulatedSerialDaq
-from drivers.daq.sim.usb import SimUsbBackend
-from drivers.daq.usb_bulk import UsbBulkDaqDriver
+import angvel.drivers.daq
+from angvel.drivers.daq import DaqDriver, DaqState, create_driver, driver_registry
+from angvel.drivers.daq.errors import DaqDriverError, DaqRuntimeMissingError, DaqStateError
+from angvel.drivers.daq.serial_driver import SerialDaqDriver
+from angvel.drivers.daq.sim.core import SimDaqCore
+from angvel.drivers.daq.sim.pty import SimulatedSerialDaq
+from angvel.drivers.daq.sim.usb import SimUsbBackend
+from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
 
 PUBLIC_API = ("open", "close", "configure", "start", "read", "stop", "reconnect")
 HOOKS = ("_do_open", "_do_close", "_do_configure", "_do_start", "_do_read", "_do_stop")
@@ -74,7 +74,7 @@ def _public_items(module) -> Iterator[tuple[str, object]]:
 
 def test_every_public_item_has_a_docstring():
     missing = []
-    for info in pkgutil.walk_packages(drivers.daq.__path__, "drivers.daq."):
+    for info in pkgutil.walk_packages(angvel.drivers.daq.__path__, "angvel.drivers.daq."):
         module = importlib.import_module(info.name)
         assert (module.__doc__ or "").strip(), info.name
         for name, obj in _public_items(module):

@@ -7,9 +7,9 @@ import sys
 
 import pytest
 
-from drivers.daq import DaqState, create_driver
-from drivers.daq.errors import DaqConfigError, DaqRuntimeMissingError, DaqStateError
-from drivers.daq.nidaqmx_driver import NiDaqmxDriver
+from angvel.drivers.daq import DaqState, create_driver
+from angvel.drivers.daq.errors import DaqConfigError, DaqRuntimeMissingError, DaqStateError
+from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
 
 
 def test_missing_package_is_named_at_open(monkeypatch):

@@ -8,9 +8,9 @@ import zlib
 import numpy as np
 import pytest
 
-from drivers.daq.base import DaqConstraints
-from drivers.daq.errors import DaqCommandError, DaqIdentityError, DaqProtocolError
-from drivers.daq.protocol import (
+from angvel.drivers.daq.base import DaqConstraints
+from angvel.drivers.daq.errors import DaqCommandError, DaqIdentityError, DaqProtocolError
+from angvel.drivers.daq.protocol import (
     MAX_FRAME_LEN,
     MAX_SAMPLES,
     Capabilities,

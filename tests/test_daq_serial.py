@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from drivers.daq import DaqState, create_driver
-from drivers.daq.base import DaqBlock
-from drivers.daq.errors import (
+from angvel.drivers.daq import DaqState, create_driver
+from angvel.drivers.daq.base import DaqBlock
+from angvel.drivers.daq.errors import (
     DaqCommandError,
     DaqConfigError,
     DaqDisconnectedError,
@@ -27,11 +27,11 @@ from drivers.daq.errors import (
     DaqPortError,
     DaqStateError,
 )
-from drivers.daq.serial_driver import SerialDaqDriver
-from drivers.daq.sim.core import FaultPlan
-from drivers.daq.sim.pty import ForeignDevice, PtyDevice, SimulatedSerialDaq
-from instrument.errors import AngvelError, ParameterError
-from instrument.sim.stream import FlowStream
+from angvel.drivers.daq.serial_driver import SerialDaqDriver
+from angvel.drivers.daq.sim.core import FaultPlan
+from angvel.drivers.daq.sim.pty import ForeignDevice, PtyDevice, SimulatedSerialDaq
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.sim.stream import FlowStream
 
 SEED = 11
 RATE = 100_000.0

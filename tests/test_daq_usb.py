@@ -8,13 +8,13 @@ import time
 import numpy as np
 import pytest
 
-from drivers.daq import DaqState
-from drivers.daq.base import DaqBlock
-from drivers.daq.errors import DaqDisconnectedError, DaqPortBusyError, DaqPortError
-from drivers.daq.sim.core import FaultPlan, SimDaqCore
-from drivers.daq.sim.usb import SimUsbBackend
-from drivers.daq.usb_bulk import UsbBulkDaqDriver
-from instrument.sim.stream import FlowStream
+from angvel.drivers.daq import DaqState
+from angvel.drivers.daq.base import DaqBlock
+from angvel.drivers.daq.errors import DaqDisconnectedError, DaqPortBusyError, DaqPortError
+from angvel.drivers.daq.sim.core import FaultPlan, SimDaqCore
+from angvel.drivers.daq.sim.usb import SimUsbBackend
+from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
+from angvel.instrument.sim.stream import FlowStream
 
 SEED = 23
 RATE = 100_000.0

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drivers.display import (
+from angvel.drivers.display import (
     DisplayFrameError,
     ScreenInfo,
     ScreenNotFoundError,

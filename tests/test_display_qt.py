@@ -29,14 +29,14 @@ os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={_CONFIG}"
 
 pytest.importorskip("PySide6")
 
-from drivers.display import (  # noqa: E402
+from angvel.drivers.display import (  # noqa: E402
     DisplayGeometryError,
     DisplayStateError,
     DisplayVerificationError,
     ScreenNotFoundError,
 )
-from drivers.display import qt as qtdisplay  # noqa: E402
-from drivers.display.qt import PixelExactDisplay, list_screens  # noqa: E402
+from angvel.drivers.display import qt as qtdisplay  # noqa: E402
+from angvel.drivers.display.qt import PixelExactDisplay, list_screens  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -52,7 +52,7 @@ def test_the_screens_are_listed(screens):
 
 
 def test_hologram_round_trips_bit_for_bit(screens):
-    from drivers.slm import petal_hologram, slm_model
+    from angvel.drivers.slm import petal_hologram, slm_model
 
     hologram = petal_hologram(4, 1000.0, slm_model("SDE1024"))
     noise = np.random.default_rng(7).integers(0, 256, (768, 1024), dtype=np.uint8)
@@ -66,11 +66,11 @@ def test_hologram_round_trips_bit_for_bit(screens):
 
 
 def test_dmd_video_frame_round_trips_bit_for_bit(screens):
-    from drivers.dmd.bitplanes import unpack_bit_planes
-    from drivers.dmd.render import DiscTransit
-    from drivers.dmd.video import make_video
-    from instrument.sim.grid import Grid
-    from instrument.sim.trajectory import ArcTrajectory
+    from angvel.drivers.dmd.bitplanes import unpack_bit_planes
+    from angvel.drivers.dmd.render import DiscTransit
+    from angvel.drivers.dmd.video import make_video
+    from angvel.instrument.sim.grid import Grid
+    from angvel.instrument.sim.trajectory import ArcTrajectory
 
     video = make_video(DiscTransit(ArcTrajectory(1200.0, 1250.0, 0.0, 548.0), 20.0, 100e3, Grid(986, 616)))
     frame = video.video_frame(1)  # 24 discs in 24 bit planes
@@ -126,8 +126,8 @@ def test_a_tampered_image_fails_the_read_back(screens, monkeypatch):
 
 
 def test_qt_slm_shows_holograms(screens):
-    from drivers.slm import petal_hologram, slm_model
-    from drivers.slm.qt_slm import QtSLM
+    from angvel.drivers.slm import petal_hologram, slm_model
+    from angvel.drivers.slm.qt_slm import QtSLM
 
     model = slm_model("SDE1024")
     hologram = petal_hologram(3, 1000.0, model, relative_phase=math.pi / 3)
@@ -141,11 +141,11 @@ def test_qt_slm_shows_holograms(screens):
 
 
 def test_qt_video_port_plays_a_held_video(screens):
-    from drivers.dmd.qt_video import QtVideoPort
-    from drivers.dmd.render import DiscTransit
-    from drivers.dmd.video import Playback, PlaybackMode, make_video
-    from instrument.sim.grid import Grid
-    from instrument.sim.trajectory import ArcTrajectory
+    from angvel.drivers.dmd.qt_video import QtVideoPort
+    from angvel.drivers.dmd.render import DiscTransit
+    from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
+    from angvel.instrument.sim.grid import Grid
+    from angvel.instrument.sim.trajectory import ArcTrajectory
 
     transit = DiscTransit(ArcTrajectory(1200.0, 1250.0, 0.0, 655.0), 20.0, 100e3, Grid(986, 616))
     video = make_video(transit, Playback(mode=PlaybackMode.HOLD, hold_s=1 / 60))

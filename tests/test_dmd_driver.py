@@ -9,16 +9,16 @@ import numpy as np
 import pytest
 import usb.core
 
-from instrument.errors import AngvelError
-from instrument.sim.grid import Grid
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
-from drivers.dmd import commands as c
-from drivers.dmd.base import DmdState
-from drivers.dmd.clock import ManualClock
-from drivers.dmd.emulator import EmulatorBehaviour
-from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
-from drivers.dmd.errors import (
+from angvel.drivers.dmd import commands as c
+from angvel.drivers.dmd.base import DmdState
+from angvel.drivers.dmd.clock import ManualClock
+from angvel.drivers.dmd.emulator import EmulatorBehaviour
+from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+from angvel.drivers.dmd.errors import (
     DmdDisconnectedError,
     DmdNackError,
     DmdNotFoundError,
@@ -28,12 +28,12 @@ from drivers.dmd.errors import (
     DmdUsbError,
     DmdValidationError,
 )
-from drivers.dmd.lightcrafter import LightCrafter4500
-from drivers.dmd.protocol import MessageAssembler
-from drivers.dmd.render import DiscTransit
-from drivers.dmd.sequence import PatternSequence
-from drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
-from drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
+from angvel.drivers.dmd.lightcrafter import LightCrafter4500
+from angvel.drivers.dmd.protocol import MessageAssembler
+from angvel.drivers.dmd.render import DiscTransit
+from angvel.drivers.dmd.sequence import PatternSequence
+from angvel.drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
+from angvel.drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
 
 
 @pytest.fixture
@@ -288,7 +288,7 @@ def test_software_reset_then_reopen_finds_the_rebooted_device(dmd, backend, cloc
 
 
 def test_bench_check_runs_on_the_emulator(capsys):
-    from drivers.dmd.usb_transport import _bench_check
+    from angvel.drivers.dmd.usb_transport import _bench_check
 
     assert _bench_check(["--emulator"]) == 0
     out = capsys.readouterr().out

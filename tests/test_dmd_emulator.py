@@ -10,11 +10,11 @@ import pytest
 import usb.core
 import usb.util
 
-from drivers.dmd import commands as c
-from drivers.dmd.clock import ManualClock
-from drivers.dmd.emulator import EmulatorBehaviour, LutWord
-from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
-from drivers.dmd.protocol import Message, decode_reply, decode_reply_header, encode_message
+from angvel.drivers.dmd import commands as c
+from angvel.drivers.dmd.clock import ManualClock
+from angvel.drivers.dmd.emulator import EmulatorBehaviour, LutWord
+from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+from angvel.drivers.dmd.protocol import Message, decode_reply, decode_reply_header, encode_message
 
 BUSY_S = 0.05
 

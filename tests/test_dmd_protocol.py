@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import pytest
 
-from drivers.dmd import commands as c
-from drivers.dmd.errors import DmdParameterError, DmdProtocolError
-from drivers.dmd.protocol import (
+from angvel.drivers.dmd import commands as c
+from angvel.drivers.dmd.errors import DmdParameterError, DmdProtocolError
+from angvel.drivers.dmd.protocol import (
     MAX_BODY_SIZE,
     Flags,
     Message,

@@ -15,11 +15,11 @@ import usb.util
 pycrafter = pytest.importorskip("pycrafter4500")
 pyc = pytest.importorskip("pycrafter4500.pycrafter4500")
 
-from drivers.dmd import commands as c  # noqa: E402
-from drivers.dmd.clock import ManualClock  # noqa: E402
-from drivers.dmd.emulator import EmulatorBehaviour  # noqa: E402
-from drivers.dmd.emulator_usb import SimulatedDlpc350Backend  # noqa: E402
-from drivers.dmd.protocol import Flags, MessageAssembler, Reply, decode_reply, encode_message  # noqa: E402
+from angvel.drivers.dmd import commands as c  # noqa: E402
+from angvel.drivers.dmd.clock import ManualClock  # noqa: E402
+from angvel.drivers.dmd.emulator import EmulatorBehaviour  # noqa: E402
+from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend  # noqa: E402
+from angvel.drivers.dmd.protocol import Flags, MessageAssembler, Reply, decode_reply, encode_message  # noqa: E402
 
 
 def _redirect(monkeypatch, backend, clock):

@@ -8,17 +8,17 @@ import math
 import numpy as np
 import pytest
 
-from instrument.errors import ParameterError
-from instrument.sim.grid import Grid
-from instrument.sim.simulator import Simulator
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
-from drivers.dmd import commands as c
-from drivers.dmd.bitplanes import pack_bit_planes, set_plane_region, unpack_bit_planes
-from drivers.dmd.errors import DmdParameterError, DmdVideoError
-from drivers.dmd.geometry import BeamOnDmd, DiamondArray
-from drivers.dmd.render import DiscTransit, render_transit
-from drivers.dmd.video import Playback, PlaybackMode, make_video
+from angvel.drivers.dmd import commands as c
+from angvel.drivers.dmd.bitplanes import pack_bit_planes, set_plane_region, unpack_bit_planes
+from angvel.drivers.dmd.errors import DmdParameterError, DmdVideoError
+from angvel.drivers.dmd.geometry import BeamOnDmd, DiamondArray
+from angvel.drivers.dmd.render import DiscTransit, render_transit
+from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
 
 GRID = Grid(986, 616)  # the paper scene's grid, 7.637 µm per px
 FS = 100e3

@@ -22,14 +22,14 @@ import pytest
 from PySide6.QtCore import QCoreApplication, QSettings
 from PySide6.QtGui import QKeySequence
 
-from drivers.daq.sim.child import SimulatedDaqProcess
-from drivers.daq.sim.core import FaultPlan
-from gui.devices import CONNECTED, DISCONNECTED, FAILED, SlmHandle
-from gui.main_window import MainWindow
-from gui.responsiveness import GapMeter, measure_run
-from instrument.acquire.rig import virtual_bench
-from instrument.errors import AngvelError
-from instrument.sim.scene import load_scene
+from angvel.drivers.daq.sim.child import SimulatedDaqProcess
+from angvel.drivers.daq.sim.core import FaultPlan
+from angvel.gui.devices import CONNECTED, DISCONNECTED, FAILED, SlmHandle
+from angvel.gui.main_window import MainWindow
+from angvel.gui.responsiveness import GapMeter, measure_run
+from angvel.instrument.acquire.rig import virtual_bench
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.sim.scene import load_scene
 
 PAPER_SCENE = Path(__file__).resolve().parents[1] / "instrument" / "sim" / "scenes" / "paper.toml"
 
@@ -78,7 +78,7 @@ def wait_running(qtbot, win: MainWindow, timeout_ms: int = 30_000) -> None:
 def test_min_max_decimation_is_chunk_independent_and_keeps_peaks():
     import numpy as np
 
-    from gui.decimate import TraceDecimator, TraceHistory
+    from angvel.gui.decimate import TraceDecimator, TraceHistory
 
     rng = np.random.default_rng(5)
     x = rng.normal(size=10_007)
@@ -106,8 +106,8 @@ def test_min_max_decimation_is_chunk_independent_and_keeps_peaks():
 
 @pytest.mark.slow
 def test_acquires_shows_bursts_records_and_closes_mid_run(qtbot, open_window, tmp_path):
-    from instrument.acquire.recording import open_recording
-    from instrument.cli import main as angvel
+    from angvel.instrument.acquire.recording import open_recording
+    from angvel.instrument.cli import main as angvel
 
     win = open_window()
     record = tmp_path / "run.h5"
@@ -330,7 +330,7 @@ def test_ctrl_w_opens_the_validation_wizard(qtbot, open_window):
     wizard_action = next(a for a in win.actions() if a.shortcut() == QKeySequence("Ctrl+W"))
     wizard_action.trigger()
     wizards = win.findChildren(QWizard)
-    if not wizards:  # gui.wizard missing: a message in the window, no crash
+    if not wizards:  # angvel.gui.wizard missing: a message in the window, no crash
         assert "wizard" in win.banner.text()
         return
     assert wizards[0].isVisible() and wizards[0].parent() is win
@@ -348,7 +348,7 @@ def test_bad_model_is_a_message_not_a_crash(qtbot, open_window):
 
 
 def test_rig_file_error_is_a_message_not_a_traceback(qtbot, tmp_path, capsys):
-    from gui.app import run_gui
+    from angvel.gui.app import run_gui
 
     bad = tmp_path / "rig.toml"
     bad.write_text('[daq]\ndriver = "sim-serial"\nrate_hz = -5\n')

@@ -1,5 +1,5 @@
 """The DMD validation wizard (gui/wizard) on the virtual bench, offscreen: the paper grid end
-to end with the same numbers as instrument.validate run directly, cancel mid-run, bad grids
+to end with the same numbers as angvel.instrument.validate run directly, cancel mid-run, bad grids
 and absent devices shown on the page (Next disabled, no crash), the report files, the
 screenshots of every page."""
 
@@ -22,15 +22,15 @@ pytest.importorskip("pytestqt")
 from PySide6.QtCore import Qt, QTimer  # noqa: E402
 from PySide6.QtWidgets import QWizard  # noqa: E402
 
-from drivers.dmd.base import DmdState  # noqa: E402
-from drivers.slm.png import decode_png_gray8  # noqa: E402
-from instrument.validate.grid import ValidationGrid  # noqa: E402
-from instrument.validate.rig import RigConfig, rig_from_dict  # noqa: E402
-from instrument.validate.run import run_validation  # noqa: E402
+from angvel.drivers.dmd.base import DmdState  # noqa: E402
+from angvel.drivers.slm.png import decode_png_gray8  # noqa: E402
+from angvel.instrument.validate.grid import ValidationGrid  # noqa: E402
+from angvel.instrument.validate.rig import RigConfig, rig_from_dict  # noqa: E402
+from angvel.instrument.validate.run import run_validation  # noqa: E402
 
-from gui.wizard import ValidationWizard, save_wizard_screenshots  # noqa: E402
-from gui.wizard.screenshots import PAGE_FILES  # noqa: E402
-from gui.wizard.grid_fields import GridFields, RangeSpec, validation_settings  # noqa: E402
+from angvel.gui.wizard import ValidationWizard, save_wizard_screenshots  # noqa: E402
+from angvel.gui.wizard.screenshots import PAGE_FILES  # noqa: E402
+from angvel.gui.wizard.grid_fields import GridFields, RangeSpec, validation_settings  # noqa: E402
 
 STEP_MS = 30_000
 #: 2 D × 2 Ω over the paper's ranges: enough runs to stop in the middle, a couple of seconds.
@@ -117,8 +117,8 @@ def test_the_paper_grid_end_to_end_gives_the_numbers_of_instrument_validate(qtbo
     assert w.results_page.table.rowCount() == 70
     assert "PASS" in w.results_page.verdict.text() and f"{result.mean:.4f}" in w.results_page.verdict.text()
 
-    # the same grid through instrument.validate directly, on a fresh bench with the same seed
-    from drivers.bench import build_rig
+    # the same grid through angvel.instrument.validate directly, on a fresh bench with the same seed
+    from angvel.drivers.bench import build_rig
 
     rig = build_rig(RigConfig.virtual(seed=0))
     try:

@@ -7,9 +7,9 @@ import json
 import numpy as np
 import pytest
 
-from instrument.cli import main
-from instrument.regress.runtime import OmegaModel, bundled_model_path
-from instrument.signal.features import FeatureSchema
+from angvel.instrument.cli import main
+from angvel.instrument.regress.runtime import OmegaModel, bundled_model_path
+from angvel.instrument.signal.features import FeatureSchema
 
 
 @pytest.mark.parametrize("name", ["default", "paper-mlp"])

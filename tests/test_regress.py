@@ -9,12 +9,12 @@ import h5py
 import numpy as np
 import pytest
 
-from instrument.errors import ParameterError
-from instrument.regress.card import make_card, write_card
-from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
-from instrument.regress.errors import DatasetError, ModelError, ModelMismatchError
-from instrument.regress.runtime import OmegaModel, bundled_model_path
-from instrument.signal.features import FeatureSchema
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.card import make_card, write_card
+from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+from angvel.instrument.regress.errors import DatasetError, ModelError, ModelMismatchError
+from angvel.instrument.regress.runtime import OmegaModel, bundled_model_path
+from angvel.instrument.signal.features import FeatureSchema
 
 SPEC = DatasetSpec("paper", 48, seed=5, chunk_size=12, preset="fast", n_reparam=2)
 
@@ -105,7 +105,7 @@ def test_tiny_training_run_exports_and_matches_torch(small_set, tmp_path, arch):
     pytest.importorskip("torch")
     import onnx
 
-    from instrument.regress.train import train_model
+    from angvel.instrument.regress.train import train_model
 
     ts = load_dataset(small_set)
     res = train_model(ts, arch, seed=1, max_epochs=3, patience=2, members=2, hidden=16)
@@ -126,8 +126,8 @@ def test_tiny_training_run_exports_and_matches_torch(small_set, tmp_path, arch):
     assert len(est) == 2 and all(np.isfinite(e.omega) and e.omega_std >= 0 for e in est)
     if arch == "default":
         # the trust limit: ~10 % of validation bursts lie above it, and those estimates are flagged
-        from instrument.regress.evaluate import evaluate_model
-        from instrument.regress.runtime import FLAG_AMBIGUOUS
+        from angvel.instrument.regress.evaluate import evaluate_model
+        from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS
 
         limit = res.card["trust_relative_sigma"]
         assert limit > 0 and res.card["trust_quantile"] == 0.9
@@ -146,7 +146,7 @@ def test_model_refusals(small_set, tmp_path):
     pytest.importorskip("torch")
     import onnx
 
-    from instrument.regress.train import train_model
+    from angvel.instrument.regress.train import train_model
 
     ts = load_dataset(small_set)
     res = train_model(ts, "paper", seed=1, max_epochs=1, patience=1)
@@ -179,7 +179,7 @@ def test_model_refusals(small_set, tmp_path):
 
 def test_training_refuses_an_empty_set(small_set):
     pytest.importorskip("torch")
-    from instrument.regress.train import train_model
+    from angvel.instrument.regress.train import train_model
 
     ts = load_dataset(small_set)
     ts.features = ts.features[:3]
@@ -190,7 +190,7 @@ def test_training_refuses_an_empty_set(small_set):
 def test_training_sets_of_different_seeds_combine(small_set, tmp_path):
     from dataclasses import replace as dc_replace
 
-    from instrument.regress.dataset import combine_training_sets
+    from angvel.instrument.regress.dataset import combine_training_sets
 
     other = tmp_path / "seed6.h5"
     build_dataset(dc_replace(SPEC, n_bursts=24, seed=6), other, workers=1)
@@ -211,8 +211,8 @@ def test_evaluate_compares_models_on_the_same_heldout_transits(small_set, tmp_pa
     pytest.importorskip("torch")
     import onnx
 
-    from instrument.cli import main as angvel
-    from instrument.regress.train import train_model
+    from angvel.instrument.cli import main as angvel
+    from angvel.instrument.regress.train import train_model
 
     ts = load_dataset(small_set)
     paths = []

@@ -9,12 +9,12 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from instrument.errors import AngvelError, ParameterError
-from instrument.signal import detector as D
-from instrument.signal.detector import BurstDetector, DetectorSettings, detect_bursts
-from instrument.sim.simulator import Simulator
-from instrument.sim.stream import FlowStream
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.signal import detector as D
+from angvel.instrument.signal.detector import BurstDetector, DetectorSettings, detect_bursts
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.stream import FlowStream
+from angvel.instrument.sim.trajectory import ArcTrajectory
 from signal_helpers import score_detections
 
 
@@ -159,7 +159,7 @@ def test_too_short_burst_is_reported(paper_detector_settings):
 def test_two_particles_at_once_are_an_overlap(quiet_paper_scene, paper_detector_settings):
     from dataclasses import replace
 
-    from instrument.sim.beams import PetalBeam
+    from angvel.instrument.sim.beams import PetalBeam
 
     # petals rotated so that the one revolution of a concentric orbit starts in a null
     sim = Simulator(replace(quiet_paper_scene, beam=PetalBeam(4, 0, 93.84, phase=math.pi)))

@@ -9,18 +9,18 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from instrument.errors import AngvelError, ParameterError
-from instrument.signal import fitter as F
-from instrument.signal.analysis import analyze_burst
-from instrument.signal.detector import detect_bursts
-from instrument.signal.features import FeatureSchema, feature_vector
-from instrument.signal.fitter import fit_burst
-from instrument.signal.presets import PRESETS, get_preset
-from instrument.sim.detector import DetectorModel
-from instrument.sim.sampler import sample_orbits
-from instrument.sim.simulator import Simulator
-from instrument.sim.stream import FlowStream
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.signal import fitter as F
+from angvel.instrument.signal.analysis import analyze_burst
+from angvel.instrument.signal.detector import detect_bursts
+from angvel.instrument.signal.features import FeatureSchema, feature_vector
+from angvel.instrument.signal.fitter import fit_burst
+from angvel.instrument.signal.presets import PRESETS, get_preset
+from angvel.instrument.sim.detector import DetectorModel
+from angvel.instrument.sim.sampler import sample_orbits
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.stream import FlowStream
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
 BAL = PRESETS["balanced"]
 SCHEMA = FeatureSchema(8)

@@ -10,18 +10,18 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from instrument.errors import AngvelError, ParameterError, SceneError
-from instrument.sim.beams import FringeBeam, ImageBeam, PetalBeam, RingBeam
-from instrument.sim.detector import DetectorModel, LowPass
-from instrument.sim.grid import Grid
-from instrument.sim.particle import Particle, disc_kernel
-from instrument.sim.scene import load_scene, scene_from_dict
-from instrument.sim.trajectory import ArcTrajectory, LineTrajectory
+from angvel.instrument.errors import AngvelError, ParameterError, SceneError
+from angvel.instrument.sim.beams import FringeBeam, ImageBeam, PetalBeam, RingBeam
+from angvel.instrument.sim.detector import DetectorModel, LowPass
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.particle import Particle, disc_kernel
+from angvel.instrument.sim.scene import load_scene, scene_from_dict
+from angvel.instrument.sim.trajectory import ArcTrajectory, LineTrajectory
 
 
 @pytest.fixture()
 def paper_dict():
-    text = (resources.files("instrument.sim") / "scenes" / "paper.toml").read_text()
+    text = (resources.files("angvel.instrument.sim") / "scenes" / "paper.toml").read_text()
     return tomllib.loads(text)
 
 
@@ -142,7 +142,7 @@ def test_errors_share_one_root():
 
 
 def test_noisy_scene_needs_an_explicit_generator(paper_scene):
-    from instrument.sim.simulator import Simulator
+    from angvel.instrument.sim.simulator import Simulator
 
     with pytest.raises(ParameterError, match="Generator"):
         Simulator(paper_scene).transit(ArcTrajectory(R=400, D=340.3, phi=-0.178, omega=250))

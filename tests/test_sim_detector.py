@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from instrument.sim.detector import DetectorModel, LowPass
+from angvel.instrument.sim.detector import DetectorModel, LowPass
 
 
 def test_default_detector_is_identity():

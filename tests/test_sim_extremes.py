@@ -9,12 +9,12 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from instrument.errors import TrajectoryError
-from instrument.sim.beams import PetalBeam, RingBeam
-from instrument.sim.grid import Grid
-from instrument.sim.particle import Particle
-from instrument.sim.simulator import Simulator
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import TrajectoryError
+from angvel.instrument.sim.beams import PetalBeam, RingBeam
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.particle import Particle
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
 
 def assert_finite_transit(tr):

@@ -8,13 +8,13 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from instrument.sim.beams import PetalBeam, RingBeam
-from instrument.sim.grid import Grid
-from instrument.sim.particle import Particle, blur_by_disc, blur_by_disc_naive, disc_kernel
-from instrument.sim.field import build_field
-from instrument.sim.simulator import Simulator
-from instrument.sim.trajectory import ArcTrajectory, LineTrajectory
-from instrument.validate.xcorr import normalized_max_xcorr
+from angvel.instrument.sim.beams import PetalBeam, RingBeam
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.particle import Particle, blur_by_disc, blur_by_disc_naive, disc_kernel
+from angvel.instrument.sim.field import build_field
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.trajectory import ArcTrajectory, LineTrajectory
+from angvel.instrument.validate.xcorr import normalized_max_xcorr
 
 
 def modulation_frequency(signal: np.ndarray, fs: float) -> float:

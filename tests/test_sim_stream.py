@@ -7,10 +7,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from instrument.errors import SceneError
-from instrument.sim.sampler import R_bounds, sample_orbits
-from instrument.sim.simulator import Simulator
-from instrument.sim.stream import FlowStream, read_truth_csv, write_truth_csv
+from angvel.instrument.errors import SceneError
+from angvel.instrument.sim.sampler import R_bounds, sample_orbits
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.stream import FlowStream, read_truth_csv, write_truth_csv
 
 
 def test_sampler_respects_the_training_ranges(paper_scene):
@@ -61,7 +61,7 @@ def test_stream_truth_and_signal_agree(quiet_paper_scene):
         if k:
             gap = tr.start - truth[k - 1].stop
             assert gap >= round(stream.min_gap_s * quiet_paper_scene.fs)
-        from instrument.sim.trajectory import ArcTrajectory
+        from angvel.instrument.sim.trajectory import ArcTrajectory
 
         ref = sim.transit(ArcTrajectory(R=tr.R, D=tr.D, phi=tr.phi, omega=tr.omega), noise=False)
         np.testing.assert_array_equal(sig[tr.start : tr.stop], ref.signal)

@@ -7,9 +7,9 @@ import math
 import numpy as np
 import pytest
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
-from drivers.slm import (
+from angvel.drivers.slm import (
     BlazedCarrier,
     InputBeam,
     Iris,
@@ -22,8 +22,8 @@ from drivers.slm import (
     petal_hologram,
     slm_model,
 )
-from drivers.slm.encoding import BesselJ1Encoding, SincEncoding
-from drivers.slm.errors import (
+from angvel.drivers.slm.encoding import BesselJ1Encoding, SincEncoding
+from angvel.drivers.slm.errors import (
     CarrierError,
     HologramFormatError,
     PhaseStrokeError,

@@ -10,7 +10,7 @@ import zlib
 import numpy as np
 import pytest
 
-from drivers.slm import (
+from angvel.drivers.slm import (
     SLM_MODELS,
     BlazedCarrier,
     InputBeam,
@@ -24,8 +24,8 @@ from drivers.slm import (
     slm_model,
     write_hologram_png,
 )
-from drivers.slm.errors import HologramFormatError, SlmStateError
-from drivers.slm.png import encode_png_gray8
+from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
+from angvel.drivers.slm.png import encode_png_gray8
 
 SMALL = slm_model("SDE1024").cropped(96, 64)
 

@@ -1,5 +1,5 @@
 """The simulated beam at the DMD (SLM facts sheet Sec. 5, checks 7 and 9): petal geometry,
-4f imaging (scale f2/f1, 180° rotation), defocus, and the hand-off to instrument.sim.
+4f imaging (scale f2/f1, 180° rotation), defocus, and the hand-off to angvel.instrument.sim.
 
 Everything goes through SimulatedSLM: gray frame → true phase → Fourier plane → iris → DMD.
 """
@@ -12,16 +12,16 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from instrument.sim.beams import PetalBeam
-from instrument.sim.grid import Grid
+from angvel.instrument.sim.beams import PetalBeam
+from angvel.instrument.sim.grid import Grid
 
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.errors import SlmStateError
-from drivers.slm.fields import InputBeam, lg_mode, petal_field
-from drivers.slm.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
-from drivers.slm.models import slm_model
-from drivers.slm.optics import Iris, Telescope4f
-from drivers.slm.simulated import SimulatedSLM
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.errors import SlmStateError
+from angvel.drivers.slm.fields import InputBeam, lg_mode, petal_field
+from angvel.drivers.slm.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
+from angvel.drivers.slm.models import slm_model
+from angvel.drivers.slm.optics import Iris, Telescope4f
+from angvel.drivers.slm.simulated import SimulatedSLM
 
 CARRIER = BlazedCarrier(8.0, 0.0)
 PANEL = slm_model("SDE1024").cropped(384, 384)  # 9 µm, 0.8π stroke
@@ -94,7 +94,7 @@ def test_petals_at_the_dmd(l):
 
 def test_paper_beam_at_the_dmd():
     """Paper Sec. 3.1: SDE1024, l = ±4, w0 = 93.84 DMD px on the 986 × 616 paper grid; the
-    simulated image matches instrument.sim's PetalBeam with the same relative phase."""
+    simulated image matches angvel.instrument.sim's PetalBeam with the same relative phase."""
     model = slm_model("SDE1024")
     grid = Grid(986, 616)
     alpha = math.pi / 3

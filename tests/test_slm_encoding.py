@@ -1,6 +1,6 @@
 """SLM facts sheet Sec. 5, checks 1–3: inverse maps, the phase → gray map, order powers.
 
-Reference numbers are computed here with scipy.special, independently of drivers.slm.
+Reference numbers are computed here with scipy.special, independently of angvel.drivers.slm.
 """
 
 from __future__ import annotations
@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from scipy import optimize, special
 
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.encoding import (
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.encoding import (
     BesselJ0Encoding,
     BesselJ1Encoding,
     SincEncoding,
     wrap_phase,
 )
-from drivers.slm.hologram import display_phase
-from drivers.slm.lut import PhaseLUT
-from drivers.slm.models import slm_model
+from angvel.drivers.slm.hologram import display_phase
+from angvel.drivers.slm.lut import PhaseLUT
+from angvel.drivers.slm.models import slm_model
 
 J1_ARGMAX = special.jnp_zeros(1, 1)[0]  # 1.8412
 A_GRID = np.linspace(0.0, 1.0, 10001)
@@ -83,7 +83,7 @@ def uniform_hologram_phase(model, encoding, a_value, period=8.0, hit_extremes=Tr
 
 
 def test_sde1024_frame_is_uint8_at_native_resolution():
-    from drivers.slm.hologram import petal_hologram
+    from angvel.drivers.slm.hologram import petal_hologram
 
     model = slm_model("SDE1024")
     h = petal_hologram(4, 1000.0, model)

@@ -9,11 +9,11 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from instrument.sim.grid import Grid
-from instrument.validate.averaging import AveragingError, FrameAveraging
-from instrument.validate.grid import GridError, ValidationGrid, parse_grid
-from instrument.validate.rig import AcquisitionSettings, RigConfigError, Recording, load_rig, rig_from_dict
-from instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs, run_validation
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.validate.averaging import AveragingError, FrameAveraging
+from angvel.instrument.validate.grid import GridError, ValidationGrid, parse_grid
+from angvel.instrument.validate.rig import AcquisitionSettings, RigConfigError, Recording, load_rig, rig_from_dict
+from angvel.instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs, run_validation
 
 
 class UntouchableRig:
@@ -146,7 +146,7 @@ def test_rig_files_name_the_bad_key(tmp_path):
 
 
 def _parser():
-    from instrument.validate.commands import add_subcommands
+    from angvel.instrument.validate.commands import add_subcommands
 
     parser = argparse.ArgumentParser(prog="angvel")
     add_subcommands(parser.add_subparsers(dest="command", required=True))
@@ -154,19 +154,19 @@ def _parser():
 
 
 def test_cli_validate_refuses_an_empty_grid_before_building_the_rig(tmp_path, monkeypatch):
-    import drivers.bench
+    import angvel.drivers.bench
 
     def no_rig(*a, **k):
         raise AssertionError("a rig was built")
 
-    monkeypatch.setattr(drivers.bench, "build_rig", no_rig)
+    monkeypatch.setattr(angvel.drivers.bench, "build_rig", no_rig)
     args = _parser().parse_args(["validate", "--grid", "D=1150:1305:10,omega=655:223:7", "--out", str(tmp_path)])
     with pytest.raises(GridError, match="empty"):
         args.func(args)
 
 
 def test_cli_hologram_writes_the_png(tmp_path, capsys):
-    from drivers.slm import read_hologram_png
+    from angvel.drivers.slm import read_hologram_png
 
     out = tmp_path / "holo.png"
     args = _parser().parse_args(["hologram", "--l", "4", "--w0", "1000", "--slm", "SDE1024", "--out", str(out)])
@@ -175,7 +175,7 @@ def test_cli_hologram_writes_the_png(tmp_path, capsys):
     assert gray.shape == (768, 1024) and text["l"] == "4"
     assert "SDE1024" in capsys.readouterr().out
     bad = _parser().parse_args(["hologram", "--l", "0", "--w0", "1000", "--out", str(out)])
-    from instrument.errors import ParameterError
+    from angvel.instrument.errors import ParameterError
 
     with pytest.raises(ParameterError, match="l"):
         bad.func(bad)

@@ -11,11 +11,11 @@ import json
 import numpy as np
 import pytest
 
-from drivers.slm.png import decode_png_gray8
+from angvel.drivers.slm.png import decode_png_gray8
 
 
 def _validate(tmp_path, *extra):
-    from instrument.validate.commands import add_subcommands
+    from angvel.instrument.validate.commands import add_subcommands
 
     parser = argparse.ArgumentParser(prog="angvel")
     add_subcommands(parser.add_subparsers(dest="command", required=True))

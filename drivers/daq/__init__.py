@@ -1,7 +1,7 @@
-"""DAQ drivers: one abstract base (:class:`~drivers.daq.base.DaqDriver`), real drivers and
+"""DAQ drivers: one abstract base (:class:`~angvel.drivers.daq.base.DaqDriver`), real drivers and
 simulated devices, picked by a short name from a rig configuration.
 
-    >>> from drivers.daq import create_driver
+    >>> from angvel.drivers.daq import create_driver
     >>> daq = create_driver("sim-serial", seed=1, paced=False)
 
 Names: "serial" (our protocol over pyserial), "usb-bulk" (the same frames over a vendor-class
@@ -16,8 +16,8 @@ from collections.abc import Mapping
 from types import MappingProxyType
 from typing import Any
 
-from drivers.daq.base import DaqBlock, DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, DaqState, LostRange
-from drivers.daq.errors import DaqDriverError
+from angvel.drivers.daq.base import DaqBlock, DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, DaqState, LostRange
+from angvel.drivers.daq.errors import DaqDriverError
 
 __all__ = [
     "DaqBlock",
@@ -34,10 +34,10 @@ __all__ = [
 
 def driver_registry() -> Mapping[str, type[DaqDriver]]:
     """Short name → driver class, built from the classes' ``name`` attributes (read-only)."""
-    from drivers.daq.nidaqmx_driver import NiDaqmxDriver
-    from drivers.daq.serial_driver import SerialDaqDriver
-    from drivers.daq.sim.pty import SimSerialDaqDriver
-    from drivers.daq.usb_bulk import UsbBulkDaqDriver
+    from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
+    from angvel.drivers.daq.serial_driver import SerialDaqDriver
+    from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
+    from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
 
     classes: tuple[type[DaqDriver], ...] = (
         SerialDaqDriver,

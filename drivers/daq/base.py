@@ -13,7 +13,7 @@ States and the calls that move between them::
        +--- close() from any state        any I/O failure --> failed --reconnect()--> (back)
 
 Public methods check their arguments and the state, then call one hook. A hook raises only
-:mod:`drivers.daq.errors` types; a :class:`~drivers.daq.errors.DaqLinkError` moves the driver
+:mod:`angvel.drivers.daq.errors` types; a :class:`~angvel.drivers.daq.errors.DaqLinkError` moves the driver
 to ``failed``. A driver is used from one thread (the acquisition thread); it is not
 thread-safe. Index bookkeeping (gaps, resumption after a reconnect) lives here, once, so
 every driver reports lost samples the same way.
@@ -34,7 +34,7 @@ from typing import Any, ClassVar
 
 import numpy as np
 
-from drivers.daq.errors import (
+from angvel.drivers.daq.errors import (
     DaqConfigError,
     DaqDisconnectedError,
     DaqError,
@@ -43,7 +43,7 @@ from drivers.daq.errors import (
     DaqProtocolError,
     DaqStateError,
 )
-from instrument.checks import finite_float, integer, positive_float
+from angvel.instrument.checks import finite_float, integer, positive_float
 
 log = logging.getLogger(__name__)
 

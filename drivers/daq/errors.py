@@ -1,4 +1,4 @@
-"""Errors raised by the DAQ drivers, all rooted in :class:`instrument.errors.AngvelError`.
+"""Errors raised by the DAQ drivers, all rooted in :class:`angvel.instrument.errors.AngvelError`.
 
 Two families matter to a caller:
 
@@ -13,7 +13,7 @@ Every message names the port or device and the offending value.
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
 
 class DaqError(AngvelError):

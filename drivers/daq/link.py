@@ -2,7 +2,7 @@
 
 - :class:`ByteChannel`: what a transport offers (blocking read with timeout, write, close).
 - :class:`FrameLink`: commands and frames of docs/daq-protocol.md over one channel.
-- :class:`FramedDaqDriver`: the :class:`~drivers.daq.base.DaqDriver` hooks written once in
+- :class:`FramedDaqDriver`: the :class:`~angvel.drivers.daq.base.DaqDriver` hooks written once in
   terms of a link; a concrete driver only says how to open its channel.
 """
 
@@ -14,15 +14,15 @@ from abc import abstractmethod
 from collections import deque
 from typing import Protocol
 
-from drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
-from drivers.daq.errors import (
+from angvel.drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
+from angvel.drivers.daq.errors import (
     DaqCommandError,
     DaqConfigError,
     DaqIdentityError,
     DaqProtocolError,
     DaqTimeoutError,
 )
-from drivers.daq.protocol import (
+from angvel.drivers.daq.protocol import (
     Capabilities,
     DataFrame,
     FrameParser,

@@ -21,15 +21,15 @@ from typing import Any
 
 import numpy as np
 
-from drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
-from drivers.daq.errors import (
+from angvel.drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
+from angvel.drivers.daq.errors import (
     DaqConfigError,
     DaqDisconnectedError,
     DaqOverrunError,
     DaqPortError,
     DaqRuntimeMissingError,
 )
-from instrument.checks import positive_float
+from angvel.instrument.checks import positive_float
 
 #: NI error codes handled specially.
 NI_READ_TIMEOUT = -200284

@@ -39,8 +39,8 @@ from enum import IntEnum
 
 import numpy as np
 
-from drivers.daq.base import DaqConstraints, DaqIdentity
-from drivers.daq.errors import DaqCommandError, DaqIdentityError, DaqProtocolError
+from angvel.drivers.daq.base import DaqConstraints, DaqIdentity
+from angvel.drivers.daq.errors import DaqCommandError, DaqIdentityError, DaqProtocolError
 
 SYNC = b"\xa5\x5a\xc3\x3c"
 VERSION = 1

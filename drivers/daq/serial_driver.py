@@ -7,7 +7,7 @@ carries 212.5 kB/s, so a UART needs ≥ 2.5 Mbit/s; USB-CDC ignores it.
 
 Bench check (prints identity and capabilities, streams for a second)::
 
-    python -m drivers.daq.serial_driver /dev/ttyACM0 [--rate 100000] [--range 10]
+    python -m angvel.drivers.daq.serial_driver /dev/ttyACM0 [--rate 100000] [--range 10]
 """
 
 from __future__ import annotations
@@ -20,15 +20,15 @@ import time
 
 import serial
 
-from drivers.daq.errors import DaqDisconnectedError, DaqPortBusyError, DaqPortError, DaqTimeoutError
-from drivers.daq.link import ByteChannel, FramedDaqDriver
+from angvel.drivers.daq.errors import DaqDisconnectedError, DaqPortBusyError, DaqPortError, DaqTimeoutError
+from angvel.drivers.daq.link import ByteChannel, FramedDaqDriver
 
 #: Default baud rate (only meaningful for a real UART).
 DEFAULT_BAUD = 2_000_000
 
 
 class SerialChannel:
-    """A :class:`~drivers.daq.link.ByteChannel` over pyserial.
+    """A :class:`~angvel.drivers.daq.link.ByteChannel` over pyserial.
 
     url: anything ``serial.serial_for_url`` accepts; baudrate: bit/s (UART only);
     exclusive: lock the port (POSIX ``flock``) so a second program cannot share it;

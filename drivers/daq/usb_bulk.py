@@ -6,7 +6,7 @@ docs/daq-protocol.md, packed into transfers with no further framing). The bulk I
 are fed to the same incremental parser as the serial bytes, so a frame may span transfers.
 
 Needs a libusb backend (libusb-1.0 on the system) unless a pyusb backend is passed in — the
-tests pass :class:`drivers.daq.sim.usb.SimUsbBackend`. On Linux a udev rule must give the
+tests pass :class:`angvel.drivers.daq.sim.usb.SimUsbBackend`. On Linux a udev rule must give the
 user access to the device.
 """
 
@@ -19,14 +19,14 @@ from typing import Any
 import usb.core
 import usb.util
 
-from drivers.daq.errors import (
+from angvel.drivers.daq.errors import (
     DaqDisconnectedError,
     DaqPortBusyError,
     DaqPortError,
     DaqRuntimeMissingError,
     DaqTimeoutError,
 )
-from drivers.daq.link import ByteChannel, FramedDaqDriver
+from angvel.drivers.daq.link import ByteChannel, FramedDaqDriver
 
 #: pid.codes' test VID:PID, fine on a bench, never in a product.
 TEST_VENDOR_ID = 0x1209
@@ -39,7 +39,7 @@ def _usb_id(vendor_id: int, product_id: int, serial_number: str | None) -> str:
 
 
 class UsbBulkChannel:
-    """A :class:`~drivers.daq.link.ByteChannel` over the bulk endpoints of interface
+    """A :class:`~angvel.drivers.daq.link.ByteChannel` over the bulk endpoints of interface
     ``interface`` of the device ``vendor_id:product_id`` (optionally with ``serial_number``).
 
     backend: a pyusb backend (None: pyusb's default libusb backend); write_timeout_s: s.

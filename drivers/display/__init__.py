@@ -1,15 +1,15 @@
 """Pixel-exact display of SLM holograms (8-bit gray) and DMD video-port frames (24-bit RGB).
 
-* :mod:`~drivers.display.frames` — frame checks and the bit-for-bit comparison (no Qt);
-* :mod:`~drivers.display.screens` — screens as data, choice by name or index (no Qt);
-* :mod:`~drivers.display.qt` — :class:`~drivers.display.qt.PixelExactDisplay`, the borderless
+* :mod:`~angvel.drivers.display.frames` — frame checks and the bit-for-bit comparison (no Qt);
+* :mod:`~angvel.drivers.display.screens` — screens as data, choice by name or index (no Qt);
+* :mod:`~angvel.drivers.display.qt` — :class:`~angvel.drivers.display.qt.PixelExactDisplay`, the borderless
   full-screen Qt window (PySide6, the ``gui`` extra, imported only when used).
 
-The SLM driver :class:`drivers.slm.qt_slm.QtSLM` and the DMD video port
-:class:`drivers.dmd.qt_video.QtVideoPort` are built on it.
+The SLM driver :class:`angvel.drivers.slm.qt_slm.QtSLM` and the DMD video port
+:class:`angvel.drivers.dmd.qt_video.QtVideoPort` are built on it.
 """
 
-from drivers.display.errors import (
+from angvel.drivers.display.errors import (
     DisplayBackendError,
     DisplayError,
     DisplayFrameError,
@@ -18,8 +18,8 @@ from drivers.display.errors import (
     DisplayVerificationError,
     ScreenNotFoundError,
 )
-from drivers.display.frames import FrameMismatch, as_display_frame, compare_frames
-from drivers.display.screens import ScreenInfo, describe_screens, select_screen
+from angvel.drivers.display.frames import FrameMismatch, as_display_frame, compare_frames
+from angvel.drivers.display.screens import ScreenInfo, describe_screens, select_screen
 
 __all__ = [
     "DisplayBackendError",

@@ -1,8 +1,8 @@
-"""Errors of the pixel-exact display, rooted in :class:`instrument.errors.AngvelError`."""
+"""Errors of the pixel-exact display, rooted in :class:`angvel.instrument.errors.AngvelError`."""
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
 
 class DisplayError(AngvelError):

@@ -5,9 +5,9 @@ screen:
 
 * an 8-bit gray frame, shape (H, W) — an SLM hologram (gray level g is sent as R = G = B = g);
 * a 24-bit frame, shape (H, W, 3), channels R, G, B — a DMD video-port frame whose 24 bit
-  planes each carry a binary mirror image (``drivers.dmd.bitplanes``).
+  planes each carry a binary mirror image (``angvel.drivers.dmd.bitplanes``).
 
-No Qt here: the toolkit-specific code is in :mod:`drivers.display.qt`.
+No Qt here: the toolkit-specific code is in :mod:`angvel.drivers.display.qt`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.display.errors import DisplayFrameError
+from angvel.drivers.display.errors import DisplayFrameError
 
 
 def as_display_frame(frame: np.ndarray) -> np.ndarray:

@@ -5,7 +5,7 @@
 *device* pixel: no scaling, no smoothing, no colour conversion (composition mode Source).
 After every :meth:`~PixelExactDisplay.show` it reads the window back (``QScreen.grabWindow``,
 falling back to ``QWidget.grab``) and compares it with the frame bit for bit; a difference
-raises :class:`~drivers.display.errors.DisplayVerificationError`.
+raises :class:`~angvel.drivers.display.errors.DisplayVerificationError`.
 
 High-DPI (SLM facts Sec. 3, pitfall 2): before Qt starts, ``QT_ENABLE_HIGHDPI_SCALING=0``
 is set (unless the user set it) so that one logical px is one device px; if an application
@@ -28,14 +28,14 @@ from typing import Any
 
 import numpy as np
 
-from drivers.display.errors import (
+from angvel.drivers.display.errors import (
     DisplayBackendError,
     DisplayGeometryError,
     DisplayStateError,
     DisplayVerificationError,
 )
-from drivers.display.frames import as_display_frame, compare_frames, frame_size
-from drivers.display.screens import ScreenInfo, describe_screens, select_screen
+from angvel.drivers.display.frames import as_display_frame, compare_frames, frame_size
+from angvel.drivers.display.screens import ScreenInfo, describe_screens, select_screen
 
 #: How long to wait for the window to be exposed and painted, s.
 PAINT_TIMEOUT_S = 5.0

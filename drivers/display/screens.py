@@ -10,7 +10,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Sequence
 
-from drivers.display.errors import ScreenNotFoundError
+from angvel.drivers.display.errors import ScreenNotFoundError
 
 
 @dataclass(frozen=True)

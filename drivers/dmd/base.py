@@ -18,16 +18,16 @@ from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Callable, TypeVar
 
-from drivers.dmd.commands import (
+from angvel.drivers.dmd.commands import (
     DisplayMode,
     HardwareStatus,
     MainStatus,
     SequenceAction,
     ValidationResult,
 )
-from drivers.dmd.errors import DmdError, DmdParameterError, DmdStateError, DmdValidationError
-from drivers.dmd.sequence import PatternSequence
-from drivers.dmd.video import DmdVideo
+from angvel.drivers.dmd.errors import DmdError, DmdParameterError, DmdStateError, DmdValidationError
+from angvel.drivers.dmd.sequence import PatternSequence
+from angvel.drivers.dmd.video import DmdVideo
 
 T = TypeVar("T")
 
@@ -93,11 +93,11 @@ def describe_validation(result: ValidationResult) -> str:
 
 
 class DmdDevice(abc.ABC):
-    """A DMD that plays :class:`~drivers.dmd.video.DmdVideo` sequences.
+    """A DMD that plays :class:`~angvel.drivers.dmd.video.DmdVideo` sequences.
 
     Subclasses implement :attr:`constraints` and the hooks ``_do_open``, ``_do_close``,
     ``_do_configure``, ``_do_validate``, ``_do_sequence`` and ``_do_status``. A hook that
-    raises a :class:`~drivers.dmd.errors.DmdError` other than a validation refusal moves the
+    raises a :class:`~angvel.drivers.dmd.errors.DmdError` other than a validation refusal moves the
     device to ``FAILED``; :meth:`close` and a new :meth:`open` recover.
     """
 

@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from drivers.dmd.errors import DmdParameterError
+from angvel.drivers.dmd.errors import DmdParameterError
 
 #: Bit planes per 24-bit frame.
 PLANES_PER_FRAME = 24

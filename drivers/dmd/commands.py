@@ -2,14 +2,14 @@
 
 Each :class:`Command` knows its opcode, its payload and reply sizes, how to turn a Python
 value into payload bytes (``encode``) and reply bytes back into a value (``decode``), and
-builds the :class:`~drivers.dmd.protocol.Message` for a write or a read. Values are enums
+builds the :class:`~angvel.drivers.dmd.protocol.Message` for a write or a read. Values are enums
 and small frozen dataclasses in the device's own units (µs, LUT entry counts, raw PWM bytes);
 every constructor checks that the value can be put on the wire and raises
-:class:`~drivers.dmd.errors.DmdParameterError` naming it otherwise.
+:class:`~angvel.drivers.dmd.errors.DmdParameterError` naming it otherwise.
 
 Wire encodings follow the facts sheet (``shared/facts/DLPC350.md`` §2), which paraphrases TI's
 DLPC350 API. The device's *rules* (minimum exposure per bit depth, the 230 µs gap, VSYNC
-budget) are not checked here but in :mod:`drivers.dmd.sequence`, so that a driver test can
+budget) are not checked here but in :mod:`angvel.drivers.dmd.sequence`, so that a driver test can
 still send a sequence the device rejects and see the device's own verdict.
 """
 
@@ -19,8 +19,8 @@ from dataclasses import dataclass
 from enum import IntEnum
 from typing import Any, Callable
 
-from drivers.dmd.errors import DmdParameterError, DmdProtocolError
-from drivers.dmd.protocol import MAX_BODY_SIZE, Message
+from angvel.drivers.dmd.errors import DmdParameterError, DmdProtocolError
+from angvel.drivers.dmd.protocol import MAX_BODY_SIZE, Message
 
 #: Marks a payload or reply whose size varies (mailbox data, firmware tag).
 VARIABLE = -1
@@ -188,7 +188,7 @@ class ExposurePeriod:
     """0x1A29: pattern exposure and frame period, µs (integers 1..2³²−1).
 
     Only the wire range is checked here; the device's rules (exposure ≤ period, the 230 µs
-    gap, minimum exposure per bit depth) live in :mod:`drivers.dmd.sequence`.
+    gap, minimum exposure per bit depth) live in :mod:`angvel.drivers.dmd.sequence`.
     """
 
     exposure_us: int

@@ -4,7 +4,7 @@ One method per command (``set_…`` writes, bare-noun methods read back), plus t
 read-back polls that TI's own host code uses: poll a display-mode or start/stop change until
 the read-back matches, poll validation until its busy bit clears, wait after leaving standby.
 The transport is anything with ``transact(message, retry_safe=...)`` — normally
-:class:`~drivers.dmd.usb_transport.Dlpc350UsbTransport`.
+:class:`~angvel.drivers.dmd.usb_transport.Dlpc350UsbTransport`.
 """
 
 from __future__ import annotations
@@ -12,19 +12,19 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Protocol
 
-from instrument.checks import nonnegative_float, positive_float
+from angvel.instrument.checks import nonnegative_float, positive_float
 
-from drivers.dmd import commands as c
-from drivers.dmd.clock import Clock, MonotonicClock
-from drivers.dmd.errors import (
+from angvel.drivers.dmd import commands as c
+from angvel.drivers.dmd.clock import Clock, MonotonicClock
+from angvel.drivers.dmd.errors import (
     DmdParameterError,
     DmdProtocolError,
     DmdStateError,
     DmdTimeoutError,
     DmdValidationError,
 )
-from drivers.dmd.protocol import Message, Reply
-from drivers.dmd.sequence import PatternSequence, check_exposure
+from angvel.drivers.dmd.protocol import Message, Reply
+from angvel.drivers.dmd.sequence import PatternSequence, check_exposure
 
 
 class MessageTransport(Protocol):
@@ -74,7 +74,7 @@ class Dlpc350Controller:
     """Typed access to every implemented DLPC350 command.
 
     transport: a :class:`MessageTransport`; clock: for the waits (share a
-    :class:`~drivers.dmd.clock.ManualClock` with the emulator in tests); timing:
+    :class:`~angvel.drivers.dmd.clock.ManualClock` with the emulator in tests); timing:
     :class:`ControllerTiming`. Methods raise what the transport raises (DmdTimeoutError,
     DmdDisconnectedError, DmdUsbError, DmdNackError) plus DmdProtocolError for a malformed
     reply and DmdStateError when a read-back never confirms a change.

@@ -19,7 +19,7 @@ only when the host asked for a reply. It follows the emulator list of the facts 
   sequence of binary mirror images the DMD shows, for the virtual bench.
 
 The USB side (descriptors, endpoints, kernel driver, faults) is
-:class:`drivers.dmd.emulator_usb.SimulatedDlpc350Backend`. Behaviour the sources leave open is
+:class:`angvel.drivers.dmd.emulator_usb.SimulatedDlpc350Backend`. Behaviour the sources leave open is
 marked "inference" and kept configurable in :class:`EmulatorBehaviour`.
 """
 
@@ -30,12 +30,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from instrument.checks import nonnegative_float, positive_float
+from angvel.instrument.checks import nonnegative_float, positive_float
 
-from drivers.dmd import rules
-from drivers.dmd.clock import Clock, MonotonicClock
-from drivers.dmd.errors import DmdError, DmdParameterError
-from drivers.dmd.protocol import (
+from angvel.drivers.dmd import rules
+from angvel.drivers.dmd.clock import Clock, MonotonicClock
+from angvel.drivers.dmd.errors import DmdError, DmdParameterError
+from angvel.drivers.dmd.protocol import (
     MAX_BODY_SIZE,
     Destination,
     Flags,

@@ -27,9 +27,9 @@ from dataclasses import dataclass, field
 import usb.backend
 import usb.core
 
-from drivers.dmd.clock import Clock
-from drivers.dmd.emulator import EmulatorBehaviour, SimulatedDlpc350
-from drivers.dmd.errors import DmdProtocolError
+from angvel.drivers.dmd.clock import Clock
+from angvel.drivers.dmd.emulator import EmulatorBehaviour, SimulatedDlpc350
+from angvel.drivers.dmd.errors import DmdProtocolError
 
 _VENDOR_ID, _PRODUCT_ID = 0x0451, 0x6401
 _OUT_EP, _IN_EP, _IN_EP_2 = 0x01, 0x81, 0x82
@@ -146,7 +146,7 @@ class UsbFaults:
 class SimulatedDlpc350Backend(usb.backend.IBackend):
     """pyusb backend presenting one simulated LightCrafter 4500.
 
-    device: the :class:`~drivers.dmd.emulator.SimulatedDlpc350` behind it (a new one from
+    device: the :class:`~angvel.drivers.dmd.emulator.SimulatedDlpc350` behind it (a new one from
     ``clock`` and ``behaviour`` if None); kernel_driver_attached: start with usbhid bound to
     both interfaces (Linux; False is like Windows with a libusb driver installed by Zadig).
     ``wire_log`` records every transfer as ("out" | "in", bytes).

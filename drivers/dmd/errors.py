@@ -1,4 +1,4 @@
-"""Errors raised by the DMD package, all rooted in :class:`instrument.errors.AngvelError`.
+"""Errors raised by the DMD package, all rooted in :class:`angvel.instrument.errors.AngvelError`.
 
 Bad input (a forbidden exposure, a LUT the DLPC350 cannot play, a trajectory that leaves the
 mirror array) is refused *before* anything is sent to a device, with the offending value in
@@ -8,7 +8,7 @@ command, endpoint and attempt failed.
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError, TrajectoryError
+from angvel.instrument.errors import AngvelError, ParameterError, TrajectoryError
 
 
 class DmdError(AngvelError):
@@ -61,7 +61,7 @@ class DmdDisconnectedError(DmdUsbError):
 class DmdValidationError(DmdError):
     """The DLPC350 rejected the configured pattern sequence on validation (0x1A1A).
 
-    Attribute ``result``: the decoded :class:`drivers.dmd.commands.ValidationResult`.
+    Attribute ``result``: the decoded :class:`angvel.drivers.dmd.commands.ValidationResult`.
     """
 
     def __init__(self, message: str, result: object) -> None:

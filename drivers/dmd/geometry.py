@@ -19,9 +19,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from instrument.checks import finite_float, integer, positive_float
+from angvel.instrument.checks import finite_float, integer, positive_float
 
-from drivers.dmd.errors import DmdParameterError
+from angvel.drivers.dmd.errors import DmdParameterError
 
 
 @dataclass(frozen=True)

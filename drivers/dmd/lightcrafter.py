@@ -1,7 +1,7 @@
-"""The DLP LightCrafter 4500 (DLPC350 controller) as a :class:`~drivers.dmd.base.DmdDevice`.
+"""The DLP LightCrafter 4500 (DLPC350 controller) as a :class:`~angvel.drivers.dmd.base.DmdDevice`.
 
-A thin adapter: the USB work is done by :class:`~drivers.dmd.usb_transport.Dlpc350UsbTransport`
-and the command set by :class:`~drivers.dmd.controller.Dlpc350Controller`; this class only maps
+A thin adapter: the USB work is done by :class:`~angvel.drivers.dmd.usb_transport.Dlpc350UsbTransport`
+and the command set by :class:`~angvel.drivers.dmd.controller.Dlpc350Controller`; this class only maps
 the abstract device's hooks onto them. Pass ``backend=SimulatedDlpc350Backend(...)`` to run the
 very same code against the emulator.
 """
@@ -10,14 +10,14 @@ from __future__ import annotations
 
 from typing import Any
 
-from drivers.dmd import rules
-from drivers.dmd.base import DmdConstraints, DmdDevice, PlaybackStatus
-from drivers.dmd.clock import Clock, MonotonicClock
-from drivers.dmd.commands import PowerMode, SequenceAction, ValidationResult
-from drivers.dmd.controller import ControllerTiming, Dlpc350Controller
-from drivers.dmd.errors import DmdStateError
-from drivers.dmd.sequence import PatternSequence
-from drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
+from angvel.drivers.dmd import rules
+from angvel.drivers.dmd.base import DmdConstraints, DmdDevice, PlaybackStatus
+from angvel.drivers.dmd.clock import Clock, MonotonicClock
+from angvel.drivers.dmd.commands import PowerMode, SequenceAction, ValidationResult
+from angvel.drivers.dmd.controller import ControllerTiming, Dlpc350Controller
+from angvel.drivers.dmd.errors import DmdStateError
+from angvel.drivers.dmd.sequence import PatternSequence
+from angvel.drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
 
 #: What the LCr4500 can do from its video port.
 LCR4500_CONSTRAINTS = DmdConstraints(

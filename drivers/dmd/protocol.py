@@ -11,7 +11,7 @@ split the same way. Multi-byte fields are little-endian everywhere.
 Flag byte: bit 7 read (1) / write (0); bit 6 the host wants a reply; bit 5 NACK, set by the
 device; bits 2:0 destination (0 projector control, 1 RFC, 7 debug).
 
-This module knows nothing about individual commands (see :mod:`drivers.dmd.commands`) and
+This module knows nothing about individual commands (see :mod:`angvel.drivers.dmd.commands`) and
 does no I/O; it is used by the driver and by the emulator alike.
 """
 
@@ -20,7 +20,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from enum import IntEnum
 
-from drivers.dmd.errors import DmdParameterError, DmdProtocolError
+from angvel.drivers.dmd.errors import DmdParameterError, DmdProtocolError
 
 #: Size of one HID report without report ID, bytes.
 REPORT_SIZE = 64

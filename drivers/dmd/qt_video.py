@@ -1,7 +1,7 @@
 """The LightCrafter's video port as a pixel-exact full-screen window (the real rig's path).
 
 The DLPC350 takes its binary patterns only from the video port (DLPC350 facts Sec. 3): each
-24-bit 912 × 1140 frame of a :class:`~drivers.dmd.video.DmdVideo` must reach it unscaled at
+24-bit 912 × 1140 frame of a :class:`~angvel.drivers.dmd.video.DmdVideo` must reach it unscaled at
 60 Hz. :class:`QtVideoPort` shows the frames of ``video.display_schedule()`` on the
 LightCrafter's screen, each for its number of VSYNC intervals, and records when each one was
 put on screen (its flip time on the host's monotonic clock). The first frame of every video
@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.dmd.errors import DmdParameterError
-from drivers.dmd.video import DmdVideo
+from angvel.drivers.dmd.errors import DmdParameterError
+from angvel.drivers.dmd.video import DmdVideo
 
 _VERIFY = ("first", "all", "none")
 
@@ -53,7 +53,7 @@ class QtVideoPort:
 
     def open(self) -> None:
         """Open the full-screen window, showing a dark frame."""
-        from drivers.display.qt import PixelExactDisplay
+        from angvel.drivers.display.qt import PixelExactDisplay
 
         if self._display is None:
             display = PixelExactDisplay(self._screen, verify=True)

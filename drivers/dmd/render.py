@@ -18,12 +18,12 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from instrument.checks import integer, positive_float
-from instrument.sim.grid import Grid
-from instrument.sim.trajectory import ArcTrajectory, GridPass
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.trajectory import ArcTrajectory, GridPass
 
-from drivers.dmd.errors import DmdParameterError, DmdVideoError
-from drivers.dmd.geometry import BeamOnDmd, DiscMask
+from angvel.drivers.dmd.errors import DmdParameterError, DmdVideoError
+from angvel.drivers.dmd.geometry import BeamOnDmd, DiscMask
 
 #: Fewest samples a transit may have: below this the burst's shape is not resolved.
 MIN_TRANSIT_SAMPLES = 25
@@ -53,7 +53,7 @@ class DiscTransit:
         if not isinstance(self.trajectory, ArcTrajectory):
             raise DmdParameterError(f"trajectory must be an ArcTrajectory, got {self.trajectory!r}")
         if not isinstance(self.grid, Grid):
-            raise DmdParameterError(f"grid must be an instrument.sim.grid.Grid, got {self.grid!r}")
+            raise DmdParameterError(f"grid must be an angvel.instrument.sim.grid.Grid, got {self.grid!r}")
         object.__setattr__(
             self, "disc_radius_px", positive_float("disc_radius_px", self.disc_radius_px)
         )

@@ -1,6 +1,6 @@
 """The DLPC350's own timing and LUT rules, as numbers (facts sheet §2.4–2.6).
 
-Used by the host-side check of a pattern sequence (:mod:`drivers.dmd.sequence`), which
+Used by the host-side check of a pattern sequence (:mod:`angvel.drivers.dmd.sequence`), which
 refuses a sequence before anything is sent, and by the emulator's validation (0x1A1A),
 which reports the same conditions as result bits.
 """

@@ -7,10 +7,10 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from instrument.checks import positive_float
+from angvel.instrument.checks import positive_float
 
-from drivers.dmd import rules
-from drivers.dmd.commands import (
+from angvel.drivers.dmd import rules
+from angvel.drivers.dmd.commands import (
     ExposurePeriod,
     LutTrigger,
     PatternConfig,
@@ -18,7 +18,7 @@ from drivers.dmd.commands import (
     PatternSource,
     TriggerMode,
 )
-from drivers.dmd.errors import DmdParameterError
+from angvel.drivers.dmd.errors import DmdParameterError
 
 
 @dataclass(frozen=True)

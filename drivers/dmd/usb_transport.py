@@ -2,13 +2,13 @@
 the kernel's HID driver, set the configuration, claim interface 0, and exchange messages as
 64-byte interrupt reports (OUT endpoint 0x01, IN endpoint 0x81).
 
-This is the pure transport layer: it moves :class:`~drivers.dmd.protocol.Message` objects and
-returns :class:`~drivers.dmd.protocol.Reply` objects, with timeouts, retries and sequence
+This is the pure transport layer: it moves :class:`~angvel.drivers.dmd.protocol.Message` objects and
+returns :class:`~angvel.drivers.dmd.protocol.Reply` objects, with timeouts, retries and sequence
 numbers, and knows nothing of what the commands mean. Every pyusb error is re-raised as a
-:class:`~drivers.dmd.errors.DmdUsbError` subclass that says what was being done, with the
+:class:`~angvel.drivers.dmd.errors.DmdUsbError` subclass that says what was being done, with the
 pyusb error as its cause — nothing is swallowed.
 
-Run ``python -m drivers.dmd.usb_transport`` for a bench check (version and status of the
+Run ``python -m angvel.drivers.dmd.usb_transport`` for a bench check (version and status of the
 attached device; ``--emulator`` to try it on the simulated one).
 """
 
@@ -22,9 +22,9 @@ from typing import Any
 import usb.core
 import usb.util
 
-from drivers.dmd.clock import Clock, MonotonicClock
-from drivers.dmd.commands import COMMANDS, opcode_name
-from drivers.dmd.errors import (
+from angvel.drivers.dmd.clock import Clock, MonotonicClock
+from angvel.drivers.dmd.commands import COMMANDS, opcode_name
+from angvel.drivers.dmd.errors import (
     DmdDisconnectedError,
     DmdNackError,
     DmdNotFoundError,
@@ -34,7 +34,7 @@ from drivers.dmd.errors import (
     DmdTimeoutError,
     DmdUsbError,
 )
-from drivers.dmd.protocol import (
+from angvel.drivers.dmd.protocol import (
     REPORT_SIZE,
     Message,
     Reply,
@@ -328,14 +328,14 @@ def _bench_check(argv: list[str] | None = None) -> int:
     """Print version and status of the attached (or simulated) device."""
     import argparse
 
-    from drivers.dmd.controller import Dlpc350Controller
+    from angvel.drivers.dmd.controller import Dlpc350Controller
 
     p = argparse.ArgumentParser(description="DLPC350 bench check: version and status")
     p.add_argument("--emulator", action="store_true", help="talk to the simulated DLPC350")
     args = p.parse_args(argv)
     backend = None
     if args.emulator:
-        from drivers.dmd.emulator_usb import SimulatedDlpc350Backend
+        from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
 
         backend = SimulatedDlpc350Backend(kernel_driver_attached=True)
     transport = Dlpc350UsbTransport(backend=backend)

@@ -25,15 +25,15 @@ from typing import Iterator
 
 import numpy as np
 
-from instrument.checks import integer, positive_float
+from angvel.instrument.checks import integer, positive_float
 
-from drivers.dmd import rules
-from drivers.dmd.bitplanes import PLANES_PER_FRAME, set_plane_region, unpack_bit_planes
-from drivers.dmd.commands import ExposurePeriod, LutTrigger, PatternLutEntry
-from drivers.dmd.errors import DmdParameterError
-from drivers.dmd.geometry import BeamOnDmd
-from drivers.dmd.render import DiscTransit, RenderedTransit, render_transit
-from drivers.dmd.sequence import PatternSequence
+from angvel.drivers.dmd import rules
+from angvel.drivers.dmd.bitplanes import PLANES_PER_FRAME, set_plane_region, unpack_bit_planes
+from angvel.drivers.dmd.commands import ExposurePeriod, LutTrigger, PatternLutEntry
+from angvel.drivers.dmd.errors import DmdParameterError
+from angvel.drivers.dmd.geometry import BeamOnDmd
+from angvel.drivers.dmd.render import DiscTransit, RenderedTransit, render_transit
+from angvel.drivers.dmd.sequence import PatternSequence
 
 #: Paper Sec. 3.1: each frame played for 1/0.225 Hz = 4.44 s.
 PAPER_FRAME_RATE_HZ = 0.225

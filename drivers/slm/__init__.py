@@ -4,25 +4,25 @@ ABC and a simulated SLM.
 
 Modules, one job each:
 
-- :mod:`~drivers.slm.models` — SLM panel specifications (SDE1024, …) and :func:`slm_model`.
-- :mod:`~drivers.slm.lut` — gray level ↔ phase calibration (:class:`PhaseLUT`).
-- :mod:`~drivers.slm.fields` — LG modes, the ±l petal target, the input beam, overlaps.
-- :mod:`~drivers.slm.encoding` — Arrizón-type phase encodings of a complex field.
-- :mod:`~drivers.slm.carrier` — the blazed carrier grating.
-- :mod:`~drivers.slm.hologram` — target → hologram gray levels, with input checks.
-- :mod:`~drivers.slm.optics` — SLM → Fourier plane → iris → 4f image at the DMD.
-- :mod:`~drivers.slm.png` — 8-bit grayscale PNG writer/reader (numpy + zlib + struct).
-- :mod:`~drivers.slm.base` — the SLM driver ABC with ``_do_*`` hooks.
-- :mod:`~drivers.slm.simulated` — :class:`SimulatedSLM`, whose optics are computed.
-- :mod:`~drivers.slm.command` — :func:`hologram_command` for ``angvel hologram``.
+- :mod:`~angvel.drivers.slm.models` — SLM panel specifications (SDE1024, …) and :func:`slm_model`.
+- :mod:`~angvel.drivers.slm.lut` — gray level ↔ phase calibration (:class:`PhaseLUT`).
+- :mod:`~angvel.drivers.slm.fields` — LG modes, the ±l petal target, the input beam, overlaps.
+- :mod:`~angvel.drivers.slm.encoding` — Arrizón-type phase encodings of a complex field.
+- :mod:`~angvel.drivers.slm.carrier` — the blazed carrier grating.
+- :mod:`~angvel.drivers.slm.hologram` — target → hologram gray levels, with input checks.
+- :mod:`~angvel.drivers.slm.optics` — SLM → Fourier plane → iris → 4f image at the DMD.
+- :mod:`~angvel.drivers.slm.png` — 8-bit grayscale PNG writer/reader (numpy + zlib + struct).
+- :mod:`~angvel.drivers.slm.base` — the SLM driver ABC with ``_do_*`` hooks.
+- :mod:`~angvel.drivers.slm.simulated` — :class:`SimulatedSLM`, whose optics are computed.
+- :mod:`~angvel.drivers.slm.command` — :func:`hologram_command` for ``angvel hologram``.
 
 See ``docs/slm.md`` for conventions and the measured checks.
 """
 
-from drivers.slm.base import SLMIdentity, SpatialLightModulator
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.command import hologram_command
-from drivers.slm.encoding import (
+from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.command import hologram_command
+from angvel.drivers.slm.encoding import (
     BesselJ0Encoding,
     BesselJ1Encoding,
     PhaseOnlyEncoding,
@@ -30,13 +30,13 @@ from drivers.slm.encoding import (
     SincEncoding,
     encoding_for_stroke,
 )
-from drivers.slm.fields import InputBeam, lg_mode, overlap_fidelity, petal_field
-from drivers.slm.hologram import Hologram, design_hologram, lg_hologram, petal_hologram
-from drivers.slm.lut import PhaseLUT
-from drivers.slm.models import SLM_MODELS, SLMModel, slm_model
-from drivers.slm.optics import FirstOrderRelay, Iris, Telescope4f
-from drivers.slm.png import read_hologram_png, write_hologram_png
-from drivers.slm.simulated import SimulatedSLM
+from angvel.drivers.slm.fields import InputBeam, lg_mode, overlap_fidelity, petal_field
+from angvel.drivers.slm.hologram import Hologram, design_hologram, lg_hologram, petal_hologram
+from angvel.drivers.slm.lut import PhaseLUT
+from angvel.drivers.slm.models import SLM_MODELS, SLMModel, slm_model
+from angvel.drivers.slm.optics import FirstOrderRelay, Iris, Telescope4f
+from angvel.drivers.slm.png import read_hologram_png, write_hologram_png
+from angvel.drivers.slm.simulated import SimulatedSLM
 
 __all__ = [
     "SLM_MODELS",

@@ -18,9 +18,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.checks import finite_float
+from angvel.instrument.checks import finite_float
 
-from drivers.slm.errors import CarrierError
+from angvel.drivers.slm.errors import CarrierError
 
 #: Smallest carrier period, SLM px (two pixels per period is the Nyquist limit).
 MIN_PERIOD_PX = 2.0

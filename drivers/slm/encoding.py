@@ -35,9 +35,9 @@ from typing import Callable, ClassVar
 import numpy as np
 from scipy import special
 
-from instrument.checks import finite_float
+from angvel.instrument.checks import finite_float
 
-from drivers.slm.errors import SlmParameterError
+from angvel.drivers.slm.errors import SlmParameterError
 
 #: Argument of the maximum of J1 (first zero of J1'), 1.8412; J1 there = 0.5819.
 J1_MAX_ARGUMENT = float(special.jnp_zeros(1, 1)[0])

@@ -1,4 +1,4 @@
-"""Errors raised by the SLM package, all rooted in :class:`instrument.errors.AngvelError`.
+"""Errors raised by the SLM package, all rooted in :class:`angvel.instrument.errors.AngvelError`.
 
 Bad input (a zero waist, a non-integer l, an unknown SLM model, a carrier grating that does not
 separate the diffraction orders, a frame of the wrong shape) is refused before any hologram is
@@ -7,7 +7,7 @@ computed or shown, with the offending value in the message.
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
 
 class SlmError(AngvelError):
@@ -19,7 +19,7 @@ class SlmParameterError(SlmError, ParameterError):
 
 
 class UnknownSlmModelError(SlmParameterError):
-    """The SLM model name is not in the table of :mod:`drivers.slm.models`; the message lists
+    """The SLM model name is not in the table of :mod:`angvel.drivers.slm.models`; the message lists
     the known names."""
 
 

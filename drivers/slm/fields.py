@@ -10,7 +10,7 @@ LG_p^l at its waist (SLM facts sheet Sec. 2), normalised to unit power:
 
 Petal target (facts Sec. 2; paper Sec. 2): U = (LG_0^{+l} + e^{iα} LG_0^{−l})/√2
 = (2/(w0√(π|l|!))) (√2 r/w0)^{|l|} e^{−r²/w0²} · e^{iα/2} cos(lφ − α/2), so |U|² ∝ cos²(lφ − α/2)
-with 2|l| petals at φ_k = (α/2 + kπ)/l — the convention of ``instrument.sim.beams.PetalBeam``
+with 2|l| petals at φ_k = (α/2 + kπ)/l — the convention of ``angvel.instrument.sim.beams.PetalBeam``
 (its ``phase`` is α; the facts sheet calls it δ).
 """
 
@@ -22,9 +22,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, special
 
-from instrument.checks import finite_float, integer, nonnegative_float, positive_float
+from angvel.instrument.checks import finite_float, integer, nonnegative_float, positive_float
 
-from drivers.slm.errors import SlmParameterError
+from angvel.drivers.slm.errors import SlmParameterError
 
 
 def check_l(l: object, name: str = "l") -> int:

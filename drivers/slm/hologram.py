@@ -4,10 +4,10 @@ Steps (SLM facts Sec. 1 and 2; paper Sec. 3.1):
 
 1. Relative target s = U / E_in on the panel's pixel centres, E_in the assumed input beam;
    a = |s| / M with M = max |s| over the panel, φ = arg s (facts Sec. 2).
-2. Carrier phase φ_c = φ + φ_grating (:class:`~drivers.slm.carrier.BlazedCarrier`).
-3. Phase ψ(a, φ_c) of the chosen encoding (:mod:`drivers.slm.encoding`); shown as
+2. Carrier phase φ_c = φ + φ_grating (:class:`~angvel.drivers.slm.carrier.BlazedCarrier`).
+3. Phase ψ(a, φ_c) of the chosen encoding (:mod:`angvel.drivers.slm.encoding`); shown as
    θ = ψ − min ψ (mod 2π for wrapping encodings), a content-independent offset.
-4. Gray level g = nearest level of the calibration LUT (:class:`~drivers.slm.lut.PhaseLUT`).
+4. Gray level g = nearest level of the calibration LUT (:class:`~angvel.drivers.slm.lut.PhaseLUT`).
 
 The ideal +1 order is then A·U/M (continuous limit), a fraction
 η = A²·Σ|U|² / (M²·Σ|E_in|²) of the incident power (facts Sec. 5.4).
@@ -15,7 +15,7 @@ The ideal +1 order is then A·U/M (continuous limit), a fraction
 Checks before anything is computed: l a non-zero integer, positive waists, a carrier period
 ≥ 2 px, and order separation — an iris of radius ½|ν_c| about the +1 order must pass
 ≥ 99 % of the target's spectral power and stay inside the Nyquist band |νx|, |νy| ≤ ½
-(facts Sec. 1.4); otherwise :class:`~drivers.slm.errors.CarrierError` names the period.
+(facts Sec. 1.4); otherwise :class:`~angvel.drivers.slm.errors.CarrierError` names the period.
 """
 
 from __future__ import annotations
@@ -25,15 +25,15 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from instrument.checks import finite_float, positive_float
+from angvel.instrument.checks import finite_float, positive_float
 
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.encoding import AmplitudeEncoding, BesselJ1Encoding
-from drivers.slm.errors import CarrierError, HologramFormatError, SlmParameterError
-from drivers.slm.fields import InputBeam, check_l, lg_mode, petal_field
-from drivers.slm.lut import PhaseLUT, check_lut_stroke
-from drivers.slm.models import SLMModel
-from drivers.slm.optics import fourier_plane
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.encoding import AmplitudeEncoding, BesselJ1Encoding
+from angvel.drivers.slm.errors import CarrierError, HologramFormatError, SlmParameterError
+from angvel.drivers.slm.fields import InputBeam, check_l, lg_mode, petal_field
+from angvel.drivers.slm.lut import PhaseLUT, check_lut_stroke
+from angvel.drivers.slm.models import SLMModel
+from angvel.drivers.slm.optics import fourier_plane
 
 #: Fraction of the target's spectral power the iris must pass (facts Sec. 1.4).
 MIN_PASSED_FRACTION = 0.99

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.checks import finite_float, integer, positive_float
+from angvel.instrument.checks import finite_float, integer, positive_float
 
-from drivers.slm.errors import PhaseStrokeError, SlmParameterError
+from angvel.drivers.slm.errors import PhaseStrokeError, SlmParameterError
 
 TWO_PI = 2.0 * math.pi
 

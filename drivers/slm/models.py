@@ -17,11 +17,11 @@ from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import Mapping
 
-from instrument.checks import integer, positive_float
-from instrument.sim.grid import Grid
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.sim.grid import Grid
 
-from drivers.slm.errors import SlmParameterError, UnknownSlmModelError
-from drivers.slm.lut import PhaseLUT
+from angvel.drivers.slm.errors import SlmParameterError, UnknownSlmModelError
+from angvel.drivers.slm.lut import PhaseLUT
 
 
 @dataclass(frozen=True)

@@ -31,13 +31,13 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.fft
 
-from instrument.checks import finite_float, positive_float
-from instrument.sim.grid import Grid
+from angvel.instrument.checks import finite_float, positive_float
+from angvel.instrument.sim.grid import Grid
 
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.errors import SlmParameterError, SlmStateError
-from drivers.slm.fields import InputBeam
-from drivers.slm.models import SLMModel
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.errors import SlmParameterError, SlmStateError
+from angvel.drivers.slm.fields import InputBeam
+from angvel.drivers.slm.models import SLMModel
 
 
 #: Power at the DMD (fraction of the power on the panel) below which there is no beam to image.

@@ -17,8 +17,8 @@ from typing import Mapping
 
 import numpy as np
 
-from drivers.slm.errors import HologramFormatError, SlmParameterError
-from drivers.slm.hologram import Hologram
+from angvel.drivers.slm.errors import HologramFormatError, SlmParameterError
+from angvel.drivers.slm.hologram import Hologram
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 
@@ -118,7 +118,7 @@ def write_hologram_png(
     Returns the path written. Raises HologramFormatError for frames that are not 2-D uint8
     (e.g. a >8-bit panel), OSError if the file cannot be written.
     """
-    entries: dict[str, str] = {"Software": "angvel drivers.slm"}
+    entries: dict[str, str] = {"Software": "angvel angvel.drivers.slm"}
     if isinstance(hologram, Hologram):
         gray = hologram.gray
         entries.update({k: str(v) for k, v in hologram.describe().items()})

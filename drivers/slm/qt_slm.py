@@ -1,8 +1,8 @@
 """A real SLM driver: the panel is a monitor, driven by a pixel-exact full-screen Qt window.
 
 Phase-only SLMs such as the SDE1024 take their 8-bit gray frame as a video signal on an extra
-display (SLM facts Sec. 3). :class:`QtSLM` implements :class:`~drivers.slm.base.SpatialLightModulator`
-with a :class:`~drivers.display.qt.PixelExactDisplay` on the SLM's screen: every frame is read
+display (SLM facts Sec. 3). :class:`QtSLM` implements :class:`~angvel.drivers.slm.base.SpatialLightModulator`
+with a :class:`~angvel.drivers.display.qt.PixelExactDisplay` on the SLM's screen: every frame is read
 back from the window and compared bit for bit before ``show`` returns, then the driver waits
 ``settle_s`` for the liquid crystal (facts Sec. 3, pitfall 5: 0.15–0.3 s seen in other drivers).
 """
@@ -13,9 +13,9 @@ import time
 
 import numpy as np
 
-from drivers.slm.base import SLMIdentity, SpatialLightModulator
-from drivers.slm.errors import HologramFormatError, SlmStateError
-from drivers.slm.models import SLMModel
+from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
+from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
+from angvel.drivers.slm.models import SLMModel
 
 #: Default wait after a new frame for the liquid crystal to settle, s.
 DEFAULT_SETTLE_S = 0.2
@@ -52,8 +52,8 @@ class QtSLM(SpatialLightModulator):
         self._display = None
 
     def _do_open(self) -> None:
-        from drivers.display.errors import DisplayGeometryError
-        from drivers.display.qt import PixelExactDisplay
+        from angvel.drivers.display.errors import DisplayGeometryError
+        from angvel.drivers.display.qt import PixelExactDisplay
 
         display = PixelExactDisplay(self._screen, verify=self._verify)
         info = display.open()

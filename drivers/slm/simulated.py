@@ -1,32 +1,32 @@
 """A simulated SLM whose optics are computed: the shown gray frame sets the beam at the DMD.
 
-Chain (:mod:`drivers.slm.optics`): gray g → phase θ = φ_true(g) of the panel's *actual*
+Chain (:mod:`angvel.drivers.slm.optics`): gray g → phase θ = φ_true(g) of the panel's *actual*
 response → E_in·e^{iθ} → Fourier plane of L1 → iris → 4f image at the DMD (magnification M,
 inverted). A wrong hologram therefore gives a wrong beam, and the imperfections are physical:
 
-- ``input_beam``: the real illumination (e.g. :class:`~drivers.slm.fields.InputBeam` with a
+- ``input_beam``: the real illumination (e.g. :class:`~angvel.drivers.slm.fields.InputBeam` with a
   halo), which may differ from the Gaussian the hologram was designed for;
 - ``response``: the real gray → phase curve, which may differ from the calibration LUT the
   hologram was quantised with (a phase LUT error); default: the model's affine calibration.
 
 :meth:`SimulatedSLM.dmd_intensity` returns the peak-normalised intensity on an
-``instrument.sim.grid.Grid`` of DMD pixels; :meth:`SimulatedSLM.dmd_beam` wraps it as an
-``instrument.sim.beams.ImageBeam`` for the simulator.
+``angvel.instrument.sim.grid.Grid`` of DMD pixels; :meth:`SimulatedSLM.dmd_beam` wraps it as an
+``angvel.instrument.sim.beams.ImageBeam`` for the simulator.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
-from instrument.sim.beams import ImageBeam
-from instrument.sim.grid import Grid
+from angvel.instrument.sim.beams import ImageBeam
+from angvel.instrument.sim.grid import Grid
 
-from drivers.slm.base import SLMIdentity, SpatialLightModulator
-from drivers.slm.errors import SlmParameterError, SlmStateError
-from drivers.slm.fields import InputBeam
-from drivers.slm.lut import PhaseLUT
-from drivers.slm.models import SLMModel
-from drivers.slm.optics import FirstOrderRelay, Iris, RelayedBeam, Telescope4f
+from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
+from angvel.drivers.slm.errors import SlmParameterError, SlmStateError
+from angvel.drivers.slm.fields import InputBeam
+from angvel.drivers.slm.lut import PhaseLUT
+from angvel.drivers.slm.models import SLMModel
+from angvel.drivers.slm.optics import FirstOrderRelay, Iris, RelayedBeam, Telescope4f
 
 
 class SimulatedSLM(SpatialLightModulator):
@@ -115,5 +115,5 @@ class SimulatedSLM(SpatialLightModulator):
 
     def dmd_beam(self, grid: Grid) -> ImageBeam:
         """The intensity at the DMD as an ``ImageBeam`` sampled on ``grid`` (scale 1 px/px,
-        beam axis at the grid centre), for ``instrument.sim``."""
+        beam axis at the grid centre), for ``angvel.instrument.sim``."""
         return ImageBeam(self.dmd_intensity(grid), scale=1.0, source=f"simulated {self._model.name}")

@@ -15,8 +15,8 @@ import numpy as np
 from PySide6.QtGui import QFontDatabase
 from PySide6.QtWidgets import QCheckBox, QGraphicsPathItem, QHBoxLayout, QLabel, QPlainTextEdit, QSizePolicy, QVBoxLayout, QWidget
 
-from gui.paths import area, fixed_plot, line_item, path_item, polyline
-from instrument.acquire.results import LiveResult, flag_names
+from angvel.gui.paths import area, fixed_plot, line_item, path_item, polyline
+from angvel.instrument.acquire.results import LiveResult, flag_names
 
 #: Results kept (and rows in the table).
 KEEP = 12
@@ -64,7 +64,7 @@ class BurstPanel(QWidget):
         self.shades: list[QGraphicsPathItem] = []
         for k in range(MAX_GAUSSIANS):
             c = _COLOURS[k % len(_COLOURS)]
-            item = path_item((*c, 70), outline=c)  # painted by Qt alone (gui.paths)
+            item = path_item((*c, 70), outline=c)  # painted by Qt alone (angvel.gui.paths)
             item.setVisible(False)
             self.plot.addItem(item)
             self.shades.append(item)

@@ -1,6 +1,6 @@
 """Acquisition controls: start / stop, record to file (a file dialog; a default name in the
 data directory), fitter preset, Ω model and DAQ sample rate. Emits requests; the window
-turns them into a :class:`~gui.engine.RunSpec`.
+turns them into a :class:`~angvel.gui.engine.RunSpec`.
 """
 
 from __future__ import annotations
@@ -12,8 +12,8 @@ from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QHBoxLayout,
                                QLineEdit, QPushButton, QWidget)
 
-from instrument.acquire.model import MODEL_NAMES, trained_preset_of
-from instrument.signal.presets import PRESETS
+from angvel.instrument.acquire.model import MODEL_NAMES, trained_preset_of
+from angvel.instrument.signal.presets import PRESETS
 
 
 def default_record_name(directory: Path) -> Path:

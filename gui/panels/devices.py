@@ -1,5 +1,5 @@
 """The device panel: SLM, DMD and DAQ, each with connect / disconnect buttons, its identity,
-its state and its last error. The panel only shows :class:`~gui.devices.DeviceInfo`
+its state and its last error. The panel only shows :class:`~angvel.gui.devices.DeviceInfo`
 snapshots and emits requests; the device calls run in the device thread and the engine process.
 """
 
@@ -8,7 +8,7 @@ from __future__ import annotations
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QGridLayout, QLabel, QPushButton, QSizePolicy, QWidget
 
-from gui.devices import ABSENT, CONNECTED, CONNECTING, FAILED, RUNNING, DeviceInfo
+from angvel.gui.devices import ABSENT, CONNECTED, CONNECTING, FAILED, RUNNING, DeviceInfo
 
 _STATE_COLOUR = {CONNECTED: "#1a7f37", RUNNING: "#1a7f37", "starting": "#9a6700", CONNECTING: "#9a6700",
                  "stopping": "#9a6700", FAILED: "#cf222e", ABSENT: "#6e7781"}

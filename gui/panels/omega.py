@@ -14,8 +14,8 @@ import numpy as np
 from PySide6.QtGui import QPainterPath
 from PySide6.QtWidgets import QHBoxLayout, QWidget
 
-from gui.paths import boxes, crosses, fixed_plot, line_item, path_item, segments, steps
-from instrument.acquire.results import LiveResult
+from angvel.gui.paths import boxes, crosses, fixed_plot, line_item, path_item, segments, steps
+from angvel.instrument.acquire.results import LiveResult
 
 #: Estimates kept and drawn.
 MAX_POINTS = 1000
@@ -45,7 +45,7 @@ class OmegaPanel(QWidget):
         self.plot.setYRange(*Y_RANGE, padding=0)
         self._x_page = (0.0, X_PAGE_S)
         self.plot.setXRange(*self._x_page, padding=0)
-        # Qt path items (gui.paths): painted by Qt alone, rebuilt only when estimates arrive
+        # Qt path items (angvel.gui.paths): painted by Qt alone, rebuilt only when estimates arrive
         self.errors = line_item((150, 150, 150, 170), z=1)
         self.ok = path_item((80, 150, 255, 230), z=2)
         self.flagged = line_item((255, 140, 0), width=2, z=3)

@@ -1,6 +1,6 @@
 """Statistics: counts, acceptance, rates, overruns and lost samples from the session's status
 snapshot, and the mean Ω with its Student-t confidence interval
-(:func:`instrument.acquire.measure.student_t_interval`) over a chosen window — the last N
+(:func:`angvel.instrument.acquire.measure.student_t_interval`) over a chosen window — the last N
 unflagged estimates or those of the last T seconds of run time.
 
 Bounded: estimates kept for the window are capped at :data:`MAX_KEPT`.
@@ -18,8 +18,8 @@ from PySide6.QtGui import QFontDatabase
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel, QSizePolicy, QSpinBox,
                                QWidget)
 
-from instrument.acquire.measure import student_t_interval
-from instrument.acquire.results import LiveResult
+from angvel.instrument.acquire.measure import student_t_interval
+from angvel.instrument.acquire.results import LiveResult
 
 #: Estimates kept for the window.
 MAX_KEPT = 20_000

@@ -1,11 +1,11 @@
 """The live trace: a scrolling window of the photodetector signal with the detected bursts.
 
-Data arrive as min/max bins (:mod:`gui.decimate`; one bin per pixel column), so a frame
-draws ~2 points per column whatever the sample rate. All shapes are Qt path items built once per frame (:mod:`gui.paths`), painted by Qt alone.
+Data arrive as min/max bins (:mod:`angvel.gui.decimate`; one bin per pixel column), so a frame
+draws ~2 points per column whatever the sample rate. All shapes are Qt path items built once per frame (:mod:`angvel.gui.paths`), painted by Qt alone.
 Bursts are marked by shaded bands along the top of the plot over
 their lit core — accepted green, rejected / skipped red — each colour one filled curve built
 with numpy (one path per colour per frame, not one item per burst). Everything is bounded:
-:class:`~gui.decimate.TraceHistory` holds one window of bins and a deque the latest bursts.
+:class:`~angvel.gui.decimate.TraceHistory` holds one window of bins and a deque the latest bursts.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from collections import deque
 import numpy as np
 from PySide6.QtWidgets import QVBoxLayout, QWidget
 
-from gui.decimate import TraceBins, TraceHistory
-from gui.paths import fixed_plot, line_item, path_item, polyline, rectangles
-from instrument.acquire.results import LiveResult
+from angvel.gui.decimate import TraceBins, TraceHistory
+from angvel.gui.paths import fixed_plot, line_item, path_item, polyline, rectangles
+from angvel.instrument.acquire.results import LiveResult
 
 #: Height of the burst bands, as a fraction of the plot's height (drawn along its top).
 BAND_FRACTION = 0.12
@@ -113,7 +113,7 @@ class TracePanel(QWidget):
             mid = spans.mean(axis=1)
             half = np.maximum(0.5 * (spans[:, 1] - spans[:, 0]), 1.5 * self.seconds / self.columns)
             spans = np.clip(np.column_stack([mid - half, mid + half]), -self.seconds, 0.0)
-            # one path of rectangles per colour, painted by Qt alone (gui.paths)
+            # one path of rectangles per colour, painted by Qt alone (angvel.gui.paths)
             # a strip along the top, not the full height: far fewer pixels to blend per frame
             inset = 0.002 * (hi - lo)
             item.setPath(rectangles(spans[:, 0], spans[:, 1], hi - BAND_FRACTION * (hi - lo), hi - inset))

@@ -5,7 +5,7 @@
 --wizard-screenshots DIR``).
 """
 
-from gui.wizard.screenshots import save_wizard_screenshots
-from gui.wizard.wizard import ValidationWizard
+from angvel.gui.wizard.screenshots import save_wizard_screenshots
+from angvel.gui.wizard.wizard import ValidationWizard
 
 __all__ = ["ValidationWizard", "save_wizard_screenshots"]

@@ -1,6 +1,6 @@
 """Connecting the wizard's rig (on its device thread): the virtual bench is built, a rig the
 wizard cannot drive is probed device by device; each device's identity or error is a line of
-the setup page. Only :func:`drivers.bench.build_rig` and the drivers' own open/close are used.
+the setup page. Only :func:`angvel.drivers.bench.build_rig` and the drivers' own open/close are used.
 """
 
 from __future__ import annotations
@@ -8,8 +8,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Callable
 
-from instrument.errors import AngvelError
-from instrument.validate.rig import RigConfig
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.validate.rig import RigConfig
 
 
 @dataclass(frozen=True)
@@ -46,7 +46,7 @@ def rig_runnable(config: RigConfig) -> str:
     """Why ``config`` cannot be run from a worker thread ("" if it can).
 
     A ``qt`` SLM or video port is a Qt window: it must be created and painted on the GUI
-    thread, and :class:`drivers.bench.HardwareRig` plays the video by blocking its caller
+    thread, and :class:`angvel.drivers.bench.HardwareRig` plays the video by blocking its caller
     for the whole video. Running it from the wizard would either touch widgets from a worker
     thread or freeze the window, so the wizard refuses with this message instead.
     """
@@ -88,8 +88,8 @@ def _probe(role: str, open_and_describe: Callable[[], str]) -> DeviceLine:
 
 def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
     """Open and close each real device once to show who answers."""
-    from drivers.daq import create_driver
-    from drivers.dmd.lightcrafter import LightCrafter4500
+    from angvel.drivers.daq import create_driver
+    from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 
     def dmd() -> str:
         dev = LightCrafter4500()
@@ -119,11 +119,11 @@ def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
 def connect_rig(config: RigConfig) -> Connection:
     """Build the rig of ``config`` and describe its devices (worker thread).
 
-    The virtual bench is built (:func:`drivers.bench.build_rig`); a rig that the wizard cannot
+    The virtual bench is built (:func:`angvel.drivers.bench.build_rig`); a rig that the wizard cannot
     run (:func:`rig_runnable`) has its devices probed one by one so an absent one is named.
     Never raises for a missing device: the errors are in the returned lines.
     """
-    from drivers.bench import build_rig
+    from angvel.drivers.bench import build_rig
 
     why = rig_runnable(config)
     if why:

@@ -1,17 +1,17 @@
-"""The grid page's fields as a :class:`~instrument.validate.grid.ValidationGrid`, the run
+"""The grid page's fields as a :class:`~angvel.instrument.validate.grid.ValidationGrid`, the run
 settings ``angvel validate`` would use, and the live check of both by
-:func:`instrument.validate.run.plan_runs` (on the wizard's compute thread).
+:func:`angvel.instrument.validate.run.plan_runs` (on the wizard's compute thread).
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-from instrument.errors import AngvelError
-from instrument.sim.scene import Scene
-from instrument.validate.grid import ValidationGrid, parse_grid
-from instrument.validate.rig import AcquisitionSettings
-from instrument.validate.run import (
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.validate.grid import ValidationGrid, parse_grid
+from angvel.instrument.validate.rig import AcquisitionSettings
+from angvel.instrument.validate.run import (
     PAPER_THRESHOLD,
     VIRTUAL_FRAME_RATE_HZ,
     HologramDesign,
@@ -34,7 +34,7 @@ class RangeSpec:
     count: int
 
     def spec(self) -> str:
-        """The range in :func:`instrument.validate.grid.parse_grid`'s syntax."""
+        """The range in :func:`angvel.instrument.validate.grid.parse_grid`'s syntax."""
         if self.count == 1:
             return f"{self.lo:.12g}"
         return f"{self.lo:.12g}:{self.hi:.12g}:{self.count}"

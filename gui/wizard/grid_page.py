@@ -1,8 +1,8 @@
 """Page 2: the run grid — R, φ, the D and Ω ranges with their counts, the DMD frame rate and
 the DAQ rate, with the paper's grid as a preset.
 
-Every edit is checked live by :func:`gui.wizard.grid_fields.check_grid`, i.e. by
-:func:`instrument.validate.run.plan_runs`' own checks (empty range, Ω too fast for fs,
+Every edit is checked live by :func:`angvel.gui.wizard.grid_fields.check_grid`, i.e. by
+:func:`angvel.instrument.validate.run.plan_runs`' own checks (empty range, Ω too fast for fs,
 trajectory off the DMD, rates the averaging cannot use), on the compute thread after a short
 pause in typing; Next is enabled only for the grid that was last checked and passed.
 """
@@ -22,10 +22,10 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
-from gui.wizard.jobs import JobResult
-from gui.wizard.grid_fields import GridFields, RangeSpec, check_grid
-from gui.wizard.state import WizardState
-from gui.wizard.widgets import MessageLabel
+from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.grid_fields import GridFields, RangeSpec, check_grid
+from angvel.gui.wizard.state import WizardState
+from angvel.gui.wizard.widgets import MessageLabel
 
 #: Pause after the last edit before the grid is checked, ms.
 CHECK_DELAY_MS = 200

@@ -17,7 +17,7 @@ from typing import Any, Callable
 
 from PySide6.QtCore import QObject, Signal
 
-from instrument.errors import AngvelError
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
 

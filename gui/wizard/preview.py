@@ -1,5 +1,5 @@
 """The preview of one run (on the wizard's compute thread): a few binary frames of its video,
-built by :func:`instrument.validate.run.plan_runs` as the run builds it, the scene's beam on
+built by :func:`angvel.instrument.validate.run.plan_runs` as the run builds it, the scene's beam on
 the mirrors, and the burst the noiseless simulation expects.
 """
 
@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from instrument.sim.scene import Scene
-from instrument.sim.simulator import Simulator
-from instrument.validate.grid import ValidationGrid
-from instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.validate.grid import ValidationGrid
+from angvel.instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs
 
 
 @dataclass(frozen=True, eq=False)

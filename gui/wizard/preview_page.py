@@ -1,7 +1,7 @@
 """Page 3: preview of one run's video — a few binary DMD frames (the disc in white over the
 scene's petal beam in gray) and the burst the simulation says the detector should see.
 
-The video is built by the same :func:`~instrument.validate.run.plan_runs` as the run; it is
+The video is built by the same :func:`~angvel.instrument.validate.run.plan_runs` as the run; it is
 made on the compute thread.
 """
 
@@ -10,11 +10,11 @@ from __future__ import annotations
 from PySide6.QtCore import Qt, Signal
 from PySide6.QtWidgets import QComboBox, QGridLayout, QHBoxLayout, QLabel, QVBoxLayout, QWizardPage
 
-from gui.wizard.jobs import JobResult
-from gui.wizard.plots import BurstPlot, frame_gray, gray_pixmap
-from gui.wizard.preview import Preview, preview_run
-from gui.wizard.state import WizardState
-from gui.wizard.widgets import MessageLabel
+from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.plots import BurstPlot, frame_gray, gray_pixmap
+from angvel.gui.wizard.preview import Preview, preview_run
+from angvel.gui.wizard.state import WizardState
+from angvel.gui.wizard.widgets import MessageLabel
 
 #: Frames shown.
 N_FRAMES = 4

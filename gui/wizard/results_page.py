@@ -1,8 +1,8 @@
 """Page 5: results — each run's normalised maximum cross-correlation (Eq. 2), mean ± std,
 pass/fail of the mean against the threshold (paper: 0.90), and saving the report.
 
-The numbers are those of :class:`instrument.validate.run.ValidationResult`; the report is
-:func:`instrument.validate.report.write_report` (``report.json`` and ``figure.png``) plus the
+The numbers are those of :class:`angvel.instrument.validate.run.ValidationResult`; the report is
+:func:`angvel.instrument.validate.report.write_report` (``report.json`` and ``figure.png``) plus the
 per-run bursts (``bursts.npz``), written on the compute thread into the chosen directory.
 """
 
@@ -26,18 +26,18 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
-from instrument.validate.report import write_report
-from instrument.validate.run import ValidationResult
+from angvel.instrument.validate.report import write_report
+from angvel.instrument.validate.run import ValidationResult
 
-from gui.wizard.jobs import JobResult
-from gui.wizard.state import WizardState
-from gui.wizard.widgets import MessageLabel
+from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.state import WizardState
+from angvel.gui.wizard.widgets import MessageLabel
 
 _COLUMNS = ("run", "D (px)", "Ω (rad/s)", "frames", "R_xy (Eq. 2)", "≥ threshold", "lost samples")
 
 
 def save_results(result: ValidationResult, out_dir: Path) -> tuple[Path, ...]:
-    """Write report.json and figure.png (instrument.validate.report) and bursts.npz (every
+    """Write report.json and figure.png (angvel.instrument.validate.report) and bursts.npz (every
     run's D px, Ω rad/s, correlation and measured / simulated bursts) into ``out_dir``."""
     report, figure = write_report(result, out_dir)
     bursts = Path(out_dir) / "bursts.npz"

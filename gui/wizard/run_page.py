@@ -1,8 +1,8 @@
 """Page 4: the run — progress, each run's measured burst over its simulation as it completes,
 and the correlations so far; cancellable.
 
-The runs are :func:`instrument.validate.run.run_validation` itself, on the device thread
-(:func:`gui.wizard.runner.run_cancellable`). Each finished run comes back as a queued
+The runs are :func:`angvel.instrument.validate.run.run_validation` itself, on the device thread
+(:func:`angvel.gui.wizard.runner.run_cancellable`). Each finished run comes back as a queued
 signal; "Stop after this run" sets a token the run reads between runs, so a cancel never
 interrupts a recording and the rig is left as after a normal run.
 """
@@ -14,13 +14,13 @@ import pyqtgraph as pg
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWizard, QWizardPage
 
-from instrument.validate.run import RunResult
+from angvel.instrument.validate.run import RunResult
 
-from gui.wizard.jobs import JobResult
-from gui.wizard.plots import BurstPlot
-from gui.wizard.runner import CancelToken, RunOutcome, run_cancellable
-from gui.wizard.state import WizardState
-from gui.wizard.widgets import MessageLabel
+from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.plots import BurstPlot
+from angvel.gui.wizard.runner import CancelToken, RunOutcome, run_cancellable
+from angvel.gui.wizard.state import WizardState
+from angvel.gui.wizard.widgets import MessageLabel
 
 
 class RunPage(QWizardPage):

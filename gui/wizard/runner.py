@@ -1,4 +1,4 @@
-"""The wizard's run (on its device thread): :func:`instrument.validate.run.run_validation`
+"""The wizard's run (on its device thread): :func:`angvel.instrument.validate.run.run_validation`
 itself, reporting each run and stoppable between runs. The wizard adds no science: its
 numbers are those of ``angvel validate``.
 """
@@ -11,10 +11,10 @@ from typing import Any, Callable
 
 import numpy as np
 
-from instrument.errors import AngvelError
-from instrument.sim.scene import Scene
-from instrument.validate.grid import ValidationGrid
-from instrument.validate.run import (
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.validate.grid import ValidationGrid
+from angvel.instrument.validate.run import (
     PAPER_THRESHOLD,
     RunResult,
     ValidationInputError,
@@ -69,7 +69,7 @@ class CancelToken:
 
 def run_cancellable(rig: Any, grid: ValidationGrid, scene: Scene, settings: ValidationSettings,
                     token: CancelToken, on_run: Callable[[int, int, RunResult], None]) -> RunOutcome:
-    """:func:`instrument.validate.run.run_validation` itself, stopped after the current run
+    """:func:`angvel.instrument.validate.run.run_validation` itself, stopped after the current run
     once ``token`` is cancelled; ``on_run(i, n, result)`` after each run (worker thread).
 
     A device error ends the run with the error in the outcome (the runs made so far kept);

@@ -15,10 +15,10 @@ from typing import Callable
 from PySide6.QtCore import QEvent, QEventLoop, QTimer
 from PySide6.QtWidgets import QApplication
 
-from instrument.errors import AngvelError
-from instrument.validate.grid import ValidationGrid
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.validate.grid import ValidationGrid
 
-from gui.wizard.grid_fields import GridFields, RangeSpec
+from angvel.gui.wizard.grid_fields import GridFields, RangeSpec
 
 #: The pages' file names, in order.
 PAGE_FILES = ("wizard-1-setup.png", "wizard-2-grid.png", "wizard-3-preview.png", "wizard-4-run.png",
@@ -77,7 +77,7 @@ def save_wizard_screenshots(directory: Path, *, seed: int = 0, fields: GridField
     returns the paths in page order. Creates a QApplication if there is none (offscreen
     when there is no display). Raises
     WizardWalkError if a step does not finish, or the page's error if one shows."""
-    from gui.wizard.wizard import ValidationWizard
+    from angvel.gui.wizard.wizard import ValidationWizard
 
     app = QApplication.instance()
     if app is None:

@@ -22,12 +22,12 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
-from instrument.sim.scene import load_scene
-from instrument.validate.rig import RigConfig
+from angvel.instrument.sim.scene import load_scene
+from angvel.instrument.validate.rig import RigConfig
 
-from gui.wizard.jobs import JobResult
-from gui.wizard.state import WizardState
-from gui.wizard.widgets import MessageLabel
+from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.state import WizardState
+from angvel.gui.wizard.widgets import MessageLabel
 
 
 class SetupPage(QWizardPage):

@@ -1,5 +1,5 @@
 """The state the wizard's pages share: the rig configuration, the scene, the connection, the
-checked grid, the run's outcome, and the two worker threads (:mod:`gui.wizard.jobs`).
+checked grid, the run's outcome, and the two worker threads (:mod:`angvel.gui.wizard.jobs`).
 
 One instance per wizard (no global state); it lives on the GUI thread and is changed only
 there, from the jobs' results.
@@ -12,15 +12,15 @@ from typing import Any
 
 from PySide6.QtCore import QObject, Signal
 
-from instrument.sim.scene import Scene
-from instrument.validate.rig import RigConfig
-from instrument.validate.run import VIRTUAL_FRAME_RATE_HZ, ValidationSettings
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.validate.rig import RigConfig
+from angvel.instrument.validate.run import VIRTUAL_FRAME_RATE_HZ, ValidationSettings
 
-from gui.wizard.jobs import JobThread
-from gui.wizard.devices import Connection, connect_rig
-from gui.wizard.grid_fields import RIG_FRAME_RATE_HZ, GridCheck, GridFields, validation_settings
-from gui.wizard.preview import SimulatorCache
-from gui.wizard.runner import RunOutcome
+from angvel.gui.wizard.jobs import JobThread
+from angvel.gui.wizard.devices import Connection, connect_rig
+from angvel.gui.wizard.grid_fields import RIG_FRAME_RATE_HZ, GridCheck, GridFields, validation_settings
+from angvel.gui.wizard.preview import SimulatorCache
+from angvel.gui.wizard.runner import RunOutcome
 
 
 class WizardState(QObject):

@@ -1,7 +1,7 @@
 """The DMD validation-run wizard (paper Sec. 3): setup → grid → preview → run → results.
 
 Work that touches a device runs on the wizard's device thread, anything else slow on its
-compute thread (:mod:`gui.wizard.jobs`); the GUI thread only submits and receives queued
+compute thread (:mod:`angvel.gui.wizard.jobs`); the GUI thread only submits and receives queued
 signals. Closing the wizard during a run stops after the current run, then closes.
 """
 
@@ -13,20 +13,20 @@ from PySide6.QtCore import QSize, Qt
 from PySide6.QtGui import QCloseEvent
 from PySide6.QtWidgets import QWidget, QWizard
 
-from instrument.validate.rig import RigConfig, load_rig
+from angvel.instrument.validate.rig import RigConfig, load_rig
 
-from gui.wizard.grid_page import GridPage
-from gui.wizard.preview_page import PreviewPage
-from gui.wizard.results_page import ResultsPage
-from gui.wizard.run_page import RunPage
-from gui.wizard.setup_page import SetupPage
-from gui.wizard.state import WizardState
+from angvel.gui.wizard.grid_page import GridPage
+from angvel.gui.wizard.preview_page import PreviewPage
+from angvel.gui.wizard.results_page import ResultsPage
+from angvel.gui.wizard.run_page import RunPage
+from angvel.gui.wizard.setup_page import SetupPage
+from angvel.gui.wizard.state import WizardState
 
 
 class ValidationWizard(QWizard):
     """The validation wizard.
 
-    parent: the owning window; rig: a :class:`~instrument.validate.rig.RigConfig` (or the
+    parent: the owning window; rig: a :class:`~angvel.instrument.validate.rig.RigConfig` (or the
     path of a rig TOML file), None for the virtual bench; out_dir: the default directory of
     the report. Raises RigConfigError for a bad rig file (the main window shows it). One
     wizard per validation: once it is closed its worker threads have ended.

@@ -26,9 +26,9 @@ from dataclasses import dataclass
 from enum import StrEnum
 from typing import Any
 
-from instrument.acquire.errors import StateError
-from instrument.checks import integer, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.acquire.errors import StateError
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 log = logging.getLogger(__name__)
 

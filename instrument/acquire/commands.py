@@ -3,7 +3,7 @@
 ``instrument/cli.py`` calls :func:`add_subcommands` with its sub-parsers; each sub-command
 sets ``func`` to a function of the parsed arguments that returns the exit status (errors of
 the project's own types propagate to ``cli.main``, which prints them and exits with 2).
-:func:`main` runs the two commands on their own (``python -m instrument.acquire.commands``).
+:func:`main` runs the two commands on their own (``python -m angvel.instrument.acquire.commands``).
 """
 
 from __future__ import annotations
@@ -46,8 +46,8 @@ def _positive(text: str) -> float:
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     """Add ``measure`` and ``daemon`` to ``subparsers`` (of the ``angvel`` parser)."""
-    from instrument.acquire.model import MODEL_NAMES
-    from instrument.signal.presets import PRESETS
+    from angvel.instrument.acquire.model import MODEL_NAMES
+    from angvel.instrument.signal.presets import PRESETS
 
     m = subparsers.add_parser(
         "measure",
@@ -92,14 +92,14 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _rig(args: argparse.Namespace):
-    from instrument.acquire.rig import load_rig, virtual_bench
+    from angvel.instrument.acquire.rig import load_rig, virtual_bench
 
     rig = load_rig(args.rig) if args.rig is not None else virtual_bench(seed=args.seed)
     analysis = rig.analysis
     if getattr(args, "preset", None):
         analysis = replace(analysis, preset=args.preset)
     if getattr(args, "model", None):
-        from instrument.acquire.model import check_model_spec, trained_preset_of
+        from angvel.instrument.acquire.model import check_model_spec, trained_preset_of
 
         analysis = replace(analysis, model=check_model_spec(args.model))
         trained = trained_preset_of(analysis.model)
@@ -110,7 +110,7 @@ def _rig(args: argparse.Namespace):
 
 def cmd_measure(args: argparse.Namespace) -> int:
     """``angvel measure``: returns 0, or 1 if the DAQ, processing or recording failed."""
-    from instrument.acquire.measure import run_measure
+    from angvel.instrument.acquire.measure import run_measure
 
     summary = run_measure(_rig(args), args.duration, record=args.record)
     return summary.exit_status
@@ -118,7 +118,7 @@ def cmd_measure(args: argparse.Namespace) -> int:
 
 def cmd_daemon(args: argparse.Namespace) -> int:
     """``angvel daemon``: returns 0 after a clean stop, 1 after a fatal error."""
-    from instrument.acquire.daemon import run_daemon, with_overrides
+    from angvel.instrument.acquire.daemon import run_daemon, with_overrides
 
     rig = with_overrides(_rig(args), rotate_mb=args.rotate_mb, rotate_minutes=args.rotate_minutes)
     return run_daemon(rig, record_dir=args.record_dir, status_file=args.status_file)
@@ -131,12 +131,12 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
     ModelMismatchError (the caller turns them into exit status 2)."""
     import json
 
-    from instrument.acquire.model import check_model_spec, load_predictor
-    from instrument.acquire.recording import analyze_recording, open_recording
-    from instrument.cli import omega_summary
-    from instrument.signal.features import FeatureSchema
-    from instrument.signal.presets import FitPreset
-    from instrument.sim.scene import load_scene
+    from angvel.instrument.acquire.model import check_model_spec, load_predictor
+    from angvel.instrument.acquire.recording import analyze_recording, open_recording
+    from angvel.instrument.cli import omega_summary
+    from angvel.instrument.signal.features import FeatureSchema
+    from angvel.instrument.signal.presets import FitPreset
+    from angvel.instrument.sim.scene import load_scene
 
     predictor = load_predictor(check_model_spec(args.model))
     out = Path(args.out)
@@ -149,7 +149,7 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
             preset = trained  # the model only knows features of the preset it was trained on
         chosen = preset or recorded_preset
         if trained and chosen != trained:
-            from instrument.regress.errors import ModelMismatchError
+            from angvel.instrument.regress.errors import ModelMismatchError
 
             raise ModelMismatchError(
                 f"model {predictor.name!r} was trained on features of fitter preset {trained!r}; "
@@ -206,7 +206,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="angvel", description="angvel live commands")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
     add_subcommands(sub)
-    from instrument.cli import run_command
+    from angvel.instrument.cli import run_command
 
     return run_command(parser.parse_args(argv))
 

@@ -30,9 +30,9 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
-from instrument.acquire.rig import RigConfig
-from instrument.acquire.session import LiveSession, recording_settings_for
-from instrument.errors import AngvelError
+from angvel.instrument.acquire.rig import RigConfig
+from angvel.instrument.acquire.session import LiveSession, recording_settings_for
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger("angvel.daemon")
 

@@ -1,18 +1,18 @@
-"""Errors of the live path, all rooted in :class:`instrument.errors.AngvelError`.
+"""Errors of the live path, all rooted in :class:`angvel.instrument.errors.AngvelError`.
 
 A consumer that falls behind the ring buffer is *not* an error: it gets an explicit
-:class:`~instrument.acquire.ring.SampleRange` of what it lost. These exceptions are for
+:class:`~angvel.instrument.acquire.ring.SampleRange` of what it lost. These exceptions are for
 requests that cannot be carried out (a bad rig file, a call in the wrong state) and for
 failures that stop a component (the disk is full, the DAQ is gone).
 """
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
 
 class AcquireError(AngvelError):
-    """Root of the errors raised by :mod:`instrument.acquire`."""
+    """Root of the errors raised by :mod:`angvel.instrument.acquire`."""
 
 
 class StateError(AcquireError):

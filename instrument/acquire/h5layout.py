@@ -1,6 +1,6 @@
 """The layout of an angvel HDF5 recording (docs/recording.md): names, row types of the
-tables, and the run metadata a file carries. Writing is :mod:`instrument.acquire.runfile`,
-reading :mod:`instrument.acquire.recording`.
+tables, and the run metadata a file carries. Writing is :mod:`angvel.instrument.acquire.runfile`,
+reading :mod:`angvel.instrument.acquire.recording`.
 """
 
 from __future__ import annotations
@@ -16,8 +16,8 @@ from typing import Any
 import h5py
 import numpy as np
 
-from instrument import __version__
-from instrument.signal.detector import DetectorSettings
+from angvel.instrument import __version__
+from angvel.instrument.signal.detector import DetectorSettings
 
 FORMAT_NAME = "angvel.recording"
 FORMAT_VERSION = 1

@@ -24,11 +24,11 @@ from typing import TextIO
 import numpy as np
 from scipy import stats
 
-from instrument.acquire.bus import FullPolicy
-from instrument.acquire.results import LiveResult
-from instrument.acquire.rig import RigConfig
-from instrument.acquire.session import LiveSession, recording_settings_for
-from instrument.sim.stream import TransitTruth
+from angvel.instrument.acquire.bus import FullPolicy
+from angvel.instrument.acquire.results import LiveResult
+from angvel.instrument.acquire.rig import RigConfig
+from angvel.instrument.acquire.session import LiveSession, recording_settings_for
+from angvel.instrument.sim.stream import TransitTruth
 
 #: Confidence level of the intervals in the summary.
 CONFIDENCE = 0.95

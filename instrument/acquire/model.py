@@ -1,5 +1,5 @@
 """Choosing the Ω regressor for the live path, and adapting an :class:`OmegaModel` to the
-live predictor contract (:class:`~instrument.acquire.results.OmegaPredictor`).
+live predictor contract (:class:`~angvel.instrument.acquire.results.OmegaPredictor`).
 
 A model is named ``none`` (no predictor: results stop after the fit), ``default`` or
 ``paper-mlp`` (bundled in ``models/``), or given as the path of an ``.onnx`` file with its
@@ -15,9 +15,9 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.acquire.results import flag_bits
-from instrument.errors import ParameterError
-from instrument.regress.runtime import BUNDLED, OmegaModel, bundled_model_path, resolve_model
+from angvel.instrument.acquire.results import flag_bits
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.runtime import BUNDLED, OmegaModel, bundled_model_path, resolve_model
 
 #: Model names the live path accepts besides a path to an .onnx file.
 MODEL_NAMES: tuple[str, ...] = ("none", *BUNDLED)
@@ -61,7 +61,7 @@ def trained_preset_of(spec: str) -> str | None:
 
 
 class ModelPredictor:
-    """An :class:`~instrument.regress.runtime.OmegaModel` behind the live predictor contract.
+    """An :class:`~angvel.instrument.regress.runtime.OmegaModel` behind the live predictor contract.
 
     ``schema_id`` is the model's feature schema, so the live path computes the features the
     model was trained on; :meth:`check_scene` refuses a scene the model was not trained for.

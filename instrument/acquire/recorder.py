@@ -12,7 +12,7 @@ complete and the next part starts at the next sample, with ``first_index`` sayin
 Failures: before each flush the free space is checked; below ``min_free_bytes`` the recorder
 stops cleanly (the file is closed normally, ``progress.state`` = failed with the message). A
 write error (disk full anyway, I/O error) also stops it: the file keeps everything up to the
-last flush (see :class:`~instrument.acquire.runfile.GuardedFile`). Either way the recorder
+last flush (see :class:`~angvel.instrument.acquire.runfile.GuardedFile`). Either way the recorder
 leaves the ring and the bus, so processing goes on, and its error is in the log and in
 :meth:`Recorder.status`.
 """
@@ -28,15 +28,15 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
-from instrument.acquire.errors import RecorderError
-from instrument.acquire.h5layout import RunMetadata
-from instrument.acquire.runfile import RunFile
-from instrument.acquire.results import LiveResult, LostSamples
-from instrument.acquire.ring import RingBuffer, RingRead
-from instrument.acquire.state import FINAL_STATES, RunState, StateMachine
-from instrument.checks import integer, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
+from angvel.instrument.acquire.errors import RecorderError
+from angvel.instrument.acquire.h5layout import RunMetadata
+from angvel.instrument.acquire.runfile import RunFile
+from angvel.instrument.acquire.results import LiveResult, LostSamples
+from angvel.instrument.acquire.ring import RingBuffer, RingRead
+from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 log = logging.getLogger(__name__)
 

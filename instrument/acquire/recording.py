@@ -20,14 +20,14 @@ from typing import Any
 import h5py
 import numpy as np
 
-from instrument.acquire.errors import RecordingFormatError
-from instrument.acquire.h5layout import FORMAT_NAME, FORMAT_VERSION, STATUS_NAMES, detector_settings_from_dict
-from instrument.acquire.results import FitTask, LiveResult, OmegaPredictor, attach_estimates, fit_task, flag_names
-from instrument.errors import ParameterError
-from instrument.signal.analysis import BurstResult
-from instrument.signal.detector import Burst, BurstDetector, DetectorSettings
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import FitPreset, get_preset
+from angvel.instrument.acquire.errors import RecordingFormatError
+from angvel.instrument.acquire.h5layout import FORMAT_NAME, FORMAT_VERSION, STATUS_NAMES, detector_settings_from_dict
+from angvel.instrument.acquire.results import FitTask, LiveResult, OmegaPredictor, attach_estimates, fit_task, flag_names
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.analysis import BurstResult
+from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import FitPreset, get_preset
 
 log = logging.getLogger(__name__)
 
@@ -313,7 +313,7 @@ def analyze_recording(
             settings = detector_settings_from_dict(cfg["detector"])
             schema = recorded_schema
         else:
-            from instrument.sim.scene import Scene, load_scene
+            from angvel.instrument.sim.scene import Scene, load_scene
 
             sc = scene if isinstance(scene, Scene) else load_scene(scene)
             tail = int(cfg["detector"].get("tail_seed", 0))

@@ -9,7 +9,7 @@ recording. Its ``status`` is one of:
 - ``rejected``: the detector or the fitter refused the burst; ``reason`` says why;
 - ``skipped``: the burst was not fitted — ``skipped: overload`` when the fit queue was full,
   ``skipped: stopped`` when the run stopped before its fit finished. The raw samples are in
-  the recording and can be re-analyzed offline (:func:`instrument.acquire.recording.analyze_recording`).
+  the recording and can be re-analyzed offline (:func:`angvel.instrument.acquire.recording.analyze_recording`).
 
 The same :func:`fit_task` runs in the fit processes live and in-process offline, so the two
 give identical results.
@@ -25,9 +25,9 @@ from typing import Protocol
 
 import numpy as np
 
-from instrument.acquire.errors import AcquireError
-from instrument.errors import ParameterError
-from instrument.regress.runtime import (
+from angvel.instrument.acquire.errors import AcquireError
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.runtime import (
     FLAG_AMBIGUOUS,
     FLAG_DURATION,
     FLAG_OMEGA_RANGE,
@@ -35,16 +35,16 @@ from instrument.regress.runtime import (
     FLAG_SAMPLES,
     FLAG_SNR,
 )
-from instrument.signal.analysis import BurstResult, analyze_burst
-from instrument.signal.detector import Burst
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import FitPreset
+from angvel.instrument.signal.analysis import BurstResult, analyze_burst
+from angvel.instrument.signal.detector import Burst
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import FitPreset
 
 REASON_OVERLOAD = "skipped: overload"
 REASON_STOPPED = "skipped: stopped"
 #: ``flags`` bit set by the live path when the predictor failed on a batch (no Ω then).
 FLAG_PREDICTOR_ERROR = 1 << 30
-#: The bit of each estimate flag (paper Sec. 6.1 trust rules, :mod:`instrument.regress.runtime`).
+#: The bit of each estimate flag (paper Sec. 6.1 trust rules, :mod:`angvel.instrument.regress.runtime`).
 FLAG_BITS: Mapping[str, int] = {
     FLAG_R_CRITICAL: 1 << 0,
     FLAG_OMEGA_RANGE: 1 << 1,
@@ -115,7 +115,7 @@ class LiveResult:
     """One detected burst and everything the live path made of it.
 
     sequence: the burst's number in the run (0, 1, ...); analysis: detector + fitter result
-    (:class:`~instrument.signal.analysis.BurstResult`); skip_reason: "" or ``skipped: ...``;
+    (:class:`~angvel.instrument.signal.analysis.BurstResult`); skip_reason: "" or ``skipped: ...``;
     omega, omega_std (rad/s), R (px), flags: the predictor's estimate (None without a model or
     for a burst without features); latency_s: from the arrival of the burst's last sample at
     the host to publication (None offline).
@@ -198,7 +198,7 @@ class FitTask:
 
 def fit_task(task: FitTask) -> BurstResult:
     """Fit one burst (runs in a fit process live, in-process offline): the same call
-    ``angvel analyze`` makes, :func:`~instrument.signal.analysis.analyze_burst`."""
+    ``angvel analyze`` makes, :func:`~angvel.instrument.signal.analysis.analyze_burst`."""
     return analyze_burst(task.burst, task.fs, task.schema, task.preset, task.seed)
 
 

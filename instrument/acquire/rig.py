@@ -39,12 +39,12 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from drivers.daq import DaqDriver, create_driver, driver_registry
-from drivers.daq.errors import DaqError
-from instrument.acquire.errors import RigConfigError
-from instrument.acquire.model import check_model_spec
-from instrument.errors import AngvelError
-from instrument.signal.presets import PRESETS
+from angvel.drivers.daq import DaqDriver, create_driver, driver_registry
+from angvel.drivers.daq.errors import DaqError
+from angvel.instrument.acquire.errors import RigConfigError
+from angvel.instrument.acquire.model import check_model_spec
+from angvel.instrument.errors import AngvelError
+from angvel.instrument.signal.presets import PRESETS
 
 #: The live path's default fitter preset: the one the default model was trained on (its fits
 #: cost ~2.5× less than ``balanced``, and that model on them is the more accurate one).
@@ -311,7 +311,7 @@ def _driver_options(t: _Table, driver: str, cls: type[DaqDriver]) -> dict:
 
 
 def _analysis(t: _Table, base_dir: Path | None) -> AnalysisSection:
-    from instrument.sim.scene import builtin_scene_names, load_scene
+    from angvel.instrument.sim.scene import builtin_scene_names, load_scene
 
     scene = t.get("scene", str, "paper")
     if scene not in builtin_scene_names() and base_dir is not None and not Path(scene).is_absolute():

@@ -28,9 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.acquire.errors import StateError
-from instrument.checks import integer, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.acquire.errors import StateError
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 #: Why a consumer lost samples (the ``reason`` of its overrun ranges).
 REASON_OVERRUN = "consumer fell behind the ring buffer"

@@ -1,4 +1,4 @@
-"""Writing one HDF5 recording file (layout: :mod:`instrument.acquire.h5layout`).
+"""Writing one HDF5 recording file (layout: :mod:`angvel.instrument.acquire.h5layout`).
 
 The file is opened for single-writer / multiple-reader access (SWMR, libver latest) so it
 can be watched live; after a crash or ``kill -9`` it opens and holds everything up to the
@@ -29,9 +29,9 @@ from typing import Any
 import h5py
 import numpy as np
 
-from instrument import __version__
-from instrument.acquire.errors import RecorderError
-from instrument.acquire.h5layout import (
+from angvel.instrument import __version__
+from angvel.instrument.acquire.errors import RecorderError
+from angvel.instrument.acquire.h5layout import (
     DETECTOR_REASON_BYTES,
     ENCODINGS,
     FORMAT_NAME,
@@ -48,9 +48,9 @@ from instrument.acquire.h5layout import (
     progress_dtype,
     results_dtype,
 )
-from instrument.acquire.results import LiveResult
-from instrument.errors import ParameterError
-from instrument.signal.detector import Burst
+from angvel.instrument.acquire.results import LiveResult
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.detector import Burst
 
 log = logging.getLogger(__name__)
 
@@ -190,7 +190,7 @@ def _lookup3(data: bytes, initval: int = 0) -> int:
 
 
 class RunFile:
-    """One recording file being written (layout: :mod:`instrument.acquire.h5layout`, docs/recording.md).
+    """One recording file being written (layout: :mod:`angvel.instrument.acquire.h5layout`, docs/recording.md).
 
     path: the new file (must not exist); meta: the run; part: part number (0 for the first
     file of a run); first_index: run index of ``raw[0]``; encoding: "float32" (for samples

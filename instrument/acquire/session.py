@@ -21,24 +21,24 @@ from dataclasses import asdict, replace
 from pathlib import Path
 from typing import Any
 
-from drivers.daq import DaqDriver
-from instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
-from instrument.acquire.errors import SessionError
-from instrument.acquire.model import load_predictor
-from instrument.acquire.recorder import Recorder, RecordingSettings
-from instrument.acquire.h5layout import RunMetadata, detector_settings_to_dict, software_versions
-from instrument.acquire.results import LiveResult, OmegaPredictor
-from instrument.acquire.rig import RigConfig, build_driver
-from instrument.acquire.ring import RingBuffer
-from instrument.acquire.source import DaqSettings, DaqSource, ReconnectPolicy
-from instrument.acquire.state import FINAL_STATES, RunState, StateMachine
-from instrument.acquire.worker import ProcessingSettings, ProcessingWorker, start_fit_pool, wait_fit_pool
-from instrument.checks import positive_float
-from instrument.signal.detector import DetectorSettings
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import get_preset
-from instrument.sim.scene import Scene, load_scene
-from instrument.sim.stream import TransitTruth
+from angvel.drivers.daq import DaqDriver
+from angvel.instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
+from angvel.instrument.acquire.errors import SessionError
+from angvel.instrument.acquire.model import load_predictor
+from angvel.instrument.acquire.recorder import Recorder, RecordingSettings
+from angvel.instrument.acquire.h5layout import RunMetadata, detector_settings_to_dict, software_versions
+from angvel.instrument.acquire.results import LiveResult, OmegaPredictor
+from angvel.instrument.acquire.rig import RigConfig, build_driver
+from angvel.instrument.acquire.ring import RingBuffer
+from angvel.instrument.acquire.source import DaqSettings, DaqSource, ReconnectPolicy
+from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
+from angvel.instrument.acquire.worker import ProcessingSettings, ProcessingWorker, start_fit_pool, wait_fit_pool
+from angvel.instrument.checks import positive_float
+from angvel.instrument.signal.detector import DetectorSettings
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import get_preset
+from angvel.instrument.sim.scene import Scene, load_scene
+from angvel.instrument.sim.stream import TransitTruth
 
 log = logging.getLogger(__name__)
 

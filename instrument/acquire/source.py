@@ -1,4 +1,4 @@
-"""The acquisition thread: a DAQ driver (``drivers.daq``) feeding the ring buffer.
+"""The acquisition thread: a DAQ driver (``angvel.drivers.daq``) feeding the ring buffer.
 
 The driver is used from this one thread only (its contract): it is opened, configured,
 started, read, stopped and closed here. Each block goes into the ring at its run index;
@@ -19,12 +19,12 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 
-from drivers.daq import DaqDriver, DaqState
-from drivers.daq.errors import DaqError, DaqLinkError
-from instrument.acquire.errors import SessionError
-from instrument.acquire.ring import RingBuffer
-from instrument.acquire.state import FINAL_STATES, RunState, StateMachine
-from instrument.checks import positive_float
+from angvel.drivers.daq import DaqDriver, DaqState
+from angvel.drivers.daq.errors import DaqError, DaqLinkError
+from angvel.instrument.acquire.errors import SessionError
+from angvel.instrument.acquire.ring import RingBuffer
+from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
+from angvel.instrument.checks import positive_float
 
 log = logging.getLogger(__name__)
 

@@ -17,7 +17,7 @@ from __future__ import annotations
 import threading
 from enum import StrEnum
 
-from instrument.acquire.errors import StateError
+from angvel.instrument.acquire.errors import StateError
 
 
 class RunState(StrEnum):

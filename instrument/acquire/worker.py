@@ -11,7 +11,7 @@ Two threads and a process pool::
   the queue is full is not fitted: its result is ``skipped: overload`` and counted; the raw
   samples are still recorded (the recorder reads the ring itself) and can be re-analyzed.
 - Falling behind the ring (the detector starved of CPU) is an overrun: the lost range is
-  published as :class:`~instrument.acquire.results.LostSamples` and fed to the detector as
+  published as :class:`~angvel.instrument.acquire.results.LostSamples` and fed to the detector as
   NaN, so sample indices stay aligned and bursts touching it are rejected with a reason.
 - Stopping: when the ring is closed the detector finishes and everything pending is
   published. :meth:`ProcessingWorker.finish` waits at most a deadline; fits not done by then
@@ -35,9 +35,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from instrument.acquire.bus import ResultsBus
-from instrument.acquire.errors import SessionError
-from instrument.acquire.results import (
+from angvel.instrument.acquire.bus import ResultsBus
+from angvel.instrument.acquire.errors import SessionError
+from angvel.instrument.acquire.results import (
     FLAG_PREDICTOR_ERROR,
     REASON_OVERLOAD,
     REASON_STOPPED,
@@ -49,14 +49,14 @@ from instrument.acquire.results import (
     fit_task,
     skipped,
 )
-from instrument.acquire.ring import RingBuffer, RingConsumer
-from instrument.acquire.state import FINAL_STATES, RunState, StateMachine
-from instrument.checks import integer, positive_float
-from instrument.errors import ParameterError
-from instrument.signal.analysis import BurstResult
-from instrument.signal.detector import Burst, BurstDetector, DetectorSettings
-from instrument.signal.features import FeatureSchema
-from instrument.signal.presets import FitPreset
+from angvel.instrument.acquire.ring import RingBuffer, RingConsumer
+from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.analysis import BurstResult
+from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.signal.presets import FitPreset
 
 log = logging.getLogger(__name__)
 
@@ -156,7 +156,7 @@ def _exit_with_parent(sentinel: int) -> None:
 
 def _warm_up() -> int:
     """Import what a fit needs (runs in each fit process once)."""
-    import instrument.signal.analysis  # noqa: F401
+    import angvel.instrument.signal.analysis  # noqa: F401
 
     return 0
 

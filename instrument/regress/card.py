@@ -11,9 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument import __version__
-from instrument.regress.dataset import TrainingSet
-from instrument.signal.features import FeatureSchema
+from angvel.instrument import __version__
+from angvel.instrument.regress.dataset import TrainingSet
+from angvel.instrument.signal.features import FeatureSchema
 
 
 def software_versions() -> dict:

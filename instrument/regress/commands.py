@@ -12,7 +12,7 @@ from pathlib import Path
 def cmd_dataset(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+    from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
 
     spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam,
                        args.schema_version)
@@ -40,9 +40,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 def cmd_train(args: argparse.Namespace) -> int:
     import onnx
 
-    from instrument.regress.card import make_card, write_card
-    from instrument.regress.dataset import combine_training_sets, load_dataset
-    from instrument.regress.train import train_model
+    from angvel.instrument.regress.card import make_card, write_card
+    from angvel.instrument.regress.dataset import combine_training_sets, load_dataset
+    from angvel.instrument.regress.train import train_model
 
     ts = combine_training_sets([load_dataset(p) for p in args.dataset], args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
@@ -63,13 +63,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     ``fig5.png`` in ``--out``; several: one folder per model plus ``comparison.json`` and
     ``fig5-comparison.png``. Raises ModelMismatchError for a model that cannot be evaluated
     here (another scene, a training seed, a training range that does not cover the scene's)."""
-    from instrument.regress.card import write_card
-    from instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
-    from instrument.regress.errors import ModelMismatchError
-    from instrument.regress.evaluate import evaluate_model, format_comparison, format_table, write_comparison, write_report
-    from instrument.regress.runtime import resolve_model
-    from instrument.signal.features import FeatureSchema
-    from instrument.sim.scene import load_scene
+    from angvel.instrument.regress.card import write_card
+    from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+    from angvel.instrument.regress.errors import ModelMismatchError
+    from angvel.instrument.regress.evaluate import evaluate_model, format_comparison, format_table, write_comparison, write_report
+    from angvel.instrument.regress.runtime import resolve_model
+    from angvel.instrument.signal.features import FeatureSchema
+    from angvel.instrument.sim.scene import load_scene
 
     scene = load_scene(args.scene)
     specs = args.model or ["default"]
@@ -123,7 +123,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
 
 def add_subcommands(sub, float_type) -> None:
     """Register dataset, train and evaluate on the ``angvel`` subparsers."""
-    from instrument.signal.presets import PRESETS
+    from angvel.instrument.signal.presets import PRESETS
 
     d = sub.add_parser("dataset", help="simulate and parameterize a training set (paper Sec. 4.2)")
     d.add_argument("--scene", default="paper")

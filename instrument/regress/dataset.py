@@ -33,15 +33,15 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from instrument import __version__
-from instrument.regress.errors import DatasetError
-from instrument.signal.analysis import analyze_burst
-from instrument.signal.detector import DetectorSettings, detect_bursts
-from instrument.signal.features import FeatureSchema, feature_vector
-from instrument.signal.fitter import fit_burst
-from instrument.signal.presets import get_preset
-from instrument.sim.scene import Scene, load_scene
-from instrument.sim.stream import FlowStream
+from angvel.instrument import __version__
+from angvel.instrument.regress.errors import DatasetError
+from angvel.instrument.signal.analysis import analyze_burst
+from angvel.instrument.signal.detector import DetectorSettings, detect_bursts
+from angvel.instrument.signal.features import FeatureSchema, feature_vector
+from angvel.instrument.signal.fitter import fit_burst
+from angvel.instrument.signal.presets import get_preset
+from angvel.instrument.sim.scene import Scene, load_scene
+from angvel.instrument.sim.stream import FlowStream
 
 
 @dataclass(frozen=True)

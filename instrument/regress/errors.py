@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, ParameterError
 
 
 class DatasetError(AngvelError):

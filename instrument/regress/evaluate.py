@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.regress.dataset import TrainingSet
-from instrument.regress.runtime import OmegaModel
+from angvel.instrument.regress.dataset import TrainingSet
+from angvel.instrument.regress.runtime import OmegaModel
 
 BIN_LOW = 50.0
 BIN_WIDTH = 39.5

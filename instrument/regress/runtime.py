@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.errors import ParameterError
-from instrument.regress.errors import ModelError, ModelMismatchError
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.errors import ModelError, ModelMismatchError
 
 FLAG_R_CRITICAL = "R above the critical radius"
 FLAG_OMEGA_RANGE = "Ω outside the training range"
@@ -37,7 +37,7 @@ def bundled_model_path(name: str) -> Path:
     """Path of a model shipped in ``models/`` (``default`` or ``paper-mlp``)."""
     if name not in BUNDLED:
         raise ModelError(f"unknown bundled model {name!r}; bundled: {', '.join(BUNDLED)}")
-    return Path(str(resources.files("models") / f"{name}.onnx"))
+    return Path(str(resources.files("angvel.models") / f"{name}.onnx"))
 
 
 @dataclass(frozen=True)

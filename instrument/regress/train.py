@@ -26,10 +26,10 @@ from typing import Callable
 
 import numpy as np
 
-from instrument.regress.dataset import TrainingSet
-from instrument.regress.errors import DatasetError
-from instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
-from instrument.signal.features import FeatureSchema
+from angvel.instrument.regress.dataset import TrainingSet
+from angvel.instrument.regress.errors import DatasetError
+from angvel.instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
+from angvel.instrument.signal.features import FeatureSchema
 
 ARCHS = ("paper", "default")
 PAPER_TRAINABLE_WEIGHTS = 6210

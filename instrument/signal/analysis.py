@@ -1,6 +1,6 @@
 """Detect → fit → features: the one code path that live data, recordings and simulated
 streams go through (DESIGN.md, "Data flow"). The regressor stage is added by
-:mod:`instrument.regress` when a model is given."""
+:mod:`angvel.instrument.regress` when a model is given."""
 
 from __future__ import annotations
 
@@ -10,11 +10,11 @@ from typing import Callable, Iterable, Iterator
 
 import numpy as np
 
-from instrument.errors import ParameterError
-from instrument.signal.detector import Burst, BurstDetector, DetectorSettings
-from instrument.signal.features import FeatureSchema, feature_vector
-from instrument.signal.fitter import GaussianFit, fit_burst
-from instrument.signal.presets import FitPreset
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
+from angvel.instrument.signal.features import FeatureSchema, feature_vector
+from angvel.instrument.signal.fitter import GaussianFit, fit_burst
+from angvel.instrument.signal.presets import FitPreset
 
 
 @dataclass(frozen=True, eq=False)

@@ -25,9 +25,9 @@ import numpy as np
 from scipy import ndimage
 from scipy import signal as sps
 
-from instrument.checks import positive_float
-from instrument.errors import ParameterError
-from instrument.signal.noise import NoiseFloor, robust_level_and_sigma
+from angvel.instrument.checks import positive_float
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.noise import NoiseFloor, robust_level_and_sigma
 
 # Rejection reasons (a burst with reason "" is passed on to the fitter).
 REASON_NONFINITE = "non-finite samples"
@@ -101,8 +101,8 @@ class DetectorSettings:
         below 5 % of its peak) and the longest lit burst; the long rect is 1.25 × that null,
         the short rect 1/40 of it. ``fs`` (Hz) defaults to the scene's.
         """
-        from instrument.sim.sampler import sample_orbits
-        from instrument.sim.simulator import Simulator
+        from angvel.instrument.sim.sampler import sample_orbits
+        from angvel.instrument.sim.simulator import Simulator
 
         fs = scene.fs if fs is None else positive_float("fs", fs)
         pilot_scene = scene.with_fs(fs).with_detector(noise_std=0.0)

@@ -21,8 +21,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.errors import ParameterError
-from instrument.signal.fitter import GaussianFit
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.signal.fitter import GaussianFit
 
 SCHEMA_NAME = "angvel.features"
 SCHEMA_VERSION = 1

@@ -30,7 +30,7 @@ import numpy as np
 from scipy import linalg, ndimage, optimize
 from scipy import signal as sps
 
-from instrument.signal.presets import FitPreset
+from angvel.instrument.signal.presets import FitPreset
 
 REASON_TOO_FEW = "too few points"
 REASON_NONFINITE = "non-finite samples"

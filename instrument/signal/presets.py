@@ -5,7 +5,7 @@ from __future__ import annotations
 
 from dataclasses import asdict, dataclass
 
-from instrument.errors import ParameterError
+from angvel.instrument.errors import ParameterError
 
 
 @dataclass(frozen=True)

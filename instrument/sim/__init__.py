@@ -1,3 +1,3 @@
 """The physics simulator of the sensor (paper Sec. 2): beams, particle blur, trajectories,
 detector, scenes and particle flows. Import from the submodules, e.g.
-``from instrument.sim.simulator import Simulator``."""
+``from angvel.instrument.sim.simulator import Simulator``."""

@@ -24,8 +24,8 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy import optimize, special
 
-from instrument.checks import finite_float, integer, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.checks import finite_float, integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 #: Relative intensity below which a beam is taken to be dark when sizing a grid.
 DARK_LEVEL = 1e-12

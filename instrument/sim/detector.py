@@ -23,8 +23,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from instrument.checks import finite_float, integer, nonnegative_float, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.checks import finite_float, integer, nonnegative_float, positive_float
+from angvel.instrument.errors import ParameterError
 
 LOWPASS_KINDS = ("single-pole", "butterworth")
 

@@ -13,10 +13,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import ndimage
 
-from instrument.errors import ParameterError
-from instrument.sim.beams import Beam
-from instrument.sim.grid import Grid
-from instrument.sim.particle import Particle, blur_by_disc, disc_kernel
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.beams import Beam
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.particle import Particle, blur_by_disc, disc_kernel
 
 
 @dataclass(frozen=True, eq=False)

@@ -11,8 +11,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.checks import integer, positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.checks import integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 
 @dataclass(frozen=True)

@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from instrument.checks import positive_float
-from instrument.errors import ParameterError
+from angvel.instrument.checks import positive_float
+from angvel.instrument.errors import ParameterError
 
 KERNEL_MODES = ("area", "binary")
 

@@ -12,9 +12,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.errors import SceneError
-from instrument.sim.scene import Scene
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import SceneError
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
 
 @dataclass(frozen=True)

@@ -19,11 +19,11 @@ from typing import Any
 
 import numpy as np
 
-from instrument.errors import AngvelError, ParameterError, SceneError
-from instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
-from instrument.sim.detector import DetectorModel, LowPass
-from instrument.sim.grid import Grid
-from instrument.sim.particle import Particle
+from angvel.instrument.errors import AngvelError, ParameterError, SceneError
+from angvel.instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
+from angvel.instrument.sim.detector import DetectorModel, LowPass
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.particle import Particle
 
 DIRECTIONS = ("ccw", "cw", "both")
 
@@ -348,7 +348,7 @@ def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
 
 def builtin_scene_names() -> list[str]:
     """Names of the scenes shipped with angvel."""
-    folder = resources.files("instrument.sim") / "scenes"
+    folder = resources.files("angvel.instrument.sim") / "scenes"
     return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".toml"))
 
 
@@ -361,7 +361,7 @@ def load_scene(name_or_path: str | Path) -> Scene:
     base_dir: Path | None
     candidate = Path(name_or_path)
     if isinstance(name_or_path, str) and name_or_path in builtin_scene_names():
-        text = (resources.files("instrument.sim") / "scenes" / f"{name_or_path}.toml").read_text()
+        text = (resources.files("angvel.instrument.sim") / "scenes" / f"{name_or_path}.toml").read_text()
         base_dir = None
         where = f"built-in scene {name_or_path!r}"
     elif candidate.suffix == ".toml" or candidate.exists():

@@ -12,12 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.errors import ParameterError, TrajectoryError
-from instrument.sim.beams import DARK_LEVEL
-from instrument.sim.field import BlurredField, FieldCache
-from instrument.sim.sampler import OrbitSet
-from instrument.sim.scene import Scene
-from instrument.sim.trajectory import GridPass, Trajectory
+from angvel.instrument.errors import ParameterError, TrajectoryError
+from angvel.instrument.sim.beams import DARK_LEVEL
+from angvel.instrument.sim.field import BlurredField, FieldCache
+from angvel.instrument.sim.sampler import OrbitSet
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.trajectory import GridPass, Trajectory
 
 #: Default upper bound on the samples of one transit (400 MB of float64).
 MAX_TRANSIT_SAMPLES = 50_000_000

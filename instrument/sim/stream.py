@@ -18,10 +18,10 @@ from pathlib import Path
 
 import numpy as np
 
-from instrument.errors import ParameterError
-from instrument.sim.sampler import sample_orbits
-from instrument.sim.scene import Scene
-from instrument.sim.simulator import Simulator
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.sampler import sample_orbits
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.simulator import Simulator
 
 #: Orbits simulated (noise-free) to estimate a scene's mean transit time.
 PILOT_ORBITS = 256

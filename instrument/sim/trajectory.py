@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.checks import finite_float, nonnegative_float, positive_float
-from instrument.errors import ParameterError
-from instrument.sim.grid import Grid
+from angvel.instrument.checks import finite_float, nonnegative_float, positive_float
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.grid import Grid
 
 _TWO_PI = 2.0 * math.pi
 

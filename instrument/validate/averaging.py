@@ -17,8 +17,8 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-from instrument.errors import ParameterError
-from instrument.validate.rig import Recording
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.validate.rig import Recording
 
 #: The paper's DMD frame rate, Hz.
 PAPER_FRAME_RATE_HZ = 0.225

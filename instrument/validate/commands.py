@@ -15,19 +15,19 @@ import sys
 from typing import Any
 
 
-from instrument.checks import finite_float_arg  # noqa: E402
+from angvel.instrument.checks import finite_float_arg  # noqa: E402
 
 _float = finite_float_arg
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
     """Run the validation on the virtual bench or a rig file; write the report."""
-    from drivers.bench import build_rig
-    from instrument.sim.scene import load_scene
-    from instrument.validate.grid import parse_grid
-    from instrument.validate.report import write_report
-    from instrument.validate.rig import AcquisitionSettings, RigConfig, load_rig
-    from instrument.validate.run import (
+    from angvel.drivers.bench import build_rig
+    from angvel.instrument.sim.scene import load_scene
+    from angvel.instrument.validate.grid import parse_grid
+    from angvel.instrument.validate.report import write_report
+    from angvel.instrument.validate.rig import AcquisitionSettings, RigConfig, load_rig
+    from angvel.instrument.validate.run import (
         HologramDesign,
         ValidationSettings,
         plan_runs,
@@ -72,7 +72,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_hologram(args: argparse.Namespace) -> int:
     """Compute a ±l petal hologram and write it as a PNG of the panel's size."""
-    from drivers.slm import hologram_command
+    from angvel.drivers.slm import hologram_command
 
     h = hologram_command(
         args.l, args.w0, args.slm, args.out,
@@ -88,7 +88,7 @@ def cmd_hologram(args: argparse.Namespace) -> int:
 
 def add_subcommands(subparsers: Any) -> None:
     """Add ``validate`` and ``hologram`` to the ``angvel`` sub-parsers."""
-    from drivers.slm.encoding import ENCODING_NAMES
+    from angvel.drivers.slm.encoding import ENCODING_NAMES
 
     v = subparsers.add_parser(
         "validate",

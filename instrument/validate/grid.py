@@ -15,8 +15,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from instrument.errors import ParameterError
-from instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.trajectory import ArcTrajectory
 
 
 class GridError(ParameterError):

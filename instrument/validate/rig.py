@@ -1,9 +1,9 @@
 """What a validation run needs from a rig, and the rig configuration file (data only).
 
 A *rig* is the SLM, the DMD with its video port, and the DAQ behind the photodetector. The
-validation (:mod:`instrument.validate.run`) talks to any rig through :class:`ValidationRig`;
+validation (:mod:`angvel.instrument.validate.run`) talks to any rig through :class:`ValidationRig`;
 the concrete rigs — the virtual bench and the hardware rig — are built from a
-:class:`RigConfig` by :func:`drivers.bench.build_rig`, so ``instrument`` never imports a
+:class:`RigConfig` by :func:`angvel.drivers.bench.build_rig`, so ``instrument`` never imports a
 device class.
 
 Rig file (TOML), one table per device; ``kind`` chooses real or simulated::
@@ -27,7 +27,7 @@ Rig file (TOML), one table per device; ``kind`` chooses real or simulated::
     screen = "HDMI-2"
 
     [daq]
-    kind = "serial"           # "bench" (the bench's simulated detector) | a drivers.daq registry name
+    kind = "serial"           # "bench" (the bench's simulated detector) | a angvel.drivers.daq registry name
     range_v = 5.0
     options = { url = "/dev/ttyACM0" }   # the driver's own options (serial: url)
 
@@ -49,7 +49,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from instrument.errors import ParameterError
+from angvel.instrument.errors import ParameterError
 
 SLM_KINDS = ("simulated", "qt", "external")
 DMD_KINDS = ("simulated", "lightcrafter")
@@ -96,19 +96,19 @@ class Recording:
 
 
 class ValidationRig(Protocol):
-    """A rig the validation can drive (see :mod:`drivers.bench`)."""
+    """A rig the validation can drive (see :mod:`angvel.drivers.bench`)."""
 
     name: str
 
     @property
     def panel(self) -> Any:
-        """The :class:`drivers.slm.models.SLMModel` holograms must be designed for."""
+        """The :class:`angvel.drivers.slm.models.SLMModel` holograms must be designed for."""
 
     def show_hologram(self, hologram: Any) -> None:
-        """Show a :class:`drivers.slm.hologram.Hologram` on the SLM (and wait for it)."""
+        """Show a :class:`angvel.drivers.slm.hologram.Hologram` on the SLM (and wait for it)."""
 
     def upload(self, video: Any) -> Any:
-        """Configure, validate and start a :class:`drivers.dmd.video.DmdVideo` on the DMD."""
+        """Configure, validate and start a :class:`angvel.drivers.dmd.video.DmdVideo` on the DMD."""
 
     def record(self, video: Any, acquisition: AcquisitionSettings) -> Recording:
         """Play the uploaded video on the video port while the DAQ records; return it."""

@@ -1,16 +1,16 @@
 """The DMD validation experiment of paper Sec. 3 on any rig.
 
-For every (D, Ω) of a :class:`~instrument.validate.grid.ValidationGrid`:
+For every (D, Ω) of a :class:`~angvel.instrument.validate.grid.ValidationGrid`:
 
 1. render the disc's transit as a DMD video (one binary frame per sample at the scene's fs,
-   angular step Ω/fs; ``drivers.dmd.video``),
+   angular step Ω/fs; ``angvel.drivers.dmd.video``),
 2. upload it to the DMD, play it on the video port while the DAQ records,
-3. low-pass and average the middle of each frame (:mod:`~instrument.validate.averaging`):
+3. low-pass and average the middle of each frame (:mod:`~angvel.instrument.validate.averaging`):
    the *measured* burst, one value per frame,
-4. simulate the same trajectory in the scene (``instrument.sim``, noiseless): the *simulated*
+4. simulate the same trajectory in the scene (``angvel.instrument.sim``, noiseless): the *simulated*
    burst, one value per sample,
 5. compare them with the normalized maximum cross-correlation of Eq. 2
-   (:func:`~instrument.validate.xcorr.normalized_max_xcorr`).
+   (:func:`~angvel.instrument.validate.xcorr.normalized_max_xcorr`).
 
 The hologram (the ±l petal beam of the scene, or a deliberately different l) is shown once
 before the first run. The result is each run's correlation, their mean ± std, and pass/fail
@@ -19,7 +19,7 @@ of the mean against the paper's threshold 0.90. Every video is built and checked
 fast for fs (< 25 samples), an empty grid, or frame and DAQ rates the averaging cannot use
 raise :class:`ValidationInputError`.
 
-The rig comes in through :class:`~instrument.validate.rig.ValidationRig`; only pure modules of
+The rig comes in through :class:`~angvel.instrument.validate.rig.ValidationRig`; only pure modules of
 ``drivers`` (video rendering, hologram design) are imported here, no device class.
 """
 
@@ -32,21 +32,21 @@ from typing import Callable
 
 import numpy as np
 
-from instrument.errors import AngvelError, ParameterError
-from instrument.sim.scene import Scene
-from instrument.sim.simulator import Simulator
-from instrument.validate.averaging import FrameAveraging
-from instrument.validate.grid import ValidationGrid, ValidationPoint
-from instrument.validate.rig import AcquisitionSettings, ValidationRig
-from instrument.validate.xcorr import normalized_max_xcorr
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.validate.averaging import FrameAveraging
+from angvel.instrument.validate.grid import ValidationGrid, ValidationPoint
+from angvel.instrument.validate.rig import AcquisitionSettings, ValidationRig
+from angvel.instrument.validate.xcorr import normalized_max_xcorr
 
-from drivers.dmd.geometry import BeamOnDmd
-from drivers.dmd.render import DiscTransit
-from drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
-from drivers.slm.carrier import BlazedCarrier
-from drivers.slm.fields import InputBeam
-from drivers.slm.hologram import Hologram, petal_hologram
-from drivers.slm.models import SLMModel
+from angvel.drivers.dmd.geometry import BeamOnDmd
+from angvel.drivers.dmd.render import DiscTransit
+from angvel.drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
+from angvel.drivers.slm.carrier import BlazedCarrier
+from angvel.drivers.slm.fields import InputBeam
+from angvel.drivers.slm.hologram import Hologram, petal_hologram
+from angvel.drivers.slm.models import SLMModel
 
 #: The paper's pass threshold on the mean correlation (Sec. 3.2).
 PAPER_THRESHOLD = 0.90

@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import signal
 
-from instrument.errors import ParameterError
+from angvel.instrument.errors import ParameterError
 
 
 def _as_signal(name: str, v: np.ndarray) -> np.ndarray:

@@ -14,15 +14,15 @@ from typing import Any
 
 import numpy as np
 
-from drivers.daq.errors import DaqError
-from instrument.sim.scene import Scene
+from angvel.drivers.daq.errors import DaqError
+from angvel.instrument.sim.scene import Scene
 
 #: Longest wait for the child to open its pty, s (it imports numpy and scipy first).
 START_TIMEOUT_S = 60.0
 
 
 def _serve(scene: Scene, seed: int, options: dict[str, Any], conn: Connection) -> None:
-    from drivers.daq.sim.pty import SimulatedSerialDaq
+    from angvel.drivers.daq.sim.pty import SimulatedSerialDaq
 
     with SimulatedSerialDaq(scene, np.random.default_rng(seed), **options) as dev:
         conn.send(dev.port)
@@ -30,7 +30,7 @@ def _serve(scene: Scene, seed: int, options: dict[str, Any], conn: Connection) -
 
 
 class SimulatedDaqProcess:
-    """A :class:`~drivers.daq.sim.pty.SimulatedSerialDaq` streaming ``scene`` (flow seeded by
+    """A :class:`~angvel.drivers.daq.sim.pty.SimulatedSerialDaq` streaming ``scene`` (flow seeded by
     ``seed``) in a spawned child process; ``options`` go to the device (``paced``,
     ``frame_samples``, ``faults``, …). :attr:`port`: the pty to open with the serial driver.
     A context manager. Raises DaqError if the child does not report its port within

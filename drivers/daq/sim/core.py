@@ -1,11 +1,11 @@
 """The simulated DAQ's firmware: the device side of docs/daq-protocol.md, with fault injection.
 
 :class:`SimDaqCore` is transport-free. A transport (the pty device in
-:mod:`drivers.daq.sim.pty`, the pyusb backend in :mod:`drivers.daq.sim.usb`) hands it the
+:mod:`angvel.drivers.daq.sim.pty`, the pyusb backend in :mod:`angvel.drivers.daq.sim.usb`) hands it the
 host's bytes (:meth:`receive`), lets it produce frames when they are due (:meth:`poll`) and
 takes bytes to send (:meth:`take_output`).
 
-Samples come from a :class:`~instrument.sim.stream.FlowStream` on the given scene, created
+Samples come from a :class:`~angvel.instrument.sim.stream.FlowStream` on the given scene, created
 at the first START at the configured rate from the given generator — so
 ``FlowStream(scene.with_fs(rate), np.random.default_rng(seed))`` reproduces, sample for
 sample, what the device sends. The flow advances only while the device streams.
@@ -31,8 +31,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from drivers.daq.base import DaqConstraints
-from drivers.daq.protocol import (
+from angvel.drivers.daq.base import DaqConstraints
+from angvel.drivers.daq.protocol import (
     MAX_COMMAND,
     Capabilities,
     SampleFormat,
@@ -43,10 +43,10 @@ from drivers.daq.protocol import (
     format_identity,
     volts_to_codes,
 )
-from instrument.checks import integer, nonnegative_float, positive_float
-from instrument.errors import ParameterError
-from instrument.sim.scene import Scene
-from instrument.sim.stream import FlowStream
+from angvel.instrument.checks import integer, nonnegative_float, positive_float
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.scene import Scene
+from angvel.instrument.sim.stream import FlowStream
 
 #: What the simulated device offers (modelled on the NI USB-6215: ≤ 250 kS/s, four ranges).
 SIM_CAPABILITIES = Capabilities(

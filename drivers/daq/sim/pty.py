@@ -6,7 +6,7 @@ busy loop). The host opens :attr:`PtyDevice.port`: the slave path, or, if ``link
 given, a symlink to it that the device moves on every replug — like udev's
 ``/dev/serial/by-id/...`` links — so a reconnecting driver finds the new pty at the same path.
 
-- :class:`SimulatedSerialDaq`: the angvel DAQ (a :class:`~drivers.daq.sim.core.SimDaqCore`).
+- :class:`SimulatedSerialDaq`: the angvel DAQ (a :class:`~angvel.drivers.daq.sim.core.SimDaqCore`).
 - :class:`ForeignSerialDevice`: a device of some other protocol that answers every line
   with fixed bytes (for the "garbage answer to identify" case).
 - :class:`SimSerialDaqDriver`: registry name ``"sim-serial"``, the serial driver bundled with
@@ -28,12 +28,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from drivers.daq.errors import DaqError, DaqStateError
-from drivers.daq.link import ByteChannel
-from drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
-from drivers.daq.sim.core import FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
-from instrument.checks import nonnegative_float
-from instrument.sim.scene import Scene, load_scene
+from angvel.drivers.daq.errors import DaqError, DaqStateError
+from angvel.drivers.daq.link import ByteChannel
+from angvel.drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
+from angvel.drivers.daq.sim.core import FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
+from angvel.instrument.checks import nonnegative_float
+from angvel.instrument.sim.scene import Scene, load_scene
 
 log = logging.getLogger(__name__)
 

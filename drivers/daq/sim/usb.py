@@ -2,7 +2,7 @@
 
 :class:`SimUsbBackend` implements just what pyusb's ``usb.core`` calls for one device with one
 configuration, one vendor interface and two bulk endpoints (0x01 OUT, 0x81 IN), plus string
-descriptors. Bulk OUT bytes go to a :class:`~drivers.daq.sim.core.SimDaqCore`; bulk IN reads
+descriptors. Bulk OUT bytes go to a :class:`~angvel.drivers.daq.sim.core.SimDaqCore`; bulk IN reads
 return the core's frames. No thread: a read produces what is due, and in paced mode sleeps
 (at most its timeout) until the next frame is due. :meth:`unplug` / :meth:`replug` model the
 cable; reads and writes on a handle from before an unplug fail with ENODEV, as libusb's do.
@@ -20,8 +20,8 @@ from typing import Any
 import usb.backend
 import usb.core
 
-from drivers.daq.sim.core import OutItem, SimDaqCore
-from drivers.daq.usb_bulk import TEST_PRODUCT_ID, TEST_VENDOR_ID
+from angvel.drivers.daq.sim.core import OutItem, SimDaqCore
+from angvel.drivers.daq.usb_bulk import TEST_PRODUCT_ID, TEST_VENDOR_ID
 
 EP_OUT = 0x01
 EP_IN = 0x81
