@@ -50,14 +50,14 @@ from angvel.instrument.validate.rig import AcquisitionSettings, RigConfig, RigCo
 from angvel.drivers.daq.base import DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, RawBlock
 from angvel.drivers.dmd.emulator import MirrorState
 from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
-from angvel.drivers.dmd.geometry import BeamOnDmd
+from angvel.instrument.optics.dmd_geometry import BeamOnDmd
 from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 from angvel.drivers.dmd.video import DmdVideo, PlaybackMode
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.fields import InputBeam
-from angvel.drivers.slm.hologram import Hologram
-from angvel.drivers.slm.models import SLMModel, slm_model
-from angvel.drivers.slm.optics import Iris, Telescope4f
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.hologram import Hologram
+from angvel.instrument.optics.slm_models import SLMModel, slm_model
+from angvel.instrument.optics.relay import Iris, Telescope4f
 from angvel.drivers.slm.simulated import SimulatedSLM
 
 #: Video-port frame rate of the LightCrafter 4500, Hz.

@@ -9,25 +9,23 @@ import time
 
 import numpy as np
 import pytest
-from scipy import signal
-
-from angvel.instrument.sim.grid import Grid
-from angvel.instrument.sim.trajectory import ArcTrajectory
-from angvel.instrument.validate.rig import AcquisitionSettings
-
 from angvel.drivers.bench import (
     DMD_LATENCY_VSYNCS,
     BenchImperfections,
+    BenchOptics,
     OneOverFDrift,
     Photodetector,
-    BenchOptics,
     VirtualBench,
 )
 from angvel.drivers.daq.errors import DaqConfigError
-from angvel.drivers.dmd.render import DiscTransit
 from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
-from angvel.drivers.slm import InputBeam, petal_hologram
-from angvel.drivers.slm.fields import gaussian_area_deviation
+from angvel.instrument.optics.dmd_render import DiscTransit
+from angvel.instrument.optics.fields import InputBeam, gaussian_area_deviation
+from angvel.instrument.optics.hologram import petal_hologram
+from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.trajectory import ArcTrajectory
+from angvel.instrument.validate.rig import AcquisitionSettings
+from scipy import signal
 
 PAPER_GRID = Grid(986, 616)
 

@@ -52,7 +52,8 @@ def test_the_screens_are_listed(screens):
 
 
 def test_hologram_round_trips_bit_for_bit(screens):
-    from angvel.drivers.slm import petal_hologram, slm_model
+    from angvel.instrument.optics.hologram import petal_hologram
+    from angvel.instrument.optics.slm_models import slm_model
 
     hologram = petal_hologram(4, 1000.0, slm_model("SDE1024"))
     noise = np.random.default_rng(7).integers(0, 256, (768, 1024), dtype=np.uint8)
@@ -67,8 +68,8 @@ def test_hologram_round_trips_bit_for_bit(screens):
 
 def test_dmd_video_frame_round_trips_bit_for_bit(screens):
     from angvel.drivers.dmd.bitplanes import unpack_bit_planes
-    from angvel.drivers.dmd.render import DiscTransit
     from angvel.drivers.dmd.video import make_video
+    from angvel.instrument.optics.dmd_render import DiscTransit
     from angvel.instrument.sim.grid import Grid
     from angvel.instrument.sim.trajectory import ArcTrajectory
 
@@ -126,8 +127,9 @@ def test_a_tampered_image_fails_the_read_back(screens, monkeypatch):
 
 
 def test_qt_slm_shows_holograms(screens):
-    from angvel.drivers.slm import petal_hologram, slm_model
     from angvel.drivers.slm.qt_slm import QtSLM
+    from angvel.instrument.optics.hologram import petal_hologram
+    from angvel.instrument.optics.slm_models import slm_model
 
     model = slm_model("SDE1024")
     hologram = petal_hologram(3, 1000.0, model, relative_phase=math.pi / 3)
@@ -142,8 +144,8 @@ def test_qt_slm_shows_holograms(screens):
 
 def test_qt_video_port_plays_a_held_video(screens):
     from angvel.drivers.dmd.qt_video import QtVideoPort
-    from angvel.drivers.dmd.render import DiscTransit
     from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
+    from angvel.instrument.optics.dmd_render import DiscTransit
     from angvel.instrument.sim.grid import Grid
     from angvel.instrument.sim.trajectory import ArcTrajectory
 

@@ -30,7 +30,7 @@ from angvel.drivers.dmd.errors import (
 )
 from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 from angvel.drivers.dmd.protocol import MessageAssembler
-from angvel.drivers.dmd.render import DiscTransit
+from angvel.instrument.optics.dmd_render import DiscTransit
 from angvel.drivers.dmd.sequence import PatternSequence
 from angvel.drivers.dmd.usb_transport import Dlpc350UsbTransport, UsbSettings
 from angvel.drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video

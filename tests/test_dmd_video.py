@@ -16,8 +16,8 @@ from angvel.instrument.sim.trajectory import ArcTrajectory
 from angvel.drivers.dmd import commands as c
 from angvel.drivers.dmd.bitplanes import pack_bit_planes, set_plane_region, unpack_bit_planes
 from angvel.drivers.dmd.errors import DmdParameterError, DmdVideoError
-from angvel.drivers.dmd.geometry import BeamOnDmd, DiamondArray
-from angvel.drivers.dmd.render import DiscTransit, render_transit
+from angvel.instrument.optics.dmd_geometry import BeamOnDmd, DiamondArray
+from angvel.instrument.optics.dmd_render import DiscTransit, render_transit
 from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
 
 GRID = Grid(986, 616)  # the paper scene's grid, 7.637 µm per px

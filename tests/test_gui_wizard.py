@@ -23,7 +23,7 @@ from PySide6.QtCore import Qt, QTimer  # noqa: E402
 from PySide6.QtWidgets import QWizard  # noqa: E402
 
 from angvel.drivers.dmd.base import DmdState  # noqa: E402
-from angvel.drivers.slm.png import decode_png_gray8  # noqa: E402
+from angvel.instrument.optics.hologram_png import decode_png_gray8  # noqa: E402
 from angvel.instrument.validate.grid import ValidationGrid  # noqa: E402
 from angvel.instrument.validate.rig import RigConfig, rig_from_dict  # noqa: E402
 from angvel.instrument.validate.run import run_validation  # noqa: E402

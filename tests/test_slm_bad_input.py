@@ -6,30 +6,27 @@ import math
 
 import numpy as np
 import pytest
-
-from angvel.instrument.errors import AngvelError, ParameterError
-
-from angvel.drivers.slm import (
-    BlazedCarrier,
-    InputBeam,
-    Iris,
-    PhaseLUT,
-    SimulatedSLM,
-    Telescope4f,
-    design_hologram,
-    encoding_for_stroke,
-    hologram_command,
-    petal_hologram,
-    slm_model,
-)
-from angvel.drivers.slm.encoding import BesselJ1Encoding, SincEncoding
 from angvel.drivers.slm.errors import (
     CarrierError,
     HologramFormatError,
     PhaseStrokeError,
-    SlmError,
     UnknownSlmModelError,
 )
+from angvel.drivers.slm.simulated import SimulatedSLM
+from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.commands import hologram_command
+from angvel.instrument.optics.encoding import (
+    BesselJ1Encoding,
+    SincEncoding,
+    encoding_for_stroke,
+)
+from angvel.instrument.optics.errors import OpticsError
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.hologram import design_hologram, petal_hologram
+from angvel.instrument.optics.lut import PhaseLUT
+from angvel.instrument.optics.relay import Iris, Telescope4f
+from angvel.instrument.optics.slm_models import slm_model
 
 PANEL = slm_model("PLUTO-2").cropped(256, 256)  # 8 µm, 2π
 W0 = 24 * 8.0
@@ -37,8 +34,8 @@ W0 = 24 * 8.0
 
 def test_error_hierarchy():
     for cls in (CarrierError, HologramFormatError, PhaseStrokeError, UnknownSlmModelError):
-        assert issubclass(cls, SlmError) and issubclass(cls, ParameterError)
-    assert issubclass(SlmError, AngvelError)
+        assert issubclass(cls, OpticsError) and issubclass(cls, ParameterError)
+    assert issubclass(OpticsError, AngvelError)
 
 
 @pytest.mark.parametrize("w0", [0.0, -5.0, math.nan, math.inf, "wide"])

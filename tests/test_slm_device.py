@@ -9,23 +9,20 @@ import zlib
 
 import numpy as np
 import pytest
-
-from angvel.drivers.slm import (
-    SLM_MODELS,
-    BlazedCarrier,
-    InputBeam,
-    Iris,
-    SimulatedSLM,
-    SpatialLightModulator,
-    Telescope4f,
-    hologram_command,
-    petal_hologram,
+from angvel.drivers.slm.base import SpatialLightModulator
+from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
+from angvel.drivers.slm.simulated import SimulatedSLM
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.commands import hologram_command
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.hologram import petal_hologram
+from angvel.instrument.optics.hologram_png import (
+    encode_png_gray8,
     read_hologram_png,
-    slm_model,
     write_hologram_png,
 )
-from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
-from angvel.drivers.slm.png import encode_png_gray8
+from angvel.instrument.optics.relay import Iris, Telescope4f
+from angvel.instrument.optics.slm_models import SLM_MODELS, slm_model
 
 SMALL = slm_model("SDE1024").cropped(96, 64)
 

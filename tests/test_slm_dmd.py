@@ -15,12 +15,12 @@ from scipy import signal
 from angvel.instrument.sim.beams import PetalBeam
 from angvel.instrument.sim.grid import Grid
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.errors import SlmStateError
-from angvel.drivers.slm.fields import InputBeam, lg_mode, petal_field
-from angvel.drivers.slm.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
-from angvel.drivers.slm.models import slm_model
-from angvel.drivers.slm.optics import Iris, Telescope4f
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.errors import RelayError
+from angvel.instrument.optics.fields import InputBeam, lg_mode, petal_field
+from angvel.instrument.optics.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
+from angvel.instrument.optics.slm_models import slm_model
+from angvel.instrument.optics.relay import Iris, Telescope4f
 from angvel.drivers.slm.simulated import SimulatedSLM
 
 CARRIER = BlazedCarrier(8.0, 0.0)
@@ -214,7 +214,7 @@ def test_carrier_that_misses_the_iris_gives_no_beam():
         assert slm.first_order_efficiency() < 1e-6
         blank = np.zeros(PANEL.shape, dtype=np.uint8)
         slm.show(blank)
-        with pytest.raises(SlmStateError, match="no light"):
+        with pytest.raises(RelayError, match="no light"):
             slm.dmd_intensity(DMD)
 
 

@@ -11,16 +11,16 @@ import numpy as np
 import pytest
 from scipy import optimize, special
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.encoding import (
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.encoding import (
     BesselJ0Encoding,
     BesselJ1Encoding,
     SincEncoding,
     wrap_phase,
 )
-from angvel.drivers.slm.hologram import display_phase
-from angvel.drivers.slm.lut import PhaseLUT
-from angvel.drivers.slm.models import slm_model
+from angvel.instrument.optics.hologram import display_phase
+from angvel.instrument.optics.lut import PhaseLUT
+from angvel.instrument.optics.slm_models import slm_model
 
 J1_ARGMAX = special.jnp_zeros(1, 1)[0]  # 1.8412
 A_GRID = np.linspace(0.0, 1.0, 10001)
@@ -83,7 +83,7 @@ def uniform_hologram_phase(model, encoding, a_value, period=8.0, hit_extremes=Tr
 
 
 def test_sde1024_frame_is_uint8_at_native_resolution():
-    from angvel.drivers.slm.hologram import petal_hologram
+    from angvel.instrument.optics.hologram import petal_hologram
 
     model = slm_model("SDE1024")
     h = petal_hologram(4, 1000.0, model)

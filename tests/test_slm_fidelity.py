@@ -17,17 +17,17 @@ import numpy as np
 import pytest
 from scipy import optimize, special
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.encoding import (
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.encoding import (
     BesselJ1Encoding,
     PhaseOnlyEncoding,
     SimpleEncoding,
 )
-from angvel.drivers.slm.fields import InputBeam, gaussian_area_deviation, lg_mode, petal_field
-from angvel.drivers.slm.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
-from angvel.drivers.slm.lut import PhaseLUT
-from angvel.drivers.slm.models import slm_model
-from angvel.drivers.slm.optics import FirstOrderRelay, Iris, Telescope4f
+from angvel.instrument.optics.fields import InputBeam, gaussian_area_deviation, lg_mode, petal_field
+from angvel.instrument.optics.hologram import design_hologram, lg_hologram, petal_hologram, slm_coordinates
+from angvel.instrument.optics.lut import PhaseLUT
+from angvel.instrument.optics.slm_models import slm_model
+from angvel.instrument.optics.relay import FirstOrderRelay, Iris, Telescope4f
 from angvel.drivers.slm.simulated import SimulatedSLM
 
 PANEL_2PI = slm_model("PLUTO-2").cropped(256, 256)  # 2π stroke, 8 µm
@@ -325,7 +325,7 @@ def test_simulated_slm_matches_the_optics_functions(scale):
 
 
 def test_library_overlap_measures_agree_with_direct_sums():
-    from angvel.drivers.slm.fields import mode_coefficients, overlap_fidelity
+    from angvel.instrument.optics.fields import mode_coefficients, overlap_fidelity
 
     xx, yy = window_coordinates(64, 64)
     u = petal_field(3, 8.0, 0.7, xx, yy)

@@ -8,12 +8,22 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-
 from angvel.instrument.sim.grid import Grid
 from angvel.instrument.validate.averaging import AveragingError, FrameAveraging
 from angvel.instrument.validate.grid import GridError, ValidationGrid, parse_grid
-from angvel.instrument.validate.rig import AcquisitionSettings, RigConfigError, Recording, load_rig, rig_from_dict
-from angvel.instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs, run_validation
+from angvel.instrument.validate.rig import (
+    AcquisitionSettings,
+    Recording,
+    RigConfigError,
+    load_rig,
+    rig_from_dict,
+)
+from angvel.instrument.validate.run import (
+    ValidationInputError,
+    ValidationSettings,
+    plan_runs,
+    run_validation,
+)
 
 
 class UntouchableRig:
@@ -166,7 +176,7 @@ def test_cli_validate_refuses_an_empty_grid_before_building_the_rig(tmp_path, mo
 
 
 def test_cli_hologram_writes_the_png(tmp_path, capsys):
-    from angvel.drivers.slm import read_hologram_png
+    from angvel.instrument.optics.hologram_png import read_hologram_png
 
     out = tmp_path / "holo.png"
     args = _parser().parse_args(["hologram", "--l", "4", "--w0", "1000", "--slm", "SDE1024", "--out", str(out)])

@@ -11,7 +11,7 @@ import json
 import numpy as np
 import pytest
 
-from angvel.drivers.slm.png import decode_png_gray8
+from angvel.instrument.optics.hologram_png import decode_png_gray8
 
 
 def _validate(tmp_path, *extra):

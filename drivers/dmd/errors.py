@@ -8,7 +8,9 @@ command, endpoint and attempt failed.
 
 from __future__ import annotations
 
-from angvel.instrument.errors import AngvelError, ParameterError, TrajectoryError
+from angvel.instrument.errors import AngvelError, ParameterError
+# Rendering a video is pattern design; its error is re-exported for the video builder.
+from angvel.instrument.optics.errors import DmdPatternError, DmdVideoError  # noqa: F401
 
 
 class DmdError(AngvelError):
@@ -18,11 +20,6 @@ class DmdError(AngvelError):
 class DmdParameterError(DmdError, ParameterError):
     """A DMD setting is out of range or breaks one of the DLPC350's own rules
     (minimum exposure per bit depth, the 230 µs exposure gap, LUT size, VSYNC budget)."""
-
-
-class DmdVideoError(DmdError, TrajectoryError):
-    """A DMD video cannot be rendered: the disc leaves the mirror array, the transit has
-    too few samples, or the video would be too long."""
 
 
 class DmdProtocolError(DmdError):

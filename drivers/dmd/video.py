@@ -31,8 +31,8 @@ from angvel.drivers.dmd import rules
 from angvel.drivers.dmd.bitplanes import PLANES_PER_FRAME, set_plane_region, unpack_bit_planes
 from angvel.drivers.dmd.commands import ExposurePeriod, LutTrigger, PatternLutEntry
 from angvel.drivers.dmd.errors import DmdParameterError
-from angvel.drivers.dmd.geometry import BeamOnDmd
-from angvel.drivers.dmd.render import DiscTransit, RenderedTransit, render_transit
+from angvel.instrument.optics.dmd_geometry import BeamOnDmd
+from angvel.instrument.optics.dmd_render import DiscTransit, RenderedTransit, render_transit
 from angvel.drivers.dmd.sequence import PatternSequence
 
 #: Paper Sec. 3.1: each frame played for 1/0.225 Hz = 4.44 s.

@@ -11,7 +11,7 @@ public             hook                         contract
 ``identity()``     ``_do_identity()``           vendor/model/serial of the open device
 =================  ===========================  ==============================================
 
-``constraints`` is the :class:`~angvel.drivers.slm.models.SLMModel` (resolution, pitch, bit depth,
+``constraints`` is the :class:`~angvel.instrument.optics.slm_models.SLMModel` (resolution, pitch, bit depth,
 stroke). A frame is validated before the hook sees it: shape (height, width), an unsigned
 integer dtype wide enough for the bit depth, levels below 2^bit_depth. Real drivers (e.g. a
 fullscreen Qt window on the SLM's screen) and :class:`~angvel.drivers.slm.simulated.SimulatedSLM`
@@ -26,8 +26,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
-from angvel.drivers.slm.hologram import Hologram
-from angvel.drivers.slm.models import SLMModel
+from angvel.instrument.optics.hologram import Hologram
+from angvel.instrument.optics.slm_models import SLMModel
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ import numpy as np
 
 from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
 from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
-from angvel.drivers.slm.models import SLMModel
+from angvel.instrument.optics.slm_models import SLMModel
 
 #: Default wait after a new frame for the liquid crystal to settle, s.
 DEFAULT_SETTLE_S = 0.2

@@ -1,10 +1,10 @@
 """A simulated SLM whose optics are computed: the shown gray frame sets the beam at the DMD.
 
-Chain (:mod:`angvel.drivers.slm.optics`): gray g → phase θ = φ_true(g) of the panel's *actual*
+Chain (:mod:`angvel.instrument.optics.relay`): gray g → phase θ = φ_true(g) of the panel's *actual*
 response → E_in·e^{iθ} → Fourier plane of L1 → iris → 4f image at the DMD (magnification M,
 inverted). A wrong hologram therefore gives a wrong beam, and the imperfections are physical:
 
-- ``input_beam``: the real illumination (e.g. :class:`~angvel.drivers.slm.fields.InputBeam` with a
+- ``input_beam``: the real illumination (e.g. :class:`~angvel.instrument.optics.fields.InputBeam` with a
   halo), which may differ from the Gaussian the hologram was designed for;
 - ``response``: the real gray → phase curve, which may differ from the calibration LUT the
   hologram was quantised with (a phase LUT error); default: the model's affine calibration.
@@ -23,10 +23,10 @@ from angvel.instrument.sim.grid import Grid
 
 from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
 from angvel.drivers.slm.errors import SlmParameterError, SlmStateError
-from angvel.drivers.slm.fields import InputBeam
-from angvel.drivers.slm.lut import PhaseLUT
-from angvel.drivers.slm.models import SLMModel
-from angvel.drivers.slm.optics import FirstOrderRelay, Iris, RelayedBeam, Telescope4f
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.lut import PhaseLUT
+from angvel.instrument.optics.slm_models import SLMModel
+from angvel.instrument.optics.relay import FirstOrderRelay, Iris, RelayedBeam, Telescope4f
 
 
 class SimulatedSLM(SpatialLightModulator):

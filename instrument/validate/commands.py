@@ -14,7 +14,6 @@ import argparse
 import sys
 from typing import Any
 
-
 from angvel.instrument.checks import finite_float_arg  # noqa: E402
 
 _float = finite_float_arg
@@ -72,7 +71,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
 
 def cmd_hologram(args: argparse.Namespace) -> int:
     """Compute a ±l petal hologram and write it as a PNG of the panel's size."""
-    from angvel.drivers.slm import hologram_command
+    from angvel.instrument.optics.commands import hologram_command
 
     h = hologram_command(
         args.l, args.w0, args.slm, args.out,
@@ -88,7 +87,7 @@ def cmd_hologram(args: argparse.Namespace) -> int:
 
 def add_subcommands(subparsers: Any) -> None:
     """Add ``validate`` and ``hologram`` to the ``angvel`` sub-parsers."""
-    from angvel.drivers.slm.encoding import ENCODING_NAMES
+    from angvel.instrument.optics.encoding import ENCODING_NAMES
 
     v = subparsers.add_parser(
         "validate",

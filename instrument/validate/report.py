@@ -1,6 +1,6 @@
 """The validation report: ``report.json`` (every run, mean ± std, pass/fail) and a figure.
 
-The figure (``figure.png``, 8-bit grayscale, written with :mod:`angvel.drivers.slm.png`; matplotlib is
+The figure (``figure.png``, 8-bit grayscale, written with :mod:`angvel.instrument.optics.hologram_png`; matplotlib is
 not a dependency) is drawn with numpy. Like paper Fig. 3b–d, each of its first three panels
 shows one run's measured burst (solid, dark) over its simulated burst (dashed, grey), both
 normalised to their maximum, against frame number; the runs are those of the grid nearest to
@@ -20,7 +20,7 @@ import numpy as np
 from angvel.instrument import __version__
 from angvel.instrument.validate.run import ValidationResult
 
-from angvel.drivers.slm.png import encode_png_gray8
+from angvel.instrument.optics.hologram_png import encode_png_gray8
 
 #: The runs of paper Fig. 3b–d, (D px, Ω rad/s).
 PAPER_EXAMPLES = ((1250.0, 654.0), (1265.0, 548.0), (1250.0, 223.0))

@@ -102,10 +102,10 @@ class ValidationRig(Protocol):
 
     @property
     def panel(self) -> Any:
-        """The :class:`angvel.drivers.slm.models.SLMModel` holograms must be designed for."""
+        """The :class:`angvel.instrument.optics.slm_models.SLMModel` holograms must be designed for."""
 
     def show_hologram(self, hologram: Any) -> None:
-        """Show a :class:`angvel.drivers.slm.hologram.Hologram` on the SLM (and wait for it)."""
+        """Show a :class:`angvel.instrument.optics.hologram.Hologram` on the SLM (and wait for it)."""
 
     def upload(self, video: Any) -> Any:
         """Configure, validate and start a :class:`angvel.drivers.dmd.video.DmdVideo` on the DMD."""

@@ -40,13 +40,13 @@ from angvel.instrument.validate.grid import ValidationGrid, ValidationPoint
 from angvel.instrument.validate.rig import AcquisitionSettings, ValidationRig
 from angvel.instrument.validate.xcorr import normalized_max_xcorr
 
-from angvel.drivers.dmd.geometry import BeamOnDmd
-from angvel.drivers.dmd.render import DiscTransit
+from angvel.instrument.optics.dmd_geometry import BeamOnDmd
+from angvel.instrument.optics.dmd_render import DiscTransit
 from angvel.drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.fields import InputBeam
-from angvel.drivers.slm.hologram import Hologram, petal_hologram
-from angvel.drivers.slm.models import SLMModel
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.hologram import Hologram, petal_hologram
+from angvel.instrument.optics.slm_models import SLMModel
 
 #: The paper's pass threshold on the mean correlation (Sec. 3.2).
 PAPER_THRESHOLD = 0.90

@@ -20,8 +20,8 @@ from typing import Mapping
 from angvel.instrument.checks import integer, positive_float
 from angvel.instrument.sim.grid import Grid
 
-from angvel.drivers.slm.errors import SlmParameterError, UnknownSlmModelError
-from angvel.drivers.slm.lut import PhaseLUT
+from angvel.instrument.optics.errors import SlmParameterError, UnknownSlmModelError
+from angvel.instrument.optics.lut import PhaseLUT
 
 
 @dataclass(frozen=True)

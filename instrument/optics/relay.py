@@ -34,10 +34,10 @@ import scipy.fft
 from angvel.instrument.checks import finite_float, positive_float
 from angvel.instrument.sim.grid import Grid
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.errors import SlmParameterError, SlmStateError
-from angvel.drivers.slm.fields import InputBeam
-from angvel.drivers.slm.models import SLMModel
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.errors import SlmParameterError, RelayError
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.slm_models import SLMModel
 
 
 #: Power at the DMD (fraction of the power on the panel) below which there is no beam to image.
@@ -303,13 +303,13 @@ class RelayedBeam:
     def dmd_intensity(self, grid: Grid) -> np.ndarray:
         """Intensity at the DMD pixel centres of ``grid`` ([row, col]), peak-normalised to 1.
 
-        Raises SlmStateError if less than NO_BEAM_FRACTION of the incident power reaches the
+        Raises RelayError if less than NO_BEAM_FRACTION of the incident power reaches the
         grid (only stray light: no hologram, or the iris is not on its first order).
         """
         u = self.dmd_field(grid)
         intensity = (u * u.conj()).real
         if intensity.sum() < NO_BEAM_FRACTION:
-            raise SlmStateError(
+            raise RelayError(
                 f"no light beam at the DMD grid: only {intensity.sum():.3g} of the incident power "
                 "reaches it (is the iris on the first order of the shown hologram?)"
             )

@@ -20,7 +20,7 @@ import numpy as np
 
 from angvel.instrument.checks import finite_float
 
-from angvel.drivers.slm.errors import CarrierError
+from angvel.instrument.optics.errors import CarrierError
 
 #: Smallest carrier period, SLM px (two pixels per period is the Nyquist limit).
 MIN_PERIOD_PX = 2.0

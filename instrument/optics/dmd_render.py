@@ -22,8 +22,8 @@ from angvel.instrument.checks import integer, positive_float
 from angvel.instrument.sim.grid import Grid
 from angvel.instrument.sim.trajectory import ArcTrajectory, GridPass
 
-from angvel.drivers.dmd.errors import DmdParameterError, DmdVideoError
-from angvel.drivers.dmd.geometry import BeamOnDmd, DiscMask
+from angvel.instrument.optics.errors import DmdPatternError, DmdVideoError
+from angvel.instrument.optics.dmd_geometry import BeamOnDmd, DiscMask
 
 #: Fewest samples a transit may have: below this the burst's shape is not resolved.
 MIN_TRANSIT_SAMPLES = 25
@@ -51,9 +51,9 @@ class DiscTransit:
 
     def __post_init__(self) -> None:
         if not isinstance(self.trajectory, ArcTrajectory):
-            raise DmdParameterError(f"trajectory must be an ArcTrajectory, got {self.trajectory!r}")
+            raise DmdPatternError(f"trajectory must be an ArcTrajectory, got {self.trajectory!r}")
         if not isinstance(self.grid, Grid):
-            raise DmdParameterError(f"grid must be an angvel.instrument.sim.grid.Grid, got {self.grid!r}")
+            raise DmdPatternError(f"grid must be an angvel.instrument.sim.grid.Grid, got {self.grid!r}")
         object.__setattr__(
             self, "disc_radius_px", positive_float("disc_radius_px", self.disc_radius_px)
         )
@@ -61,7 +61,7 @@ class DiscTransit:
         for name in ("min_samples", "max_frames"):
             v = integer(name, getattr(self, name))
             if v < 1:
-                raise DmdParameterError(f"{name} must be >= 1, got {v}")
+                raise DmdPatternError(f"{name} must be >= 1, got {v}")
             object.__setattr__(self, name, v)
 
     @property

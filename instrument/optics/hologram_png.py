@@ -17,8 +17,8 @@ from typing import Mapping
 
 import numpy as np
 
-from angvel.drivers.slm.errors import HologramFormatError, SlmParameterError
-from angvel.drivers.slm.hologram import Hologram
+from angvel.instrument.optics.errors import HologramFormatError, SlmParameterError
+from angvel.instrument.optics.hologram import Hologram
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 

@@ -19,7 +19,7 @@ import numpy as np
 
 from angvel.instrument.checks import finite_float, integer, positive_float
 
-from angvel.drivers.slm.errors import PhaseStrokeError, SlmParameterError
+from angvel.instrument.optics.errors import PhaseStrokeError, SlmParameterError
 
 TWO_PI = 2.0 * math.pi
 

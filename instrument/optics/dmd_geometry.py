@@ -21,7 +21,7 @@ import numpy as np
 
 from angvel.instrument.checks import finite_float, integer, positive_float
 
-from angvel.drivers.dmd.errors import DmdParameterError
+from angvel.instrument.optics.errors import DmdPatternError
 
 
 @dataclass(frozen=True)
@@ -40,13 +40,13 @@ class DiamondArray:
         for name in ("columns", "rows"):
             v = integer(name, getattr(self, name))
             if v < 2:
-                raise DmdParameterError(f"{name} must be >= 2, got {v}")
+                raise DmdPatternError(f"{name} must be >= 2, got {v}")
             object.__setattr__(self, name, v)
         object.__setattr__(
             self, "mirror_pitch_um", positive_float("mirror_pitch_um", self.mirror_pitch_um)
         )
         if self.shifted_rows not in (0, 1):
-            raise DmdParameterError(f"shifted_rows must be 0 or 1, got {self.shifted_rows!r}")
+            raise DmdPatternError(f"shifted_rows must be 0 or 1, got {self.shifted_rows!r}")
 
     @property
     def column_pitch_um(self) -> float:

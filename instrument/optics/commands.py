@@ -13,13 +13,13 @@ import os
 
 from angvel.instrument.checks import finite_float, positive_float
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.encoding import encoding_for_stroke
-from angvel.drivers.slm.fields import InputBeam
-from angvel.drivers.slm.hologram import Hologram, petal_hologram
-from angvel.drivers.slm.lut import PhaseLUT
-from angvel.drivers.slm.models import slm_model
-from angvel.drivers.slm.png import write_hologram_png
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.encoding import encoding_for_stroke
+from angvel.instrument.optics.fields import InputBeam
+from angvel.instrument.optics.hologram import Hologram, petal_hologram
+from angvel.instrument.optics.lut import PhaseLUT
+from angvel.instrument.optics.slm_models import slm_model
+from angvel.instrument.optics.hologram_png import write_hologram_png
 
 
 def hologram_command(
@@ -39,11 +39,11 @@ def hologram_command(
 
     l: azimuthal index (non-zero integer; 2|l| petals); w0: target waist at the SLM plane, µm
     (the waist at the DMD is M·w0 for a 4f relay of magnification M); slm_name: a model of
-    :data:`angvel.drivers.slm.models.SLM_MODELS` (e.g. "SDE1024"); out: PNG path;
+    :data:`angvel.instrument.optics.slm_models.SLM_MODELS` (e.g. "SDE1024"); out: PNG path;
     input_waist: waist of the Gaussian beam on the SLM, µm (default 2.5·w0; must exceed w0);
     relative_phase: α, rad (petals at (α/2 + kπ)/l); carrier_period: Λ, SLM px (≥ 2; ≥ 8
     recommended); carrier_angle_deg: direction of the grating vector, degrees from +x;
-    encoding: one of :data:`angvel.drivers.slm.encoding.ENCODING_NAMES`; two_pi_gray: gray level of
+    encoding: one of :data:`angvel.instrument.optics.encoding.ENCODING_NAMES`; two_pi_gray: gray level of
     a 2π delay if the panel is calibrated that way (default: the model's affine calibration
     with its specified stroke, e.g. 0.8π over 0…255 for the SDE1024).
     Returns the Hologram written. Raises ParameterError subclasses naming the bad value

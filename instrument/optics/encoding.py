@@ -37,7 +37,7 @@ from scipy import special
 
 from angvel.instrument.checks import finite_float
 
-from angvel.drivers.slm.errors import SlmParameterError
+from angvel.instrument.optics.errors import SlmParameterError
 
 #: Argument of the maximum of J1 (first zero of J1'), 1.8412; J1 there = 0.5819.
 J1_MAX_ARGUMENT = float(special.jnp_zeros(1, 1)[0])

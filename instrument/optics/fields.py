@@ -24,7 +24,7 @@ from scipy import optimize, special
 
 from angvel.instrument.checks import finite_float, integer, nonnegative_float, positive_float
 
-from angvel.drivers.slm.errors import SlmParameterError
+from angvel.instrument.optics.errors import SlmParameterError
 
 
 def check_l(l: object, name: str = "l") -> int:

@@ -4,10 +4,10 @@ Steps (SLM facts Sec. 1 and 2; paper Sec. 3.1):
 
 1. Relative target s = U / E_in on the panel's pixel centres, E_in the assumed input beam;
    a = |s| / M with M = max |s| over the panel, φ = arg s (facts Sec. 2).
-2. Carrier phase φ_c = φ + φ_grating (:class:`~angvel.drivers.slm.carrier.BlazedCarrier`).
-3. Phase ψ(a, φ_c) of the chosen encoding (:mod:`angvel.drivers.slm.encoding`); shown as
+2. Carrier phase φ_c = φ + φ_grating (:class:`~angvel.instrument.optics.carrier.BlazedCarrier`).
+3. Phase ψ(a, φ_c) of the chosen encoding (:mod:`angvel.instrument.optics.encoding`); shown as
    θ = ψ − min ψ (mod 2π for wrapping encodings), a content-independent offset.
-4. Gray level g = nearest level of the calibration LUT (:class:`~angvel.drivers.slm.lut.PhaseLUT`).
+4. Gray level g = nearest level of the calibration LUT (:class:`~angvel.instrument.optics.lut.PhaseLUT`).
 
 The ideal +1 order is then A·U/M (continuous limit), a fraction
 η = A²·Σ|U|² / (M²·Σ|E_in|²) of the incident power (facts Sec. 5.4).
@@ -27,13 +27,13 @@ import numpy as np
 
 from angvel.instrument.checks import finite_float, positive_float
 
-from angvel.drivers.slm.carrier import BlazedCarrier
-from angvel.drivers.slm.encoding import AmplitudeEncoding, BesselJ1Encoding
-from angvel.drivers.slm.errors import CarrierError, HologramFormatError, SlmParameterError
-from angvel.drivers.slm.fields import InputBeam, check_l, lg_mode, petal_field
-from angvel.drivers.slm.lut import PhaseLUT, check_lut_stroke
-from angvel.drivers.slm.models import SLMModel
-from angvel.drivers.slm.optics import fourier_plane
+from angvel.instrument.optics.carrier import BlazedCarrier
+from angvel.instrument.optics.encoding import AmplitudeEncoding, BesselJ1Encoding
+from angvel.instrument.optics.errors import CarrierError, HologramFormatError, SlmParameterError
+from angvel.instrument.optics.fields import InputBeam, check_l, lg_mode, petal_field
+from angvel.instrument.optics.lut import PhaseLUT, check_lut_stroke
+from angvel.instrument.optics.slm_models import SLMModel
+from angvel.instrument.optics.relay import fourier_plane
 
 #: Fraction of the target's spectral power the iris must pass (facts Sec. 1.4).
 MIN_PASSED_FRACTION = 0.99
