@@ -1,7 +1,8 @@
 """Scenes: what is simulated, as data (TOML).
 
 A scene names the beam, the grid, the particle, the sampling, the detector, the training
-ranges of the regressor and the particle flow of a stream. Loading validates every key:
+ranges of the regressor, the particle flow of a stream, and (optional ``[nuisance]`` table,
+:mod:`angvel.instrument.sim.nuisance`) what varies from transit to transit and run to run. Loading validates every key:
 unknown keys, wrong types and out-of-range values raise :class:`SceneError` naming the key.
 Built-in scenes live in ``instrument/sim/scenes/*.toml`` (``paper`` is the paper's scene).
 """
@@ -23,6 +24,7 @@ from angvel.instrument.errors import AngvelError, ParameterError, SceneError
 from angvel.instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
 from angvel.instrument.sim.detector import DetectorModel, LowPass
 from angvel.instrument.sim.grid import Grid
+from angvel.instrument.sim.nuisance import Nuisances, parse_nuisances
 from angvel.instrument.sim.particle import Particle
 
 DIRECTIONS = ("ccw", "cw", "both")
@@ -69,6 +71,7 @@ class Scene:
     flow: FlowSettings = field(default_factory=FlowSettings)
     pixel_snap: bool = False
     description: str = ""
+    nuisance: Nuisances = field(default_factory=Nuisances)
 
     def with_detector(self, **changes: Any) -> "Scene":
         """A copy with detector parameters changed (e.g. ``noise_std=0``)."""
@@ -105,11 +108,13 @@ class Scene:
                 "critical_radius": t.critical_radius,
             },
             "flow": {"rate_hz": self.flow.rate_hz, "min_gap_fraction": self.flow.min_gap_fraction},
+            **({"nuisance": self.nuisance.describe()} if not self.nuisance.is_empty else {}),
         }
 
     def content_hash(self) -> str:
         """SHA-256 over the scene's physics (beam, grid, particle, sampling, detector,
-        training ranges); an image beam enters by the digest of its pixels."""
+        training ranges, and the nuisance table when it has one — a scene without one hashes as
+        before nuisances existed); an image beam enters by the digest of its pixels."""
         d = self.to_dict()
         d.pop("name")
         d.pop("description")
@@ -122,7 +127,8 @@ class Scene:
 # --- loading -------------------------------------------------------------------------------
 
 _SCHEMA: dict[str, set[str] | None] = {
-    "": {"name", "description", "beam", "grid", "particle", "sampling", "detector", "training", "flow"},
+    "": {"name", "description", "beam", "grid", "particle", "sampling", "detector", "training", "flow",
+         "nuisance"},
     "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale"},
     "grid": {"width", "height", "pixel_pitch_um"},
     "particle": {"radius", "kernel"},
@@ -269,8 +275,11 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         lowpass = None
         if "lowpass" in det_t:
             lp = _table(det_t, "lowpass")
+            for key in ("kind", "cutoff_hz"):
+                if key not in lp:
+                    raise SceneError(f"detector.lowpass.{key} is required")
             lowpass = LowPass(
-                kind=lp.get("kind"),
+                kind=lp["kind"],
                 cutoff_hz=_number(lp, "cutoff_hz", "detector.lowpass"),
                 order=lp.get("order", 1),
             )
@@ -301,6 +310,7 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         description = d.get("description", "")
         if not isinstance(description, str):
             raise SceneError(f"scene.description must be a string, got {description!r}")
+        nuisance = parse_nuisances(d.get("nuisance", {}), petal=isinstance(beam, PetalBeam))
     except SceneError:
         raise
     except AngvelError as exc:
@@ -316,6 +326,7 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         flow=flow,
         pixel_snap=snap,
         description=description,
+        nuisance=nuisance,
     )
 
 

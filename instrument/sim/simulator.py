@@ -15,6 +15,7 @@ import numpy as np
 from angvel.instrument.errors import ParameterError, TrajectoryError
 from angvel.instrument.sim.beams import DARK_LEVEL
 from angvel.instrument.sim.field import BlurredField, FieldCache
+from angvel.instrument.sim.fieldbank import FieldBank
 from angvel.instrument.sim.sampler import OrbitSet
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.trajectory import GridPass, Trajectory
@@ -73,6 +74,16 @@ class Simulator:
         self.scene = scene
         self.cache = cache if cache is not None else FieldCache()
         self.max_samples = int(max_samples)
+        self._bank: FieldBank | None = None
+
+    @property
+    def bank(self) -> FieldBank:
+        """The scene's :class:`~angvel.instrument.sim.fieldbank.FieldBank` (fields for drawn
+        particle radii and beam imperfections), created on first use and kept with the simulator."""
+        if self._bank is None:
+            s = self.scene
+            self._bank = FieldBank(s.beam, s.particle.kernel, s.grid, s.particle.radius)
+        return self._bank
 
     @property
     def field(self) -> BlurredField:

@@ -6,6 +6,14 @@ of Sec. 2, where ``min_gap`` is ``flow.min_gap_fraction`` × the scene's mean tr
 Orbits come from the training-range sampler. The stream is produced in blocks of any size
 (:meth:`FlowStream.read`); the result does not depend on the block sizes, because orbits,
 gaps and noise are drawn from three independent child generators.
+
+A scene with a ``[nuisance]`` table (:mod:`angvel.instrument.sim.nuisance`) also draws, from
+two more child generators, the run's conditions (noise σ, gain, offset, beam imperfections,
+pixel snapping) once and each transit's particle radius; with ``per_transit_runs=True`` (training
+sets) every transit draws the run's conditions anew, so that a set covers the whole envelope.
+Slow gain and offset drifts follow an Ornstein–Uhlenbeck process sample by sample. The values
+each transit was simulated with are in its truth row. A scene without nuisances draws nothing
+more: its streams are bit-for-bit those of earlier versions.
 """
 
 from __future__ import annotations
@@ -13,22 +21,29 @@ from __future__ import annotations
 import csv
 import math
 from collections import deque
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.sim.fieldbank import FieldBank
+from angvel.instrument.sim.nuisance import ConditionDrawer, Conditions, Drift, NominalValues
 from angvel.instrument.sim.sampler import sample_orbits
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.simulator import Simulator
+from angvel.instrument.sim.trajectory import Trajectory
 
 #: Orbits simulated (noise-free) to estimate a scene's mean transit time.
 PILOT_ORBITS = 256
 
 TRUTH_COLUMNS = (
     "index", "start", "stop", "omega", "R", "D", "phi", "direction", "peak", "full_orbit",
+    "particle_radius", "noise_std", "gain", "offset", "waist", "imbalance", "phase_error",
+    "ellipticity", "ellipticity_angle", "pedestal", "pixel_snap",
 )
+#: The truth columns that record a transit's simulated conditions (empty in older tables).
+CONDITION_COLUMNS = TRUTH_COLUMNS[10:]
 
 
 @dataclass(frozen=True)
@@ -38,6 +53,10 @@ class TransitTruth:
     start, stop: sample indices [start, stop) while the particle is on the grid; omega: rad/s
     (signed); R, D: px; phi: rad; direction: "ccw" | "cw"; peak: largest noiseless collected
     power, px²; full_orbit: the orbit never leaves the grid (one revolution simulated).
+    The conditions it was simulated with (:class:`~angvel.instrument.sim.nuisance.Conditions`):
+    particle_radius (px), noise_std (V), gain, offset (V), waist, imbalance, phase_error (rad),
+    ellipticity, ellipticity_angle (rad), pedestal, pixel_snap; None when a truth table read
+    from an older file does not have them.
     """
 
     index: int
@@ -50,11 +69,43 @@ class TransitTruth:
     direction: str
     peak: float
     full_orbit: bool
+    particle_radius: float | None = None
+    noise_std: float | None = None
+    gain: float | None = None
+    offset: float | None = None
+    waist: float | None = None
+    imbalance: float | None = None
+    phase_error: float | None = None
+    ellipticity: float | None = None
+    ellipticity_angle: float | None = None
+    pedestal: float | None = None
+    pixel_snap: bool | None = None
 
 
-def mean_transit_time(scene: Scene, rng: np.random.Generator, simulator: Simulator | None = None) -> float:
-    """Mean time on the grid (s) of :data:`PILOT_ORBITS` orbits drawn over the training ranges."""
-    sim = simulator or Simulator(scene)
+class _OrnsteinUhlenbeck:
+    """A stationary OU process sampled at fs, drawn block by block from its own generator
+    (the same sequence whatever the block sizes): x[k+1] = ρ·x[k] + √(1 − ρ²)·rms·ξ[k],
+    ρ = exp(−1/(fs·τ))."""
+
+    def __init__(self, drift: Drift, fs: float, rng: np.random.Generator) -> None:
+        self.rho = math.exp(-1.0 / (fs * drift.time_s))
+        self.scale = math.sqrt(1.0 - self.rho * self.rho) * drift.rms
+        self.rng = rng
+        self.x = drift.rms * float(rng.standard_normal())
+
+    def read(self, n: int) -> np.ndarray:
+        from scipy.signal import lfilter
+
+        xi = self.scale * self.rng.standard_normal(n)
+        out, zf = lfilter([1.0], [1.0, -self.rho], xi, zi=[self.rho * self.x])
+        if n:
+            self.x = float(out[-1])
+        return out
+
+
+def mean_transit_time(scene: Scene, rng: np.random.Generator) -> float:
+    """Mean time on the grid (s) of :data:`PILOT_ORBITS` orbits drawn over the training ranges
+    (geometry only: no signal is simulated)."""
     orbits = sample_orbits(scene, PILOT_ORBITS, rng)
     durations = []
     for tr in orbits.trajectories():
@@ -71,7 +122,10 @@ class FlowStream:
 
     scene: what to simulate; rng: the seeded generator everything is drawn from;
     n_transits: stop scheduling after this many (None: endless); rate_hz: overrides the
-    scene's ``flow.rate_hz``; simulator: share a field cache.
+    scene's ``flow.rate_hz``; simulator: share a field cache; per_transit_runs: draw the run's
+    nuisance conditions anew for every transit (training sets; see the module docstring).
+    Attributes: ``truth`` (one :class:`TransitTruth` per scheduled transit), ``run`` (the
+    run's drawn conditions, a dict; the scene's own values without nuisances).
     """
 
     def __init__(
@@ -81,6 +135,7 @@ class FlowStream:
         n_transits: int | None = None,
         rate_hz: float | None = None,
         simulator: Simulator | None = None,
+        per_transit_runs: bool = False,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise ParameterError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -94,15 +149,88 @@ class FlowStream:
         self.n_transits = n_transits
         self.rate_hz = float(rate)
         pilot_rng, self._orbit_rng, self._gap_rng, self._noise_rng = rng.spawn(4)
-        self.mean_transit_s = mean_transit_time(scene, pilot_rng, self.sim)
+        self.mean_transit_s = mean_transit_time(scene, pilot_rng)
         self.min_gap_s = scene.flow.min_gap_fraction * self.mean_transit_s
         self.truth: list[TransitTruth] = []
         self.redrawn = 0  # orbits that never reached the grid and were drawn again
         self._pending: deque[tuple[int, np.ndarray]] = deque()
+        self._sigma_now = scene.detector.noise_std
         self._position = 0
         self._next_start = self._gap_samples()
         self._end: int | None = None if n_transits != 0 else self._next_start
-        self._det_state = scene.detector.new_state(scene.fs)
+        self._det = scene.detector
+        self._setup_conditions(rng, per_transit_runs)
+        self._det_state = self._det.new_state(scene.fs)
+
+    def _setup_conditions(self, rng: np.random.Generator, per_transit_runs: bool) -> None:
+        scene, det = self.scene, self.scene.detector
+        nominal = NominalValues(
+            particle_radius=scene.particle.radius, noise_std=det.noise_std, gain=det.gain,
+            offset=det.offset, pixel_snap=scene.pixel_snap,
+        )
+        self._drawer = ConditionDrawer(scene.nuisance, nominal)
+        self._nuisance = not scene.nuisance.is_empty
+        self._per_transit = bool(per_transit_runs) and self._nuisance
+        self.run: dict = {
+            "noise_std": det.noise_std, "gain": det.gain, "offset": det.offset, "waist": 1.0,
+            "imbalance": 1.0, "phase_error": 0.0, "ellipticity": 1.0, "ellipticity_angle": 0.0,
+            "pedestal": 0.0, "pixel_snap": scene.pixel_snap,
+        }
+        self._bank: FieldBank | None = None
+        self._gain_drift = self._offset_drift = None
+        self._sigma_steps: deque[tuple[int, float]] = deque()
+        if not self._nuisance:
+            return  # no extra draws: the stream is bit-for-bit that of a scene without nuisances
+        run_rng, self._transit_rng, drift_rng = rng.spawn(3)
+        self.run = self._drawer.draw_run(run_rng)
+        n = scene.nuisance
+        if n.varies_beam or n.pixel_snap is not None:
+            self._bank = self.sim.bank
+        g_rng, o_rng = drift_rng.spawn(2)
+        if n.gain_drift is not None:
+            self._gain_drift = _OrnsteinUhlenbeck(n.gain_drift, scene.fs, g_rng)
+        if n.offset_drift is not None:
+            self._offset_drift = _OrnsteinUhlenbeck(n.offset_drift, scene.fs, o_rng)
+        self._upcoming = self._draw_conditions()
+        if self._per_transit:
+            self._sigma_now = self._upcoming.noise_std
+            # gain and noise enter per transit (power scaled, noise added in read); the offset
+            # stays the run's: one DC level per stream, as a DAQ would see it
+            self._det = replace(det, offset=self.run["offset"], noise_std=0.0)
+        else:
+            self._det = replace(det, gain=self.run["gain"], offset=self.run["offset"],
+                                noise_std=self.run["noise_std"])
+
+    def _draw_conditions(self) -> Conditions:
+        """The next transit's conditions (drawn one transit ahead, so that its noise level can
+        switch at the end of the transit before it, whatever the block sizes)."""
+        run = self.run
+        if self._per_transit:
+            run = {**self._drawer.draw_run(self._transit_rng), "offset": self.run["offset"]}
+        return self._drawer.draw_transit(self._transit_rng, run)
+
+    def _transit_power(self, orbit: Trajectory) -> tuple[object, np.ndarray, Conditions]:
+        """The pass, noiseless power (px², with a per-transit gain folded in) and conditions."""
+        if not self._nuisance:
+            gp, power = self.sim.clean_power(orbit)
+            return gp, power, Conditions(particle_radius=self.scene.particle.radius, **self.run)
+        c = self._upcoming
+        self._upcoming = self._draw_conditions()
+        if self._bank is None:
+            gp, power = self.sim.clean_power(orbit)
+        else:
+            gp = orbit.grid_pass(self.scene.grid)
+            if gp is None:
+                raise ParameterError(f"trajectory {orbit.describe()} never crosses the grid")
+            n = self.sim.sample_count(gp)
+            t = np.arange(n, dtype=np.float64) / self.scene.fs
+            if not gp.full_orbit:
+                t[-1] = min(t[-1], gp.duration)
+            x, y = orbit.positions(gp, t)
+            power = self._bank.sample(x, y, c)
+        if self._per_transit:
+            power = power * (c.gain / self._det.gain)
+        return gp, power, c
 
     @property
     def position(self) -> int:
@@ -130,8 +258,11 @@ class FlowStream:
                 if orbit.grid_pass(self.scene.grid) is not None:
                     break
                 self.redrawn += 1
-            gp, power = self.sim.clean_power(orbit)
+            gp, power, c = self._transit_power(orbit)
             start = self._next_start
+            if self._per_transit:
+                # the next transit's noise level starts where this one ends
+                self._sigma_steps.append((start + power.size, self._upcoming.noise_std))
             self.truth.append(
                 TransitTruth(
                     index=len(self.truth),
@@ -144,6 +275,17 @@ class FlowStream:
                     direction="ccw" if orbit.omega > 0 else "cw",
                     peak=float(power.max()),
                     full_orbit=gp.full_orbit,
+                    particle_radius=c.particle_radius,
+                    noise_std=c.noise_std,
+                    gain=c.gain,
+                    offset=c.offset,
+                    waist=c.waist,
+                    imbalance=c.imbalance,
+                    phase_error=c.phase_error,
+                    ellipticity=c.ellipticity,
+                    ellipticity_angle=c.ellipticity_angle,
+                    pedestal=c.pedestal,
+                    pixel_snap=c.pixel_snap,
                 )
             )
             self._pending.append((start, power))
@@ -165,7 +307,25 @@ class FlowStream:
         while self._pending and self._pending[0][0] + self._pending[0][1].size <= b:
             self._pending.popleft()
         self._position = b
-        return self.scene.detector.apply(power, self.scene.fs, self._noise_rng, self._det_state)
+        if self._nuisance:
+            power = self._perturb(power, a, b)
+        return self._det.apply(power, self.scene.fs, self._noise_rng, self._det_state)
+
+    def _perturb(self, power: np.ndarray, a: int, b: int) -> np.ndarray:
+        """Drifts and per-transit noise on samples [a, b) (power units: V / detector gain)."""
+        g = self._det.gain
+        if self._gain_drift is not None:
+            power = power * (1.0 + self._gain_drift.read(b - a))
+        if self._offset_drift is not None:
+            power = power + self._offset_drift.read(b - a) / g
+        if self._per_transit:
+            sigma = np.full(b - a, self._sigma_now)
+            while self._sigma_steps and self._sigma_steps[0][0] < b:
+                at, s = self._sigma_steps.popleft()
+                sigma[max(at, a) - a:] = s
+                self._sigma_now = s
+            power = power + (sigma / g) * self._noise_rng.standard_normal(b - a)
+        return power
 
     def read_to_end(self, block: int = 1 << 16) -> np.ndarray:
         """Everything up to :attr:`end` (only for a stream with ``n_transits`` set)."""
@@ -190,14 +350,26 @@ def write_truth_csv(truth: list[TransitTruth], path: str | Path) -> None:
             d = asdict(row)
             for key in ("omega", "R", "D", "phi", "peak"):
                 d[key] = repr(float(d[key]))
+            for key in CONDITION_COLUMNS:
+                v = d[key]
+                d[key] = "" if v is None else (str(v) if isinstance(v, bool) else repr(float(v)))
             w.writerow(d)
 
 
 def read_truth_csv(path: str | Path) -> list[TransitTruth]:
-    """Read a truth table written by :func:`write_truth_csv`."""
+    """Read a truth table written by :func:`write_truth_csv` (older tables without the
+    condition columns read with those fields None)."""
     out = []
+
+    def cond(row: dict, key: str) -> float | bool | None:
+        v = row.get(key) or ""
+        if v == "":
+            return None
+        return v == "True" if key == "pixel_snap" else float(v)
+
     with open(path, newline="") as fh:
         for row in csv.DictReader(fh):
+            extra = {key: cond(row, key) for key in CONDITION_COLUMNS}
             out.append(
                 TransitTruth(
                     index=int(row["index"]),
@@ -210,6 +382,7 @@ def read_truth_csv(path: str | Path) -> list[TransitTruth]:
                     direction=row["direction"],
                     peak=float(row["peak"]),
                     full_orbit=row["full_orbit"] == "True",
+                    **extra,  # type: ignore[arg-type]
                 )
             )
     return out
