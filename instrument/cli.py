@@ -187,7 +187,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
 
     model = resolve_model(args.model)
     version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
-    schema = FeatureSchema(slots=2 * abs(scene.beam.l), version=version)
+    schema = FeatureSchema(slots=scene.fit_slots, version=version)
     if model is not None:
         model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)
         trained = model.card.get("dataset", {}).get("spec", {}).get("preset")
@@ -297,6 +297,23 @@ def cmd_scene_show(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_scene_from_image(args: argparse.Namespace) -> int:
+    from angvel.instrument.sim.from_image import analyze_beam_image, load_beam_image, scene_from_image
+    from angvel.instrument.sim.scene import load_scene
+
+    image = load_beam_image(args.image)
+    dark = load_beam_image(args.dark) if args.dark else None
+    grid_pitch = load_scene(args.template).grid.pixel_pitch_um
+    report = analyze_beam_image(
+        image, args.camera_pitch_um, dark=dark, magnification=args.magnification,
+        grid_pitch_um=grid_pitch, expected_l=args.l,
+    )
+    print(report.summary())
+    out = scene_from_image(report, args.out, template=args.template)
+    print(f"wrote {out} and {out.with_name(out.stem + '.beam.npy')}")
+    return 0
+
+
 def build_parser() -> argparse.ArgumentParser:
     """The argument parser of the ``angvel`` command."""
     parser = argparse.ArgumentParser(
@@ -390,6 +407,20 @@ def build_parser() -> argparse.ArgumentParser:
     ss = scenesub.add_parser("show", help="print a scene's parameters and hash")
     ss.add_argument("scene", help="built-in scene name or .toml file")
     ss.set_defaults(func=cmd_scene_show)
+    fi = scenesub.add_parser(
+        "from-image", help="a scene from a camera image of the probe beam (the beam the lab really has)",
+        description="Analyse a camera image of the petal probe (dark frame and background subtracted, centre, "
+        "scale and orientation found, l detected from the petals and checked, the image judged usable) and write "
+        "a scene: the template scene with this beam. See docs/simulator.md.",
+    )
+    fi.add_argument("image", help="camera image: .npy array or PNG/TIFF")
+    fi.add_argument("--camera-pitch-um", type=_float, required=True, help="camera pixel pitch, µm")
+    fi.add_argument("--magnification", type=_float, default=1.0, help="of the imaging onto the camera (default 1)")
+    fi.add_argument("--dark", default=None, help="dark frame (same shape), subtracted first")
+    fi.add_argument("--template", default="paper", help="scene whose particle, sampling, detector and ranges are kept")
+    fi.add_argument("--l", type=int, default=None, help="the l the beam should have (a different one is an error)")
+    fi.add_argument("--out", required=True, help="scene file to write (.toml); the beam image goes beside it")
+    fi.set_defaults(func=cmd_scene_from_image)
     return parser
 
 

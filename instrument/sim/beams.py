@@ -202,12 +202,14 @@ class FringeBeam(Beam):
 
     I = exp(−2ρ²/w0²) · cos²(π u / d), u = x cos α + y sin α.
     fringe_spacing d: px (for crossing angle θ and wavelength λ, d = λ / (2 sin(θ/2)));
-    angle α: rad, direction of the fringe normal; w0: envelope waist, px.
+    angle α: rad, direction of the fringe normal; w0: envelope waist, px; gaussians: how many
+    Gaussians the burst fit may use (a fringe probe has no l to take it from).
     """
 
     fringe_spacing: float
     angle: float = 0.0
     w0: float = 93.84
+    gaussians: int | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(
@@ -215,6 +217,11 @@ class FringeBeam(Beam):
         )
         object.__setattr__(self, "angle", finite_float("beam.angle", self.angle))
         object.__setattr__(self, "w0", positive_float("beam.w0", self.w0))
+        if self.gaussians is not None:
+            g = integer("beam.gaussians", self.gaussians)
+            if g < 1:
+                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
+            object.__setattr__(self, "gaussians", g)
 
     def intensity(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
@@ -230,12 +237,15 @@ class FringeBeam(Beam):
         return ("fringe", self.fringe_spacing, self.angle, self.w0)
 
     def describe(self) -> dict:
-        return {
+        d: dict = {
             "kind": "fringe",
             "fringe_spacing": self.fringe_spacing,
             "angle": self.angle,
             "w0": self.w0,
         }
+        if self.gaussians is not None:
+            d["gaussians"] = self.gaussians
+        return d
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,12 +255,17 @@ class ImageBeam(Beam):
     image: 2-D array of non-negative finite intensities, indexed [row, col] with row 0 at
     the top; scale: simulation px per image pixel; the beam axis is at the image centre.
     Values are bilinearly interpolated and divided by the image maximum; outside the image
-    the intensity is 0. Raises ParameterError for a non-2-D, negative, non-finite or all-zero image.
+    the intensity is 0. gaussians: how many Gaussians the burst fit may use (an image has no
+    l to take it from); petal_radius: r_p, px, the half-width that bounds training orbits as
+    for an LG beam (Sec. 2), when the image is of one. Raises ParameterError for a non-2-D,
+    negative, non-finite or all-zero image, gaussians < 1 or petal_radius <= 0.
     """
 
     image: np.ndarray
     scale: float = 1.0
     source: str = "<array>"
+    gaussians: int | None = None
+    petal_radius: float | None = None
     _digest: str = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
@@ -268,6 +283,13 @@ class ImageBeam(Beam):
         img.setflags(write=False)
         object.__setattr__(self, "image", img)
         object.__setattr__(self, "scale", positive_float("beam.scale", self.scale))
+        if self.gaussians is not None:
+            g = integer("beam.gaussians", self.gaussians)
+            if g < 1:
+                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
+            object.__setattr__(self, "gaussians", g)
+        if self.petal_radius is not None:
+            object.__setattr__(self, "petal_radius", positive_float("beam.petal_radius", self.petal_radius))
         digest = hashlib.sha256(img.tobytes() + repr(img.shape).encode()).hexdigest()
         object.__setattr__(self, "_digest", digest)
 
@@ -299,7 +321,12 @@ class ImageBeam(Beam):
         return ("image", self._digest, self.scale)
 
     def describe(self) -> dict:
-        return {"kind": "image", "path": self.source, "scale": self.scale}
+        d: dict = {"kind": "image", "path": self.source, "scale": self.scale}
+        if self.gaussians is not None:
+            d["gaussians"] = self.gaussians
+        if self.petal_radius is not None:
+            d["petal_radius"] = self.petal_radius
+        return d
 
     def __hash__(self) -> int:
         return hash(self.cache_key())

@@ -104,11 +104,18 @@ class FieldBank:
             return found
         r = k * self.h
         kern = disc_kernel(r, self.kernel)
-        blurred = [None if b is None else signal.fftconvolve(b, kern, mode="same") for b in self._bases()]
-        node = _Node(r, *blurred)
-        for arr in blurred:
-            if arr is not None:
-                arr.setflags(write=False)
+        b0, bc, bs = self._bases()
+
+        def blur(base: np.ndarray | None) -> np.ndarray | None:
+            if base is None:
+                return None
+            out = signal.fftconvolve(base, kern, mode="same")
+            out.setflags(write=False)
+            return out
+
+        b0_blurred = blur(b0)
+        assert b0_blurred is not None
+        node = _Node(r, b0_blurred, blur(bc), blur(bs))
         self.builds += 1
         self._nodes[k] = node
         if len(self._nodes) > self.max_nodes:

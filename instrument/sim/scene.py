@@ -77,6 +77,25 @@ class Scene:
         """A copy with detector parameters changed (e.g. ``noise_std=0``)."""
         return replace(self, detector=replace(self.detector, **changes))
 
+    @property
+    def fit_slots(self) -> int:
+        """How many Gaussians the burst fit may use (the feature schema's slots): 2·|l| for an
+        LG beam, the beam's ``gaussians`` for an image or fringe beam.
+
+        Raises SceneError for an image or fringe beam that does not declare ``gaussians``.
+        """
+        l = getattr(self.beam, "l", None)
+        if l is not None:
+            return 2 * abs(int(l))
+        g = getattr(self.beam, "gaussians", None)
+        if g is None:
+            kind = self.beam.describe()["kind"]
+            raise SceneError(
+                f"scene {self.name!r}: a {kind} beam has no l: give beam.gaussians, the number of "
+                "Gaussians the burst fit may use (e.g. the number of bright lobes a transit crosses)"
+            )
+        return int(g)
+
     def with_fs(self, fs: float) -> "Scene":
         """A copy sampled at ``fs`` Hz."""
         if not (isinstance(fs, (int, float)) and math.isfinite(fs) and fs > 0):
@@ -129,7 +148,7 @@ class Scene:
 _SCHEMA: dict[str, set[str] | None] = {
     "": {"name", "description", "beam", "grid", "particle", "sampling", "detector", "training", "flow",
          "nuisance"},
-    "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale"},
+    "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale", "gaussians", "petal_radius"},
     "grid": {"width", "height", "pixel_pitch_um"},
     "particle": {"radius", "kernel"},
     "sampling": {"fs", "pixel_snap"},
@@ -144,8 +163,8 @@ _SCHEMA: dict[str, set[str] | None] = {
 _BEAM_KEYS = {
     "petal": ({"l", "w0"}, {"p", "phase"}),
     "ring": ({"l", "w0"}, {"p"}),
-    "fringe": ({"fringe_spacing", "w0"}, {"angle"}),
-    "image": ({"path"}, {"scale"}),
+    "fringe": ({"fringe_spacing", "w0"}, {"angle", "gaussians"}),
+    "image": ({"path"}, {"scale", "gaussians", "petal_radius"}),
 }
 
 
@@ -214,6 +233,7 @@ def _beam_from(table: dict, base_dir: Path | None) -> Beam:
             fringe_spacing=_number(table, "fringe_spacing", "beam"),
             angle=_number(table, "angle", "beam", 0.0),
             w0=_number(table, "w0", "beam"),
+            gaussians=table.get("gaussians"),
         )
     path = Path(str(table["path"]))
     if not path.is_absolute() and base_dir is not None:
@@ -222,7 +242,10 @@ def _beam_from(table: dict, base_dir: Path | None) -> Beam:
         image = np.load(path, allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise SceneError(f"beam.path {str(path)!r} could not be read as a .npy image: {exc}") from exc
-    return ImageBeam(image=image, scale=_number(table, "scale", "beam", 1.0), source=str(path))
+    return ImageBeam(
+        image=image, scale=_number(table, "scale", "beam", 1.0), source=str(path),
+        gaussians=table.get("gaussians"), petal_radius=_number(table, "petal_radius", "beam"),
+    )
 
 
 def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
@@ -344,12 +367,12 @@ def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
     direction = t.get("direction", "ccw")
     if direction not in DIRECTIONS:
         raise SceneError(f"training.direction must be one of {DIRECTIONS}, got {direction!r}")
-    is_lg = hasattr(beam, "petal_radius")
+    is_lg = getattr(beam, "petal_radius", None) is not None
     constrain = t.get("constrain_R", is_lg)
     if not isinstance(constrain, bool):
         raise SceneError(f"training.constrain_R must be true or false, got {constrain!r}")
     if constrain and not is_lg:
-        raise SceneError("training.constrain_R needs an LG beam (petal or ring) to define r_p")
+        raise SceneError("training.constrain_R needs an LG beam (petal or ring), or an image beam with petal_radius, to define r_p")
     rc = _number(t, "critical_radius", "training", 1000.0)
     if rc <= 0:
         raise SceneError(f"training.critical_radius must be > 0 px, got {rc!r}")
