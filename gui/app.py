@@ -2,8 +2,10 @@
 
 - no option / ``--bench virtual``: the virtual bench (simulated SLM, emulated DMD, simulated
   serial DAQ streaming the paper scene's flow, seeded by ``--seed``);
-- ``--rig RIG.toml``: a rig file; an error in it is shown in a message box (and on stderr),
-  never as a traceback, and the command exits with status 2;
+- ``--rig RIG.toml``: a rig file (the one format of :mod:`angvel.instrument.acquire.rig`; the
+  validation wizard uses it too when it has ``[slm]``, ``[dmd]`` and ``[display]``); an error in
+  it is shown in a message box (and on stderr), never as a traceback, and the command exits
+  with status 2;
 - ``--screenshot FILE --after S``: start acquiring, after S seconds save a PNG of the main
   window, close it (the run stops cleanly) and exit 0;
 - ``--wizard-screenshots DIR``: :func:`angvel.gui.wizard.save_wizard_screenshots` saves one PNG per

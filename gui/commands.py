@@ -15,7 +15,7 @@ from angvel.instrument.errors import AngvelError
 GUI_EPILOG = """\
 examples:
   angvel gui                                   the virtual bench (simulated SLM, DMD and DAQ)
-  angvel gui --rig rig.toml                    a real rig
+  angvel gui --rig rig.toml                    a real rig (its [slm]/[dmd]/[display] for the wizard)
   angvel gui --screenshot main.png --after 8   run 8 s on the bench, save the window, exit
   angvel gui --wizard-screenshots docs/screenshots   save every page of the validation wizard, exit
 Keyboard: F5 start, Shift+F5 stop, Ctrl+R record, Ctrl+W validation wizard, Ctrl+Q quit.
@@ -44,7 +44,7 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     )
     src = g.add_mutually_exclusive_group()
     src.add_argument("--bench", choices=["virtual"], default=None, help="the virtual bench (the default)")
-    src.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="rig configuration file")
+    src.add_argument("--rig", type=Path, default=None, metavar="RIG.toml", help="rig file (docs/rigs/; the same file as angvel measure and angvel validate)")
     g.add_argument("--screenshot", type=Path, default=None, metavar="FILE",
                    help="acquire for --after seconds, save a PNG of the main window and exit")
     g.add_argument("--after", type=_seconds, default=5.0, metavar="S",

@@ -36,13 +36,15 @@ FAILED = "failed"
 class DeviceInfo:
     """What the device panel shows for one device: ``name`` (SLM, DMD, DAQ), ``state`` (one
     of the module's state names or a run state), ``identity`` (as the device reports it),
-    ``error`` (the last error, "" if none) and ``detail`` (a short extra line)."""
+    ``error`` (the last error, "" if none), ``detail`` (a short extra line) and
+    ``diagnostics`` (the driver's own (label, text) pairs, shown as they are)."""
 
     name: str
     state: str
     identity: str = ""
     error: str = ""
     detail: str = ""
+    diagnostics: tuple[tuple[str, str], ...] = ()
 
 
 #: Errors a device call may raise that the panel shows instead of propagating.
@@ -58,6 +60,8 @@ class DeviceHandle(abc.ABC):
         self.factory = factory
         self.device: Any = None
         self.error = ""
+        #: The driver's diagnostics as last read by :meth:`_state` (cleared on disconnect).
+        self.diagnostics: tuple[tuple[str, str], ...] = ()
 
     # -- to implement -----------------------------------------------------------------------
 
@@ -100,6 +104,7 @@ class DeviceHandle(abc.ABC):
     def disconnect(self) -> DeviceInfo:
         """Close the device (idempotent; a close that fails is logged, the device is dropped)."""
         dev, self.device = self.device, None
+        self.diagnostics = ()
         if dev is not None:
             try:
                 self._close(dev)
@@ -127,7 +132,8 @@ class DeviceHandle(abc.ABC):
                 log.error("%s: %s", self.name, exc)
             self.error = msg
             return DeviceInfo(self.name, FAILED, self._safe_identity(), self.error)
-        return DeviceInfo(self.name, state, self._safe_identity(), self.error if state == FAILED else "", detail)
+        error = self.error if state == FAILED else ""
+        return DeviceInfo(self.name, state, self._safe_identity(), error, detail, self.diagnostics)
 
     def close(self) -> None:
         """Release the device at shutdown."""
@@ -167,8 +173,10 @@ class SlmHandle(DeviceHandle):
 
 
 class DmdHandle(DeviceHandle):
-    """A DMD (:class:`angvel.drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500). The health
-    poll reads the playback status over USB, so an unplugged device shows as failed."""
+    """A DMD (:class:`angvel.drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500), through the
+    base interface only: identity, playback status and the driver's diagnostics. The health
+    poll reads the status (and the diagnostics) from the device, so an unplugged device shows
+    as failed."""
 
     def __init__(self, factory: Callable[[], Any] | None, name: str = "DMD") -> None:
         super().__init__(name, factory)
@@ -176,14 +184,12 @@ class DmdHandle(DeviceHandle):
 
     def _open(self, device: Any) -> None:
         device.open()
-        parts = [f"{type(device).__name__}, " + getattr(getattr(device, "transport", None), "description", "")]
-        controller = getattr(device, "controller", None)
-        if controller is not None:
-            try:
-                parts.append(f"firmware {controller.firmware_tag()}")
-            except DEVICE_ERRORS:
-                pass
-        self._ident = "; ".join(parts)
+        try:
+            self._ident = str(device.identity())
+        except DEVICE_ERRORS as exc:
+            # the next health poll shows the failure; the row still says which driver it is
+            log.warning("%s: identity unavailable: %s", self.name, exc)
+            self._ident = type(device).__name__
 
     def _close(self, device: Any) -> None:
         device.close()
@@ -196,8 +202,9 @@ class DmdHandle(DeviceHandle):
         if state in ("closed", "failed"):
             return FAILED if state == "failed" else DISCONNECTED, ""
         st = device.status()  # raises a DmdUsbError when the device is gone
+        self.diagnostics = tuple(device.diagnostics().items())
         c = device.constraints
-        play = "playing" if st.running else "not playing"
+        play = st.state.value + ("" if st.healthy else ", device fault")
         return (RUNNING if st.running else CONNECTED), f"{c.columns}×{c.rows} mirrors; {play}"
 
 

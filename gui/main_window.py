@@ -331,7 +331,8 @@ class MainWindow(QMainWindow):
         except ImportError as exc:
             self.show_error(f"the validation wizard is not available: {exc}")
             return None
-        wiz = ValidationWizard(self)
+        # the window's rig file is the wizard's too, when it has the validation devices
+        wiz = ValidationWizard(self, rig=self.rig if self.rig.can_validate else None)
         wiz.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         wiz.show()
         return wiz

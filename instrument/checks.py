@@ -46,7 +46,7 @@ def integer(name: str, value: Any) -> int:
     if isinstance(value, numbers.Integral):
         return int(value)
     if isinstance(value, numbers.Real) and math.isfinite(float(value)) and float(value).is_integer():
-        return int(value)
+        return int(float(value))
     raise ParameterError(f"{name} must be an integer, got {value!r}")
 
 

@@ -188,8 +188,15 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     model = resolve_model(args.model)
     version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
     schema = FeatureSchema(slots=scene.fit_slots, version=version)
+    judge = None
     if model is not None:
-        model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)
+        from angvel.instrument.acquire.runcheck import RunJudge
+
+        judge = RunJudge(model, scene.with_fs(fs), schema.names)  # fixed parts (probe, rate) must match
+        if model.card["schema"] != schema.id:
+            model.check_compatible(schema.id, scene.with_fs(fs).content_hash(), scene.name)  # names the schema
+        if judge.scene_warning():
+            print(f"warning: model {model.name}: {judge.scene_warning()}", file=sys.stderr)
         trained = model.card.get("dataset", {}).get("spec", {}).get("preset")
         if args.preset is None:
             preset = get_preset(trained or "balanced")
@@ -204,13 +211,16 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     out = Path(args.out)
     summary = AnalysisSummary()
     omegas: list[float] = []
+    # records wait here until the run check has judged the run's first bursts, so that a run
+    # unlike the model's scene has every estimate flagged, the first ones included
+    held: list[tuple[dict, object]] = []
     bar = None
     if not args.quiet and signal.size >= 1_000_000:
         from tqdm import tqdm
 
         bar = tqdm(total=signal.size, unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
 
-    def flush(batch: list, fh) -> None:
+    def flush(batch: list, fh, final: bool = False) -> None:
         accepted = [r for r in batch if r.accepted]
         estimates = {}
         if model is not None and accepted:
@@ -220,14 +230,29 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         for r in batch:
             rec = r.to_json(fs)
             rec["schema"] = schema.id
+            e = estimates.get(id(r))
+            if judge is not None and e is not None:
+                e, warning = judge.judge(r, e)
+                if warning:
+                    print(f"warning: model {model.name}: {warning}", file=sys.stderr)
             if model is not None:
-                e = estimates.get(id(r))
                 rec.update(e.to_json() if e else {"omega": None, "omega_std": None, "R": None, "flags": []})
-                if e and not e.flags:
-                    omegas.append(e.omega)
-            fh.write(json.dumps(rec) + "\n")
+            held.append((rec, e))
+        if judge is None or judge.check._seen >= judge.check.min_bursts or final:
+            release(fh)
         summary.add(batch)
         batch.clear()
+
+    def release(fh) -> None:
+        from angvel.instrument.regress.runtime import FLAG_RUN
+
+        for rec, e in held:
+            if e is not None and judge is not None and judge.warned and FLAG_RUN not in rec["flags"]:
+                rec["flags"] = [*rec["flags"], FLAG_RUN]
+            if e is not None and not rec["flags"]:
+                omegas.append(e.omega)
+            fh.write(json.dumps(rec) + "\n")
+        held.clear()
 
     with open(out, "w") as fh:
         batch: list = []
@@ -235,7 +260,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             batch.append(res)
             if len(batch) >= 256:
                 flush(batch, fh)
-        flush(batch, fh)
+        flush(batch, fh, final=True)
     if bar is not None:
         bar.close()
     rejected = ", ".join(f"{k}: {v}" for k, v in sorted((summary.reasons or {}).items())) or "none"

@@ -7,6 +7,8 @@ subprocesses the tests start (``python -m angvel.instrument...``) import the sam
 
 from __future__ import annotations
 
+from pathlib import Path
+
 import pytest
 
 from angvel.instrument.sim.scene import Scene, load_scene
@@ -59,3 +61,25 @@ def no_leaked_threads():
     for t in extra:
         t.join(5.0)
     assert not [t.name for t in extra if t.is_alive()]
+
+
+def pytest_addoption(parser: pytest.Parser) -> None:
+    """``--hardware RIG.toml``: run tests/test_hardware.py against the devices of that rig file."""
+    parser.addoption(
+        "--hardware", metavar="RIG.toml", default=None,
+        help="run the hardware tests (tests/test_hardware.py) against the devices of this rig file; "
+        "without it they are skipped",
+    )
+
+
+@pytest.fixture(scope="session")
+def hardware_rig(request: pytest.FixtureRequest) -> Path:
+    """The rig file given with ``--hardware RIG.toml`` (relative to where pytest was started);
+    skips the test when the option is not given, fails when the file does not exist."""
+    value = request.config.getoption("--hardware")
+    if value is None:
+        pytest.skip("hardware test: needs real devices; run pytest --hardware RIG.toml")
+    path = Path(request.config.invocation_params.dir) / value
+    if not path.is_file():
+        pytest.fail(f"--hardware {value!r}: no such rig file ({path})", pytrace=False)
+    return path

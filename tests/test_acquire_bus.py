@@ -104,3 +104,14 @@ def test_bad_subscriptions_are_refused():
         bus.subscribe("x", 1, "forever")
     with pytest.raises(ParameterError, match="capacity"):
         bus.subscribe("x", 0, FullPolicy.DROP)
+
+
+def test_subscribers_that_leave_are_forgotten():
+    bus = ResultsBus()
+    keep = bus.subscribe("recorder", 8, FullPolicy.BLOCK)
+    for k in range(1000):  # a display that subscribes anew after every reconnect
+        bus.subscribe(f"display {k}", 4, FullPolicy.LATEST).close()
+        bus.publish(k)
+        keep.get(0.1)
+    assert bus.subscriptions == [keep]
+    assert keep.stats.queued == 1000

@@ -143,3 +143,52 @@ def test_a_daq_lost_for_good_mid_run_is_fatal(tmp_path):
     (path,) = rec_dir.glob("*.h5")
     with open_recording(path) as rec:  # what was acquired is recorded and closed properly
         assert rec.complete and len(rec.signal) == st["daq"]["samples"]
+
+
+def _flag_as_killed(path: Path) -> None:
+    """Set the writer flags a killed SWMR writer leaves (open for writing, for SWMR writing)."""
+    from angvel.instrument.acquire.runfile import _lookup3
+
+    head = bytearray(path.read_bytes()[:48])
+    head[11] |= 0x05
+    head[44:48] = _lookup3(bytes(head[:44])).to_bytes(4, "little")
+    with open(path, "r+b") as fh:
+        fh.write(head)
+
+
+def test_at_start_the_daemon_clears_the_flags_a_killed_writer_left(tmp_path):
+    import h5py
+
+    from angvel.instrument.acquire.h5layout import RunMetadata
+    from angvel.instrument.acquire.repair import writer_flags
+    from angvel.instrument.acquire.runfile import RunFile
+
+    rec_dir, status = tmp_path / "rec", tmp_path / "status.json"
+    rec_dir.mkdir()
+    meta = RunMetadata(run_id=RunMetadata.new_id(), start_unix=time.time(), fs_hz=100_000.0, scene_name="paper",
+                       scene_hash="", scene={}, preset={}, model="none", detector={"fs": 100_000.0}, schema={})
+    killed, closed, other = rec_dir / "angvel_old_p000.h5", rec_dir / "angvel_done_p000.h5", rec_dir / "other.h5"
+    for path in (killed, closed):
+        f = RunFile(path, meta, encoding="float64")
+        f.append_raw(np.arange(2000, dtype=np.float64))
+        f.close("recording")
+    with h5py.File(other, "w", libver="latest") as h5:
+        h5["x"] = 1
+    _flag_as_killed(killed)
+    _flag_as_killed(other)
+    proc = daemon("--record-dir", str(rec_dir), "--status-file", str(status), cwd=tmp_path)
+    try:
+        wait_status(status, lambda s: s["state"] == "running", proc)
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=DEADLINE_S)
+    assert proc.returncode == 0, err
+    records = [json.loads(line) for line in err.splitlines() if line.strip()]
+    about = [r for r in records if "_old_" in r["message"] or "_done_" in r["message"] or "other.h5" in r["message"]]
+    assert len(about) == 1 and about[0]["level"] == "info", about
+    assert str(killed) in about[0]["message"] and "cleared the writer flags" in about[0]["message"]
+    assert "2000 flushed samples" in about[0]["message"]
+    assert writer_flags(killed) == 0 and writer_flags(other) == 0x05  # not a recording: left alone
+    with h5py.File(killed, "r") as h5:
+        (run,) = [k for k in h5 if k.startswith("run_")]
+        np.testing.assert_array_equal(h5[run]["raw"][:], np.arange(2000, dtype=np.float64))

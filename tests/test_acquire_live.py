@@ -22,7 +22,7 @@ from scipy import stats
 
 from angvel.drivers.daq.sim.core import FaultPlan
 from angvel.instrument.acquire.bus import FullPolicy
-from angvel.instrument.acquire.measure import ResultDigest, score_against_truth, student_t_interval
+from angvel.instrument.acquire.measure import ResultDigest, RunTally, score_against_truth, student_t_interval
 from angvel.instrument.acquire.recorder import RecordingSettings
 from angvel.instrument.acquire.recording import analyze_recording, open_recording
 from angvel.instrument.acquire.results import FLAG_PREDICTOR_ERROR, REASON_OVERLOAD, LiveResult
@@ -115,6 +115,21 @@ def test_live_results_equal_the_recording_and_its_offline_reanalysis(tmp_path, p
     score = score_against_truth([ResultDigest.of(r) for r in live], session.truth, n)
     assert score.transits >= 60 and score.missed == 0 and score.spurious == 0
     assert sum(r.accepted for r in live) >= 0.9 * len(live)
+    # the streaming scorer measure uses, following the device's truth as it grows, agrees
+    transits, k = session.truth_since(0)
+    assert [t.start for t in transits] == [t.start for t in session.truth] and k == len(transits)
+    assert session.truth_since(k) == ([], k)
+    tally = RunTally(truth=True)
+    j = 0
+    for r in live:  # each transit arrives just before the first burst that reaches it
+        while j < len(transits) and transits[j].start < r.burst.core_stop:
+            tally.add_transits([transits[j]])
+            j += 1
+        tally.add(ResultDigest.of(r))
+    tally.add_transits(transits[j:])
+    streamed = tally.scorer.finish(n)
+    for name in ("transits", "detected", "missed", "split", "merged", "spurious"):
+        assert getattr(streamed, name) == getattr(score, name), name
 
 
 def test_overload_marks_bursts_skipped_with_counts_and_keeps_the_raw_data(tmp_path, pool, paper_detector_settings):
@@ -320,3 +335,28 @@ def test_measure_runs_on_the_virtual_bench(tmp_path):
     assert "complete" in out and "bursts" in proc.stderr  # the live line
     with open_recording(path) as rec:
         assert rec.complete and len(rec.signal) >= 250_000
+
+
+@pytest.mark.slow
+def test_measure_warns_once_when_the_run_does_not_look_like_the_models_scene(tmp_path):
+    """A DAQ whose flow is three times noisier than the model's scene (σ = 6 through the
+    paper-scene model, the failure that gave confident estimates 51 % off): ``angvel measure``
+    warns once, clearly, and flags the run's estimates; the status carries the warning."""
+    text = (Path(__file__).resolve().parents[1] / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text(text.replace("noise_std = 2.0", "noise_std = 6.0").replace('name = "paper"', 'name = "noisy"'))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        '[rig]\nname = "noisy bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
+        f'[daq.options]\nscene = "{noisy}"\nseed = 3\npaced = true\n'
+        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
+    )
+    proc = subprocess.run(
+        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig), "--duration", "6"],
+        cwd=tmp_path, capture_output=True, text=True, timeout=180,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
+    assert len(warned) == 1, proc.stderr
+    assert "noise σ" in warned[0] and "train a model for this scene" in warned[0]
+    assert "warning: this run does not look like the scene" in proc.stdout

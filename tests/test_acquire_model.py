@@ -16,14 +16,13 @@ from angvel.instrument.acquire.errors import RigConfigError, SessionError
 from angvel.instrument.acquire.measure import ResultDigest, score_against_truth
 from angvel.instrument.acquire.model import MODEL_NAMES, ModelPredictor, check_model_spec, load_predictor
 from angvel.instrument.acquire.recorder import RecordingSettings
-from angvel.instrument.acquire.recording import analyze_recording, open_recording
+from angvel.instrument.acquire.recording import open_recording
 from angvel.instrument.acquire.results import FLAG_BITS, LiveResult, flag_bits, flag_names
 from angvel.instrument.acquire.rig import load_rig, virtual_bench
 from angvel.instrument.acquire.session import LiveSession
 from angvel.instrument.acquire.worker import ProcessingSettings
 from angvel.instrument.cli import main as angvel
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.errors import ModelMismatchError
 from angvel.instrument.regress.runtime import FLAG_R_CRITICAL, FLAG_SNR, OmegaModel, bundled_model_path
 from angvel.instrument.signal.analysis import analyze_signal
 from angvel.instrument.signal.features import FeatureSchema
@@ -140,12 +139,23 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     other = tmp_path / "other.toml"
     text = (ROOT / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
     assert "noise_std = 2.0" in text
-    other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
+    # another probe (l = 3) is refused before the run starts
+    other.write_text(text.replace("l = 4", "l = 3"))
     rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
     session = LiveSession(rig, executor=pool, max_samples=50_000)
-    with pytest.raises(ModelMismatchError, match="was trained for scene 'paper'"):
+    with pytest.raises(SessionError, match="the model wants angvel.features.v2/8, but scene .* has 6 Gaussian slots"):
         session.start()
     assert session.stop(5.0)
+    # another noise level runs, but outside the model's envelope: every estimate is flagged
+    other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
+    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
+    session = LiveSession(rig, executor=pool, max_samples=200_000)
+    sub = session.subscribe("test", capacity=4096)
+    session.start()
+    session.wait(60.0)
+    assert session.stop(5.0)
+    estimated = [r for r in sub.drain() if r.omega is not None]
+    assert estimated and all("scene outside the model's envelope" in flag_names(r.flags) for r in estimated)
     rig = virtual_bench(seed=1, paced=False, preset="balanced", model="default")
     session = LiveSession(rig, executor=pool, max_samples=50_000)
     with pytest.raises(SessionError, match="trained on features of fitter preset 'fast'; preset 'balanced'"):

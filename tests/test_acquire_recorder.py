@@ -20,7 +20,7 @@ import h5py
 import numpy as np
 import pytest
 
-from angvel.instrument.acquire.errors import RecorderError, RecordingFormatError
+from angvel.instrument.acquire.errors import RecorderError, RecordingFormatError, RecordingInUseError
 from angvel.instrument.acquire.h5layout import RunMetadata
 from angvel.instrument.acquire.recording import analyze_recording, open_recording
 from angvel.instrument.acquire.runfile import RunFile
@@ -267,3 +267,114 @@ def test_the_superblock_checksum_matches_what_hdf5_writes(tmp_path):
         head = p.read_bytes()[:48]
         assert head[8] == 3 and head[9] == 8  # superblock v3, 8-byte offsets
         assert _lookup3(head[:44]) == int.from_bytes(head[44:48], "little")
+
+
+KILLED_WRITER = r"""
+import sys, time
+import numpy as np
+from angvel.instrument.acquire.h5layout import RunMetadata
+from angvel.instrument.acquire.runfile import RunFile
+
+path, n_flushes = sys.argv[1], int(sys.argv[2])
+meta = RunMetadata(run_id=RunMetadata.new_id(), start_unix=time.time(), fs_hz=100_000.0, scene_name="paper",
+                   scene_hash="", scene={}, preset={}, model="none", detector={"fs": 100_000.0}, schema={})
+f = RunFile(path, meta, encoding="float64")
+for k in range(n_flushes):
+    f.append_raw(np.arange(k * 1000, (k + 1) * 1000, dtype=np.float64))
+    f.flush()
+print("flushed", f.n_raw, flush=True)
+f.append_raw(np.full(500, -1.0))  # appended, never flushed
+time.sleep(600)
+"""
+
+
+def killed_recording(path: Path, n_flushes: int = 3, before_kill=None) -> int:
+    """Write ``path`` in a child that flushes 1000 · n_flushes samples (0, 1, 2, …), appends
+    more without flushing and is killed with SIGKILL; ``before_kill(pid)`` runs while it is
+    alive. Returns the number of samples flushed."""
+    proc = subprocess.Popen([sys.executable, "-c", KILLED_WRITER, str(path), str(n_flushes)], cwd=ROOT,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        reader = LineReader(proc.stdout)
+        assert reader.wait_for(lambda ls: ls, DEADLINE_S), proc.stderr.read() if proc.poll() is not None else "no flush"
+        if before_kill is not None:
+            before_kill(proc.pid)
+    finally:
+        proc.kill()
+        proc.wait(DEADLINE_S)
+        reader.thread.join(DEADLINE_S)
+        proc.stdout.close()
+        proc.stderr.close()
+    return int(reader.lines[0].split()[1])
+
+
+def test_a_killed_writers_file_is_refused_by_plain_readers_until_repaired(tmp_path, capsys):
+    from angvel.instrument.acquire.repair import repair_recording, writer_flags
+    from angvel.instrument.cli import main
+
+    path = tmp_path / "killed.h5"
+
+    def while_alive(pid: int) -> None:
+        with pytest.raises(RecordingInUseError, match=rf"is open in process {pid}\b"):
+            repair_recording(path)
+
+    flushed = killed_recording(path, 3, while_alive)
+    assert flushed == 3000 and writer_flags(path) == 0x05
+    with pytest.raises(OSError, match="already open for write"):
+        h5py.File(path, "r")
+    with open_recording(path) as rec:  # the SWMR reader opens it as it is
+        assert not rec.complete and len(rec.signal) == flushed
+    assert main(["recording", "repair", str(path)]) == 0
+    out = capsys.readouterr().out
+    assert "cleared the writer flags (0x05)" in out and "3000 flushed samples" in out
+    assert writer_flags(path) == 0
+    with h5py.File(path, "r") as h5:  # a plain reader, as h5dump and HDFView
+        (run,) = [k for k in h5 if k.startswith("run_")]
+        raw = h5[run]["raw"][:flushed]
+        assert int(h5[run]["progress"][0]["raw_samples"]) == flushed
+    np.testing.assert_array_equal(raw, np.arange(flushed, dtype=np.float64))
+    with open_recording(path) as rec:
+        assert np.array_equal(rec.signal[:], np.arange(flushed, dtype=np.float64))
+    again = repair_recording(path)  # nothing left to do, nothing changed
+    assert not again.repaired and "nothing to clear" in again.describe()
+
+
+def test_repair_refuses_what_it_cannot_repair(tmp_path, capsys):
+    from angvel.instrument.acquire.repair import repair_recording
+    from angvel.instrument.cli import main
+
+    with pytest.raises(RecordingFormatError, match="does not exist"):
+        repair_recording(tmp_path / "none.h5")
+    (tmp_path / "t.h5").write_text("hello")
+    with pytest.raises(RecordingFormatError, match="'.*t.h5' is not an HDF5 file"):
+        repair_recording(tmp_path / "t.h5")
+    assert main(["recording", "repair", str(tmp_path / "t.h5")]) == 2
+    assert "is not an HDF5 file" in capsys.readouterr().err
+    # an open file (a writer that is alive) is left alone
+    with h5py.File(tmp_path / "open.h5", "w", libver="latest") as h5:
+        h5.flush()
+        with pytest.raises(RecordingInUseError, match="is open in this process"):
+            repair_recording(tmp_path / "open.h5")
+
+
+def test_a_file_a_killed_plain_writer_left_names_the_repair_command(tmp_path):
+    """A writer that was not in SWMR mode leaves only "open for writing": neither reader opens
+    it, and the error says how to clear it."""
+    from angvel.instrument.acquire.repair import repair_recording, writer_flags
+    from angvel.instrument.acquire.runfile import _lookup3
+
+    path = tmp_path / "plain.h5"
+    with h5py.File(path, "w", libver="latest") as h5:
+        h5["x"] = np.arange(5)
+    head = bytearray(path.read_bytes()[:48])
+    head[11] |= 0x01  # what the writer's open set, and its kill left
+    head[44:48] = _lookup3(bytes(head[:44])).to_bytes(4, "little")
+    with open(path, "r+b") as fh:
+        fh.write(head)
+    assert writer_flags(path) == 0x01
+    with pytest.raises(RecordingFormatError, match=r"its writer did not close it: .*`angvel recording repair .*plain.h5`"):
+        open_recording(path)
+    result = repair_recording(path)
+    assert result.repaired and result.raw_samples is None  # HDF5, but not an angvel recording
+    with h5py.File(path, "r") as h5:
+        assert list(h5["x"][()]) == [0, 1, 2, 3, 4]

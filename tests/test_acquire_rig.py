@@ -93,7 +93,7 @@ def test_an_empty_file_is_the_virtual_bench(tmp_path):
 @pytest.mark.parametrize(
     "text, key, detail",
     [
-        ("[daq]\ndriver = 'labjack'\n", "daq.driver", "unknown DAQ driver 'labjack'; known: nidaqmx, serial, sim-serial, usb-bulk"),
+        ("[daq]\ndriver = 'labjack'\n", "daq.driver", "unknown DAQ driver 'labjack'; known: bench, nidaqmx, serial, sim-serial, usb-bulk"),
         ("[daq]\ndrivr = 'serial'\n", "'daq.drivr'", "unknown key"),
         ("[daq]\nrate_hz = 'fast'\n", "daq.rate_hz", "must be a number"),
         ("[daq]\nrate_hz = -5\n", "daq.rate_hz", "must be > 0"),
@@ -112,7 +112,8 @@ def test_an_empty_file_is_the_virtual_bench(tmp_path):
         ("[processing]\nfit_workers = 0\n", "processing.fit_workers", "must be >= 1"),
         ("[recording]\nflush_interval_s = 0\n", "recording.flush_interval_s", "must be > 0"),
         ("[recording]\nfsync = 'yes'\n", "recording.fsync", "must be true or false"),
-        ("[slm]\nmodel = 'x'\n", "[slm]", "unknown section"),
+        ("[slm]\nmodel = 'x'\n", "slm.kind", "is required"),
+        ("[bench]\nx = 1\n", "[bench]", "unknown section"),
         ("daq = 3\n", "daq", "must be a table"),
     ],
 )

@@ -224,3 +224,15 @@ def test_stalled_consumer_behind_the_serial_daq_loses_an_exact_range():
     flow = FlowStream(load_scene("paper").with_fs(100_000.0), np.random.default_rng(seed))
     expected = flow.read(head).astype(np.float32).astype(np.float64)
     assert np.array_equal(r.samples, expected[r.first_index :])
+
+
+def test_gaps_and_arrivals_stay_bounded_over_a_long_run():
+    ring = RingBuffer(1000, arrival_slots=16, max_gaps=8)
+    c = ring.consumer("reader")
+    for k in range(5000):  # a run with a source gap every other write
+        ring.write(np.ones(3))
+        ring.write_gap(ring.head + 2, "device counter jumped")
+        r = c.read(100, 0.1)
+        assert r is not None and len(r.gaps) == 1 and r.gaps[0].stop == ring.head  # the gap just written
+    assert len(ring._gaps) == 8 and ring._arrival_stop.size == 16
+    assert ring.lost_at_source == 2 * 5000

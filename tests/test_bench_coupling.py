@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import math
 import time
+import types
 
 import numpy as np
 import pytest
@@ -166,3 +167,61 @@ def test_paced_bench_keeps_real_time():
     assert sim > 1.3
     assert wall >= 0.95 * sim
     assert wall < sim + 3.0
+
+
+class _FakeDmd:
+    """Stands in for the LightCrafter: the hardware rig only opens and closes it here."""
+
+    def open(self):
+        pass
+
+    def close(self):
+        pass
+
+
+class _FakePort:
+    """A video port that 'plays' a video by sleeping one VSYNC per video frame and reports the
+    flip times, as QtVideoPort does."""
+
+    vsync_s = 1 / 60
+
+    def __init__(self):
+        self.flips = None
+
+    def open(self):
+        pass
+
+    def close(self):
+        pass
+
+    def play(self, video):
+        flips = []
+        for _ in range(video.n_video_frames):
+            flips.append(time.monotonic())
+            time.sleep(self.vsync_s * video.playback.vsyncs_per_video_frame)
+        self.flips = np.array(flips)
+        return types.SimpleNamespace(flip_s=self.flips, vsync_s=self.vsync_s)
+
+
+def test_the_hardware_rig_times_frames_like_the_virtual_bench():
+    """HardwareRig.record through a real DAQ driver (the registry's bench DAQ, paced) and a
+    port reporting flip times: frame k starts one VSYNC of DMD latency after its flip, on the
+    DAQ's time axis, exactly as frame_timing says — the function the virtual bench uses."""
+    from angvel.drivers.bench import BenchDaq, HardwareRig
+    from angvel.drivers.bench.timing import frame_timing
+
+    video = held_video(omega=655.0, hold_s=1 / 60)  # 80 frames, one per VSYNC: 1.33 s
+    port = _FakePort()
+    rig = HardwareRig(None, _FakeDmd(), port, BenchDaq(seed=0, imperfections="none", paced=True))
+    try:
+        rec = rig.record(video, AcquisitionSettings(rate_hz=20_000.0, range_v=1.0, dark_s=0.05))
+    finally:
+        rig.close()
+    starts = rec.frame_start_s
+    assert starts.size == video.n_binary_frames and rec.frame_duration_s == pytest.approx(1 / 60)
+    # the same frame times as frame_timing on the flips, whatever the host's t0 was
+    t0 = port.flips[0] + DMD_LATENCY_VSYNCS * port.vsync_s - starts[0]
+    expected = frame_timing(video, (port.flips - t0) / port.vsync_s, port.vsync_s)
+    np.testing.assert_allclose(starts, expected.start_s, atol=1e-9)
+    assert 0.0 < rec.dark_before_s[1] < starts[0] and rec.dark_after_s[0] == pytest.approx(expected.end_s)
+    assert rec.samples.size > 0 and rec.lost_samples == 0

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -63,3 +64,43 @@ def test_analyze_help_lists_presets(capsys):
     out = capsys.readouterr().out
     for name in ("fast", "balanced", "accurate"):
         assert name in out
+
+
+def _estimates(path):
+    return [r for r in (json.loads(l) for l in path.read_text().splitlines()) if r.get("omega") is not None]
+
+
+@pytest.mark.slow
+def test_the_old_failure_noise_six_is_flagged_not_confidently_wrong(tmp_path, capsys):
+    """σ = 6 through the paper-scene model used to give confident estimates 51 % too high; the
+    run-level check now sees the noise and flags every estimate of the run, the first ones too."""
+    for sigma in ("6", "2"):
+        sig = tmp_path / f"s{sigma}.npy"
+        assert main(["simulate", "stream", "--n-bursts", "80", "--seed", "5", "--noise-std", sigma, "--out", str(sig)]) == 0
+        assert main(["analyze", str(sig), "--out", str(tmp_path / f"r{sigma}.jsonl")]) == 0
+    err = capsys.readouterr().err
+    noisy, nominal = _estimates(tmp_path / "r6.jsonl"), _estimates(tmp_path / "r2.jsonl")
+    assert len(noisy) > 60 and all("run unlike the model's scene" in r["flags"] for r in noisy)
+    assert "noise σ" in err and "3.0 × the top of the model's range" in err
+    # the model's own scene: no run warning, most estimates unflagged
+    assert not any("run unlike the model's scene" in r["flags"] for r in nominal)
+    assert sum(not r["flags"] for r in nominal) > 0.8 * len(nominal)
+
+
+def test_a_declared_scene_outside_the_envelope_flags_every_estimate(tmp_path, capsys):
+    sig = tmp_path / "s.npy"
+    assert main(["simulate", "stream", "--n-bursts", "8", "--seed", "2", "--out", str(sig)]) == 0
+    assert main(["analyze", str(sig), "--scene", "paper-lab", "--out", str(tmp_path / "r.jsonl")]) == 0
+    est = _estimates(tmp_path / "r.jsonl")
+    assert est and all("scene outside the model's envelope" in r["flags"] for r in est)
+    assert "outside the model's envelope" in capsys.readouterr().err
+
+
+def test_a_beam_of_another_l_is_refused(tmp_path, capsys):
+    scene = tmp_path / "l3.toml"
+    text = (Path(__file__).resolve().parents[1] / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
+    scene.write_text(text.replace("l = 4", "l = 3").replace('name = "paper"', 'name = "l3"'))
+    sig = tmp_path / "s.npy"
+    assert main(["simulate", "stream", "--scene", str(scene), "--n-bursts", "3", "--seed", "2", "--out", str(sig)]) == 0
+    assert main(["analyze", str(sig), "--scene", str(scene), "--out", str(tmp_path / "r.jsonl")]) != 0
+    assert "l is 3, the model's is 4" in capsys.readouterr().err

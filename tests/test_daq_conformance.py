@@ -12,12 +12,13 @@ import pytest
 
 import angvel.drivers.daq
 from angvel.drivers.daq import DaqDriver, DaqState, create_driver, driver_registry
-from angvel.drivers.daq.errors import DaqDriverError, DaqRuntimeMissingError, DaqStateError
+from angvel.drivers.daq.errors import DaqDriverError, DaqRuntimeMissingError
 from angvel.drivers.daq.serial_driver import SerialDaqDriver
 from angvel.drivers.daq.sim.core import SimDaqCore
 from angvel.drivers.daq.sim.pty import SimulatedSerialDaq
 from angvel.drivers.daq.sim.usb import SimUsbBackend
 from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
+from daq_conformance_checks import check_lifecycle
 
 PUBLIC_API = ("open", "close", "configure", "start", "read", "stop", "reconnect")
 HOOKS = ("_do_open", "_do_close", "_do_configure", "_do_start", "_do_read", "_do_stop")
@@ -28,7 +29,7 @@ pytestmark = pytest.mark.usefixtures("no_leaked_threads")
 
 def test_registry_names_the_drivers():
     reg = driver_registry()
-    assert set(reg) == {"serial", "usb-bulk", "nidaqmx", "sim-serial"}
+    assert set(reg) == {"serial", "usb-bulk", "nidaqmx", "sim-serial", "bench"}
     for name, cls in reg.items():
         assert cls.name == name
         assert issubclass(cls, DaqDriver) and not inspect.isabstract(cls), name
@@ -51,7 +52,7 @@ def test_registry_is_built_not_mutated():
 
 def test_create_driver_errors_name_the_problem():
     with pytest.raises(
-        DaqDriverError, match="unknown DAQ driver 'labjack'; known: nidaqmx, serial, sim-serial, usb-bulk"
+        DaqDriverError, match="unknown DAQ driver 'labjack'; known: bench, nidaqmx, serial, sim-serial, usb-bulk"
     ):
         create_driver("labjack")
     with pytest.raises(DaqDriverError, match=r"takes no option\(s\) \['baud'\]"):
@@ -106,34 +107,9 @@ def runnable(paper_scene) -> Iterator[Callable[[str], DaqDriver]]:
         fn()
 
 
-@pytest.mark.parametrize("name", ["serial", "usb-bulk", "sim-serial"])
+@pytest.mark.parametrize("name", ["serial", "usb-bulk", "sim-serial", "bench"])
 def test_lifecycle_contract(runnable, name):
-    daq = runnable(name)
-    assert daq.state == DaqState.CLOSED
-    with pytest.raises(DaqStateError):
-        _ = daq.identity
-    with pytest.raises(DaqStateError):
-        daq.start()
-    ident = daq.open()
-    assert daq.state == DaqState.OPEN and ident == daq.identity and ident.model
-    c = daq.constraints
-    assert c.min_rate_hz <= 100_000.0 <= c.max_rate_hz and 10.0 in c.ranges_v
-    with pytest.raises(DaqStateError):
-        daq.read()
-    cfg = daq.configure(100_000.0, 10.0, 0)
-    assert daq.state == DaqState.CONFIGURED and cfg == daq.config
-    for _run in range(2):
-        daq.start()
-        assert daq.state == DaqState.RUNNING
-        first = daq.read(timeout_s=5.0)
-        assert first is not None and first.first_index == 0 and first.samples.dtype == np.float64
-        second = daq.read(timeout_s=5.0)
-        assert second is not None and second.first_index == first.stop_index
-        daq.stop()
-        assert daq.state == DaqState.CONFIGURED
-    daq.close()
-    daq.close()
-    assert daq.state == DaqState.CLOSED
+    check_lifecycle(runnable(name))
 
 
 def test_nidaqmx_contract_without_runtime():

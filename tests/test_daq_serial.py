@@ -407,3 +407,45 @@ def test_sim_serial_from_the_registry(quiet_paper_scene):
         daq.close()
     flow = FlowStream(quiet_paper_scene.with_fs(RATE), np.random.default_rng(5))
     check_against(blocks, flow.read(blocks[-1].stop_index).astype(np.float32).astype(np.float64), [])
+
+
+def test_a_disconnect_the_source_recovers_from_is_one_warning_line(devices, drivers, tmp_path: Path, caplog):
+    """The acquisition thread loses the link and reconnects: the log says so in one warning
+    line with the exception's message (no traceback above DEBUG); the stack stays at DEBUG."""
+    import logging
+
+    from angvel.instrument.acquire.ring import RingBuffer
+    from angvel.instrument.acquire.source import DaqSettings, DaqSource, ReconnectPolicy
+    from angvel.instrument.acquire.state import RunState
+
+    link = tmp_path / "ttyDAQ2"
+    devices(link_path=link, faults=FaultPlan(disconnect_after=100, reconnect_after_s=0.3))
+    ring = RingBuffer(1 << 16)
+    src = DaqSource(drivers(str(link)), ring, DaqSettings(RATE, 10.0), max_samples=130 * FRAME,
+                    reconnect=ReconnectPolicy(attempts=40, first_delay_s=0.05, max_delay_s=0.2))
+    caplog.set_level(logging.DEBUG)
+    src.open()
+    src.start()
+    assert src.join(DEADLINE_S)
+    assert src.state is RunState.STOPPED and src.error is None
+    assert src.stats.reconnects == 1 and ring.head == 130 * FRAME
+    loud = [r for r in caplog.records if r.levelno >= logging.WARNING]
+    assert len(loud) == 1, [r.getMessage() for r in loud]
+    (line,) = loud
+    assert line.levelno == logging.WARNING and line.exc_info is None
+    assert str(link) in line.getMessage() and "reconnecting" in line.getMessage()
+    assert "\n" not in line.getMessage()
+    assert all(r.exc_info is None for r in caplog.records if r.levelno > logging.DEBUG)
+    assert any(r.levelno == logging.DEBUG and r.exc_info for r in caplog.records)
+    assert any(r.levelno == logging.INFO and "reconnected on attempt" in r.getMessage() for r in caplog.records)
+
+
+def test_a_table_option_for_a_driver_that_takes_none_is_our_error_naming_the_key():
+    with pytest.raises(ParameterError, match=r"daq\.options\.url: DAQ driver 'serial' takes no table for option 'url'"):
+        SerialDaqDriver.table_option("url", {"path": "/dev/ttyACM0"}, "daq.options.url")
+
+    from angvel.instrument.acquire.errors import RigConfigError
+    from angvel.instrument.acquire.rig import rig_from_dict
+
+    with pytest.raises(RigConfigError, match=r"takes no table for option 'url'"):
+        rig_from_dict({"daq": {"driver": "serial", "options": {"url": {"path": "/dev/ttyACM0"}}}})

@@ -14,7 +14,14 @@ from angvel.instrument.sim.grid import Grid
 from angvel.instrument.sim.trajectory import ArcTrajectory
 
 from angvel.drivers.dmd import commands as c
-from angvel.drivers.dmd.base import DmdState
+from angvel.drivers.dmd.base import (
+    DmdDevice,
+    DmdIdentity,
+    DmdState,
+    PlaybackState,
+    PlaybackStatus,
+    ValidationReport,
+)
 from angvel.drivers.dmd.clock import ManualClock
 from angvel.drivers.dmd.emulator import EmulatorBehaviour
 from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
@@ -28,7 +35,7 @@ from angvel.drivers.dmd.errors import (
     DmdUsbError,
     DmdValidationError,
 )
-from angvel.drivers.dmd.lightcrafter import LightCrafter4500
+from angvel.drivers.dmd.lightcrafter import LCR4500_CONSTRAINTS, LightCrafter4500
 from angvel.drivers.dmd.protocol import MessageAssembler
 from angvel.instrument.optics.dmd_render import DiscTransit
 from angvel.drivers.dmd.sequence import PatternSequence
@@ -79,7 +86,14 @@ def sent_messages(backend):
 def test_upload_end_to_end(dmd, backend, video):
     status = dmd.upload(video)
     assert status.running and dmd.state is DmdState.RUNNING
-    assert status.display_mode == c.DisplayMode.PATTERN and status.validation.ok
+    assert status.state is PlaybackState.PLAYING and status.healthy and status.validation.ok
+    assert dmd.controller.display_mode() == c.DisplayMode.PATTERN
+    assert dmd.diagnostics() == {
+        "sequence": "start",
+        "display mode": "pattern",
+        "main status": "sequencer running",
+        "hardware status": "healthy",
+    }
     # The device holds exactly what the video asked for, read back over USB.
     ctl = dmd.controller
     assert ctl.pattern_lut() == video.sequence.entries
@@ -101,10 +115,12 @@ def test_upload_end_to_end(dmd, backend, video):
         for k in range(min(24, video.n_binary_frames - 24 * i)):
             assert np.array_equal(states[k].image, video.rendered.binary_frame(24 * i + k))
     dmd.pause()
-    assert dmd.status().sequence == c.SequenceAction.PAUSE
+    assert dmd.status().state is PlaybackState.PAUSED and dmd.state is DmdState.PAUSED
     assert dmd.start().running
     dmd.stop()
-    assert not dmd.status().main.sequencer_running and dmd.state is DmdState.CONFIGURED
+    stopped = dmd.status()
+    assert stopped.state is PlaybackState.STOPPED and not stopped.running
+    assert dmd.state is DmdState.CONFIGURED and not dmd.controller.main_status().sequencer_running
 
 
 def test_hold_mode_upload(dmd, video):
@@ -235,7 +251,7 @@ def test_disconnect_is_reported_and_close_still_works(dmd, backend):
     assert dmd.state is DmdState.CLOSED
     backend.reconnect()
     dmd.open()
-    assert dmd.status().hardware.healthy
+    assert dmd.status().healthy
 
 
 def test_absent_device_names_the_ids(clock):
@@ -284,7 +300,8 @@ def test_software_reset_then_reopen_finds_the_rebooted_device(dmd, backend, cloc
     clock.sleep(backend.device.behaviour.reboot_s)
     dmd.open()  # re-enumerated: usbhid detached again, configuration set again
     status = dmd.status()
-    assert status.display_mode == c.DisplayMode.VIDEO and not status.main.sequencer_running
+    assert status.state is PlaybackState.STOPPED and "video mode" in status.detail
+    assert dmd.diagnostics()["display mode"] == "video"
 
 
 def test_bench_check_runs_on_the_emulator(capsys):
@@ -304,3 +321,100 @@ def test_exposure_command_applies_the_device_rules_when_given_a_bit_depth(dmd, b
     assert len(backend.wire_log) == before
     dmd.controller.set_exposure_period(c.ExposurePeriod(1000, 1230), bit_depth=1)
     assert dmd.controller.exposure_period() == c.ExposurePeriod(1000, 1230)
+
+
+# --- the device-neutral base interface ------------------------------------------------------
+
+
+def test_identity_is_read_from_the_device(dmd):
+    ident = dmd.identity()
+    assert ident == DmdIdentity(
+        "DLP LightCrafter 4500 (DLPC350)", "USB VID 0x0451 PID 0x6401", dmd.controller.firmware_tag()
+    )
+    assert str(ident).startswith("DLP LightCrafter 4500 (DLPC350) at USB VID 0x0451 PID 0x6401, firmware ")
+
+
+def test_identity_and_diagnostics_need_an_open_device(backend, clock):
+    dev = LightCrafter4500(backend=backend, clock=clock)
+    with pytest.raises(DmdStateError, match="closed"):
+        dev.identity()
+    with pytest.raises(DmdStateError, match="closed"):
+        dev.diagnostics()
+
+
+@pytest.mark.parametrize(
+    ("sequence", "running_bit", "hardware", "state", "healthy"),
+    [
+        (c.SequenceAction.START, True, c.HardwareStatus(), PlaybackState.PLAYING, True),
+        # START commanded but the sequencer-running bit clear: not playing
+        (c.SequenceAction.START, False, c.HardwareStatus(), PlaybackState.STOPPED, True),
+        (c.SequenceAction.PAUSE, False, c.HardwareStatus(), PlaybackState.PAUSED, True),
+        (c.SequenceAction.STOP, False, c.HardwareStatus(), PlaybackState.STOPPED, True),
+        (c.SequenceAction.START, True, c.HardwareStatus(sequencer_error=True), PlaybackState.PLAYING, False),
+    ],
+)
+def test_dlpc350_status_decodes_to_a_playback_state(sequence, running_bit, hardware, state, healthy):
+    from angvel.drivers.dmd.lightcrafter import decode_status
+
+    st = decode_status(sequence, c.MainStatus(sequencer_running=running_bit), hardware, c.DisplayMode.PATTERN)
+    assert (st.state, st.healthy, st.running) == (state, healthy, state is PlaybackState.PLAYING and healthy)
+    assert st.detail.startswith(f"DLPC350 sequence {sequence.name}, pattern mode")
+    if not healthy:
+        assert "hardware sequencer error" in st.detail and "device fault" in str(st)
+
+
+class _FakeDmd(DmdDevice):
+    """A DMD in memory, to check the base class's logic without any DLPC350."""
+
+    def __init__(self, report: ValidationReport, healthy: bool = True) -> None:
+        super().__init__()
+        self.report, self.healthy, self.playback = report, healthy, PlaybackState.STOPPED
+
+    constraints = LCR4500_CONSTRAINTS
+
+    def _do_open(self) -> None:
+        pass
+
+    def _do_close(self) -> None:
+        pass
+
+    def _do_configure(self, sequence: PatternSequence) -> None:
+        pass
+
+    def _do_validate(self) -> ValidationReport:
+        return self.report
+
+    def _do_playback(self, state: PlaybackState) -> None:
+        self.playback = state
+
+    def _do_status(self) -> PlaybackStatus:
+        return PlaybackStatus(self.playback, self.healthy, "fake registers")
+
+
+def test_base_refusal_carries_the_report_and_leaves_the_device_configured(video):
+    report = ValidationReport(False, ("pattern number invalid",), ("period gap short",))
+    with _FakeDmd(report) as dmd:
+        with pytest.raises(
+            DmdValidationError, match="rejected the sequence on validation: pattern number invalid; warnings: period gap"
+        ) as e:
+            dmd.upload(video)
+        assert e.value.result is report and dmd.state is DmdState.CONFIGURED
+        assert dmd.playback is PlaybackState.STOPPED  # never started
+
+
+def test_base_upload_checks_the_status_after_start(video):
+    with _FakeDmd(ValidationReport(True), healthy=False) as dmd:
+        with pytest.raises(DmdStateError, match=r"did not start: device reports playing, device fault \(fake registers\)"):
+            dmd.upload(video)
+        assert dmd.state is DmdState.FAILED
+    with _FakeDmd(ValidationReport(True, warnings=("w",))) as dmd:
+        status = dmd.upload(video)
+        assert status.running and status.validation == ValidationReport(True, (), ("w",))
+        dmd.pause()
+        assert dmd.playback is PlaybackState.PAUSED and dmd.state is DmdState.PAUSED
+
+
+def test_base_identity_and_diagnostics_default_to_the_class_name_and_nothing():
+    with _FakeDmd(ValidationReport(True)) as dmd:
+        assert dmd.identity() == DmdIdentity("_FakeDmd") and str(dmd.identity()) == "_FakeDmd"
+        assert dmd.diagnostics() == {}

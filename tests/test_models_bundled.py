@@ -42,7 +42,7 @@ def test_model_for_another_scene_is_refused(tmp_path, capsys):
     np.save(sig, np.zeros(1000))
     rc = main(["analyze", str(sig), "--fs", "200000", "--out", str(tmp_path / "r.jsonl")])
     assert rc == 2
-    assert "trained for scene" in capsys.readouterr().err
+    assert "another probe or rate" in (err := capsys.readouterr().err) and "fs is 200000.0" in err
 
 
 def test_a_preset_the_model_was_not_trained_on_is_refused(tmp_path, capsys):

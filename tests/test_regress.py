@@ -13,7 +13,7 @@ from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.card import make_card, write_card
 from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
 from angvel.instrument.regress.errors import DatasetError, ModelError, ModelMismatchError
-from angvel.instrument.regress.runtime import OmegaModel, bundled_model_path
+from angvel.instrument.regress.runtime import OmegaModel
 from angvel.instrument.signal.features import FeatureSchema
 
 SPEC = DatasetSpec("paper", 48, seed=5, chunk_size=12, preset="fast", n_reparam=2)
@@ -234,3 +234,29 @@ def test_evaluate_compares_models_on_the_same_heldout_transits(small_set, tmp_pa
     # a training seed is refused, naming the model
     assert angvel(["evaluate", "--model", paths[1], "--seed", "5", "--out", str(out)]) == 2
     assert "is a seed model 'tiny-default' was trained on" in capsys.readouterr().err
+
+
+def test_no_limit_of_linearity_is_said_in_words_and_stays_null_in_json(tmp_path):
+    from angvel.instrument.regress.evaluate import fig5_metrics, format_comparison, format_table, write_report
+
+    true = np.linspace(50.0, 1037.0, 2000)
+    sd = np.full_like(true, 10.0)
+    assert fig5_metrics(true, sd, true)["limit_of_linearity_reason"] is None
+    off = true.copy()
+    off[true < 89.5] *= 5.0  # the first bin is far off the line: linear nowhere
+    cases = {
+        "not linear anywhere in 50–1037.5 rad/s": (off, sd, true),
+        "the first bin (50–89.5 rad/s) holds 0 bursts": (true[true > 95], sd[true > 95], true[true > 95]),
+        "1 bin below 500 rad/s with 2 bursts or more, 2 needed": (true[true > 460], sd[true > 460], true[true > 460]),
+    }
+    for words, (p, s, t) in cases.items():
+        m = fig5_metrics(p, s, t)
+        assert m["limit_of_linearity_rad_s"] is None and words in m["limit_of_linearity_reason"]
+        report = {"model": "m", **m, "fit_acceptance": 1.0, "flagged_fraction": 0.0,
+                  "trusted": {**m, "fraction_of_transits": 1.0}}
+        text = format_table(report)
+        assert "None" not in text and f"limit of linearity: none, {m['limit_of_linearity_reason']};" in text
+        assert "None" not in format_comparison([report])
+        rj, _ = write_report(report, tmp_path / words[:8])
+        stored = json.loads(rj.read_text())
+        assert stored["limit_of_linearity_rad_s"] is None and words in stored["limit_of_linearity_reason"]

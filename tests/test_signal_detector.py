@@ -241,3 +241,33 @@ def test_fuzz_detector_raises_only_project_errors(paper_detector_settings, value
         assert b.ok is (b.reason == "")
         if b.ok:
             assert np.all(np.isfinite(b.samples))
+
+
+def test_bursts_that_reach_the_daq_range_are_rejected_as_saturated(paper_scene, paper_detector_settings):
+    """A bright flow through a ±range DAQ: the clipped bursts are rejected (never fitted as if
+    their flat tops were the particle's), the others are untouched."""
+    from dataclasses import replace
+
+    x, truth = stream(paper_scene, 21, n=40, noise=2.0)
+    peak = np.array([t.peak for t in truth])
+    range_v = float(np.median(peak))  # about half the bursts reach it
+    clipped = np.clip(x, -range_v, range_v)
+    sat = replace(paper_detector_settings, saturation_v=range_v)
+    bursts = detect_bursts(clipped, sat)
+    plain = detect_bursts(x, paper_detector_settings)
+    assert len(bursts) == len(plain)
+    saturated = [b for b in bursts if b.reason == D.REASON_SATURATED]
+    reaching = [b for b in plain if np.max(np.abs(x[b.start:b.stop])) >= range_v * (1 - D.SATURATION_MARGIN)]
+    assert len(saturated) == len(reaching) >= 10
+    assert all(not b.ok for b in saturated)
+    # without a known range nothing is rejected for it (and unclipped bursts are the same either way)
+    assert not [b for b in detect_bursts(clipped, paper_detector_settings) if b.reason == D.REASON_SATURATED]
+    kept = {(b.start, b.stop) for b in bursts if b.reason != D.REASON_SATURATED}
+    assert kept == {(b.start, b.stop) for b in plain if b not in reaching}
+
+
+def test_saturation_level_must_be_positive(paper_detector_settings):
+    from dataclasses import replace
+
+    with pytest.raises(ParameterError, match="saturation_v"):
+        replace(paper_detector_settings, saturation_v=0.0)

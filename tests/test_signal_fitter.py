@@ -9,7 +9,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import ParameterError
 from angvel.instrument.signal import fitter as F
 from angvel.instrument.signal.analysis import analyze_burst
 from angvel.instrument.signal.detector import detect_bursts
@@ -81,13 +81,14 @@ def test_result_does_not_depend_on_signal_units(paper_scene, scale, offset):
     np.testing.assert_allclose(got.amplitude, ref.amplitude * scale, rtol=1e-6)
 
 
+@pytest.mark.parametrize("fixed_k", [False, True])
 @pytest.mark.parametrize("n", [25, 30, 40, 50])
-def test_bursts_of_25_to_50_samples(n):
+def test_bursts_of_25_to_50_samples(n, fixed_k):
     fs = 1e5
     t = np.arange(n, dtype=float)
     y = gaussians(t, 0.0, [1.0, 0.5], [n * 0.35, n * 0.65], [n / 10, n / 12])
     y += np.random.default_rng(n).normal(0, 0.01, n)
-    fit = fit_burst(y, fs, 0.0, 0.01, 8, BAL)
+    fit = fit_burst(y, fs, 0.0, 0.01, 8, BAL, fixed_k=fixed_k)
     assert fit.reason in ("", F.REASON_R2, F.REASON_R2_MAXG) or fit.reason.startswith(F.REASON_NO_CONVERGENCE)
     assert fit.accepted  # these are clean enough to pass
     assert np.all(np.isfinite(fit.amplitude)) and np.all(np.isfinite(fit.centre))
@@ -98,12 +99,13 @@ def test_fewer_points_than_parameters_is_rejected():
     assert not fit.accepted and fit.reason.startswith(F.REASON_TOO_FEW)
 
 
-def test_burst_of_1e5_samples(quiet_paper_scene):
+@pytest.mark.parametrize("fixed_k", [False, True])
+def test_burst_of_1e5_samples(quiet_paper_scene, fixed_k):
     # a slow particle sampled fast: the preset averages it down, the result stays in seconds
     sim = Simulator(quiet_paper_scene.with_fs(1e6))
     tr = sim.transit(ArcTrajectory(R=400, D=340.3, phi=-0.178, omega=15.0), noise=False)
     assert tr.n_samples > 100_000
-    fit = fit_burst(tr.signal, 1e6, 0.0, 0.0, 8, BAL)
+    fit = fit_burst(tr.signal, 1e6, 0.0, 0.0, 8, BAL, fixed_k=fixed_k)
     assert fit.accepted and fit.r2 > 0.95
     assert fit.centre.max() < tr.duration and fit.duration > 0
 
@@ -200,6 +202,7 @@ def test_unknown_preset():
         get_preset("fastest")
 
 
+@pytest.mark.parametrize("fixed_k", [False, True])
 @settings(max_examples=80, deadline=None)
 @given(
     st.lists(
@@ -210,10 +213,10 @@ def test_unknown_preset():
     st.floats(min_value=-10, max_value=10),
     st.floats(min_value=0, max_value=10),
 )
-def test_fuzz_fitter_never_raises(values, level, sigma):
+def test_fuzz_fitter_never_raises(fixed_k, values, level, sigma):
     y = np.array(values, dtype=np.float64)
     with np.errstate(all="ignore"):
-        fit = fit_burst(y, 1e5, level, sigma, 8, PRESETS["fast"])
+        fit = fit_burst(y, 1e5, level, sigma, 8, PRESETS["fast"], fixed_k=fixed_k)
     if fit.accepted:
         assert fit.r2 > 0.9
         assert np.all(np.isfinite(fit.amplitude)) and np.all(np.isfinite(fit.centre)) and np.all(np.isfinite(fit.width))
@@ -238,3 +241,21 @@ def test_feature_schema_v2_appends_the_burst_shape():
     assert v[61] == pytest.approx(np.log(300 / fs))
     with pytest.raises(ParameterError, match="v2 needs"):
         feature_vector(fit, v2)
+
+
+@pytest.mark.parametrize("sigma", [0.0, 1e-3, 0.05])
+def test_fixed_k_uses_every_slot_whatever_the_noise(sigma):
+    """Schema v3's fit: K = 2|l| even where the paper's rule stops early (a noise-free sum of
+    two Gaussians converges with 2), and K of the first fit counts peaks relative to the peak."""
+    fs = 1e5
+    t = np.arange(400) / fs
+    y = gaussians(t, 0.0, [0.5, 1.0], [1e-3, 2.5e-3], [2e-4, 3e-4])
+    y = y + np.random.default_rng(4).normal(0.0, sigma, t.size) if sigma else y
+    paper = fit_burst(y, fs, 0.0, sigma, 8, BAL)
+    fixed = fit_burst(y, fs, 0.0, sigma, 8, BAL, fixed_k=True)
+    assert fixed.accepted and fixed.baseline == 0.0 and fixed.n_gaussians >= paper.n_gaussians
+    assert fixed.r2 >= paper.r2 - 1e-6
+    if sigma < 0.01:  # peak SNR ≥ 1000: no noise bump is a seed peak
+        assert fixed.n_gaussians == 8 and fixed.n_gaussians_first == 2
+    if sigma == 0.0:
+        assert paper.n_gaussians < 8

@@ -15,8 +15,10 @@ from angvel.instrument.validate.rig import (
     AcquisitionSettings,
     Recording,
     RigConfigError,
+    check_validation_rig,
     load_rig,
     rig_from_dict,
+    validation_range_v,
 )
 from angvel.instrument.validate.run import (
     ValidationInputError,
@@ -24,6 +26,7 @@ from angvel.instrument.validate.run import (
     plan_runs,
     run_validation,
 )
+from angvel.drivers.dmd.video import hold_video
 
 
 class UntouchableRig:
@@ -36,6 +39,10 @@ class UntouchableRig:
     def panel(self):
         self.calls.append("panel")
         raise AssertionError("the rig was used")
+
+    def make_video(self, transit, frame_rate_hz, placement=None):
+        """Building a video touches no device (it is pattern design)."""
+        return hold_video(transit, frame_rate_hz, placement)
 
     def __getattr__(self, item):
         self.calls.append(item)
@@ -87,7 +94,7 @@ def test_omega_too_fast_for_fs_is_refused(paper_scene):
 def test_frame_rate_too_fast_for_the_daq_is_refused(paper_scene):
     settings = ValidationSettings(frame_rate_hz=60.0, acquisition=AcquisitionSettings(rate_hz=20_000.0))
     with pytest.raises(ValidationInputError, match="fs/2"):
-        plan_runs(parse_grid("D=1250,omega=300"), paper_scene, settings)
+        plan_runs(parse_grid("D=1250,omega=300"), paper_scene, settings, make_video=hold_video)
 
 
 def test_averaging_follows_the_paper_scaled_to_the_frame_rate():
@@ -120,39 +127,90 @@ def test_averaging_recovers_frame_values_and_removes_the_dark_level():
     assert np.max(np.abs(values - levels)) < 3e-3
 
 
+LAB = {
+    "rig": {"name": "lab"},
+    "slm": {"kind": "qt", "screen": "HDMI-1", "model": "SDE1024"},
+    "dmd": {"kind": "lightcrafter"},
+    "display": {"kind": "qt", "screen": 1},
+    "daq": {"driver": "serial", "range_v": 5.0, "options": {"url": "/dev/ttyACM0"}},
+}
+
+
 def test_rig_files_name_the_bad_key(tmp_path):
-    good = {
-        "rig": {"name": "lab", "seed": 1},
-        "slm": {"kind": "qt", "screen": "HDMI-1", "model": "SDE1024"},
-        "dmd": {"kind": "lightcrafter"},
-        "display": {"kind": "qt", "screen": 1},
-        "daq": {"kind": "serial", "range_v": 5.0, "options": {"port": "/dev/ttyACM0"}},
-    }
-    cfg = rig_from_dict(good)
-    assert not cfg.is_virtual and cfg.daq.options["options"]["port"] == "/dev/ttyACM0"
-    assert rig_from_dict({**good, "slm": {"kind": "external"}}).slm.kind == "external"
+    cfg = rig_from_dict(LAB)
+    assert not cfg.is_virtual and cfg.can_validate and cfg.daq.options["url"] == "/dev/ttyACM0"
+    assert cfg.slm.screen == "HDMI-1" and cfg.display.screen == 1 and validation_range_v(cfg) == 5.0
+    assert rig_from_dict({**LAB, "slm": {"kind": "external"}}).slm.kind == "external"
+    good = LAB
     bad = [
-        ({**good, "dmd": {"kind": "dlp9000"}}, "dmd.kind"),
+        ({**good, "dmd": {"kind": "dlp9000"}}, "dmd.kind: must be one of simulated, lightcrafter, got 'dlp9000'"),
         ({**good, "slm": {"kind": "qt"}}, "slm.screen"),
-        ({**good, "daq": {"kind": "bench"}}, "daq.kind = 'bench'"),
-        ({**good, "dmd": {"kind": "simulated"}}, "display.kind"),
-        ({**good, "dmd": {"kind": "simulated"}, "display": {"kind": "simulated"}}, "daq.kind = 'serial'"),
+        ({**good, "slm": {"kind": "qt", "screen": 0, "model": "LCOS-9"}}, "slm.model"),
+        ({**good, "daq": {"driver": "bench"}}, "daq.driver = 'bench' sees only simulated light"),
+        ({**good, "dmd": {"kind": "simulated"}}, "display.kind must be 'simulated'"),
+        ({**good, "dmd": {"kind": "simulated"}, "display": {"kind": "simulated"}}, "daq.driver = 'serial'"),
         ({**good, "slm": {"kind": "simulated"}}, "slm.kind = 'simulated'"),
+        ({k: v for k, v in good.items() if k != "slm"}, "slm.kind is required"),
+        ({k: v for k, v in good.items() if k != "display"}, r"\[display\] section is missing"),
         ({**good, "rig": {"clock": "fast"}}, "rig.clock"),
-        ({**good, "daq": {"kind": "serial", "rate": 1}}, "daq.rate"),
-        ({k: v for k, v in good.items() if k != "daq"}, r"\[daq\]"),
+        ({**good, "rig": {"imperfections": "none"}}, "rig.imperfections sets up the virtual bench"),
+        ({**good, "daq": {"driver": "serial", "rate": 1, "options": {"url": "/dev/x"}}}, "unknown key 'daq.rate'"),
+        ({**good, "daq": {"driver": "serial", "options": {"port": "/dev/ttyACM0"}}}, "daq.options.port"),
+        ({"slm": {"kind": "simulated"}}, r"\[slm\] is part of the validation rig and needs a \[dmd\]"),
+        ({"dmd": {"kind": "simulated"}, "daq": {"driver": "bench", "options": {"seed": 3}}}, "rig.seed"),
     ]
     for table, key in bad:
         with pytest.raises(RigConfigError, match=key):
             rig_from_dict(table)
     path = tmp_path / "rig.toml"
     path.write_text('[rig]\nname = "v"\n[slm]\nkind = "simulated"\n[dmd]\nkind = "simulated"\n'
-                    '[display]\nkind = "simulated"\n[daq]\nkind = "bench"\n')
-    assert load_rig(path).is_virtual
+                    '[display]\nkind = "simulated"\n[daq]\ndriver = "bench"\nrange_v = 1.0\n')
+    cfg = load_rig(path)
+    assert cfg.is_virtual and cfg.can_validate and validation_range_v(cfg) == 1.0
     path.write_text('[slm]\nkind = "simulated"\n[dmd]\nkind = "simulated"\n[display]\nkind = "simulated"\n'
-                    '[daq]\nkind = "bench"\n[bench]\nx = 1\n')
-    with pytest.raises(RigConfigError, match="bench"):
+                    '[daq]\ndriver = "bench"\n[bench]\nx = 1\n')
+    with pytest.raises(RigConfigError, match=r"unknown section \[bench\]"):
         load_rig(path)
+
+
+def test_an_old_validation_rig_file_still_loads(tmp_path, caplog):
+    """``[daq] kind = ...`` with an inline ``options`` table: read as ``daq.driver``, one
+    warning line says to rename it; both keys at once are refused."""
+    path = tmp_path / "old.toml"
+    path.write_text('[rig]\nname = "lab"\nseed = 1\nimperfections = "none"\n[slm]\nkind = "simulated"\n'
+                    '[dmd]\nkind = "simulated"\n[display]\nkind = "simulated"\n[daq]\nkind = "bench"\n'
+                    'range_v = 5.0\n')
+    with caplog.at_level("WARNING"):
+        cfg = load_rig(path)
+    assert cfg.daq.driver == "bench" and cfg.daq.range_v == 5.0 and (cfg.seed, cfg.imperfections) == (1, "none")
+    warnings = [r.getMessage() for r in caplog.records if r.levelname == "WARNING"]
+    assert len(warnings) == 1 and "daq.kind is the old name of daq.driver" in warnings[0]
+    lab = rig_from_dict({**LAB, "daq": {"kind": "serial", "options": {"url": "/dev/ttyACM0"}}})
+    assert lab.daq.driver == "serial" and lab.daq.options == {"url": "/dev/ttyACM0"}
+    with pytest.raises(RigConfigError, match="daq.kind: is the old name of daq.driver; give only daq.driver"):
+        rig_from_dict({**LAB, "daq": {"kind": "serial", "driver": "serial", "options": {"url": "/dev/x"}}})
+
+
+def test_a_rig_without_a_dmd_cannot_be_validated(tmp_path, capsys):
+    """A live-path rig file (only [daq]) loads, and ``angvel validate --rig`` says which
+    section is missing, before any device is opened."""
+    path = tmp_path / "live.toml"
+    path.write_text('[daq]\ndriver = "sim-serial"\n')
+    cfg = load_rig(path)
+    assert not cfg.can_validate
+    with pytest.raises(RigConfigError, match=r"no \[dmd\] section.*virtual-bench.toml"):
+        check_validation_rig(cfg)
+    args = _parser().parse_args(["validate", "--rig", str(path), "--out", str(tmp_path / "v")])
+    with pytest.raises(RigConfigError, match=r"no \[dmd\] section"):
+        args.func(args)
+
+
+def test_bench_options_with_a_rig_file_are_refused(tmp_path):
+    args = _parser().parse_args(["validate", "--rig", "rig.toml", "--seed", "3", "--out", str(tmp_path)])
+    from angvel.instrument.errors import ParameterError
+
+    with pytest.raises(ParameterError, match="--seed sets up the virtual bench without --rig"):
+        args.func(args)
 
 
 def _parser():

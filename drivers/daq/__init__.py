@@ -6,7 +6,9 @@ simulated devices, picked by a short name from a rig configuration.
 
 Names: "serial" (our protocol over pyserial), "usb-bulk" (the same frames over a vendor-class
 USB bulk endpoint, pyusb), "nidaqmx" (NI-DAQmx, optional extra ``ni``), "sim-serial" (the
-serial driver with its own simulated device on a pty).
+serial driver with its own simulated device on a pty), "bench" (the virtual bench's
+photodetector, :class:`angvel.drivers.bench.BenchDaq`: made here it has a bench of its own with
+nothing shown, so it records the detector's dark level and noise).
 """
 
 from __future__ import annotations
@@ -33,7 +35,9 @@ __all__ = [
 
 
 def driver_registry() -> Mapping[str, type[DaqDriver]]:
-    """Short name → driver class, built from the classes' ``name`` attributes (read-only)."""
+    """Short name → driver class, built from the classes' ``name`` attributes (read-only).
+    The drivers are imported here, when asked for, never on import of this package."""
+    from angvel.drivers.bench.daq import BenchDaq
     from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
     from angvel.drivers.daq.serial_driver import SerialDaqDriver
     from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
@@ -44,6 +48,7 @@ def driver_registry() -> Mapping[str, type[DaqDriver]]:
         UsbBulkDaqDriver,
         NiDaqmxDriver,
         SimSerialDaqDriver,
+        BenchDaq,
     )
     return MappingProxyType({cls.name: cls for cls in classes})
 

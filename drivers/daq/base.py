@@ -14,9 +14,11 @@ States and the calls that move between them::
 
 Public methods check their arguments and the state, then call one hook. A hook raises only
 :mod:`angvel.drivers.daq.errors` types; a :class:`~angvel.drivers.daq.errors.DaqLinkError` moves the driver
-to ``failed``. A driver is used from one thread (the acquisition thread); it is not
-thread-safe. Index bookkeeping (gaps, resumption after a reconnect) lives here, once, so
-every driver reports lost samples the same way.
+to ``failed``. The error is raised to the caller, who decides whether it ends the run; the
+driver logs it in one INFO line (its message) and its stack only at DEBUG. A driver is used
+from one thread (the acquisition thread); it is not thread-safe. Index bookkeeping (gaps,
+resumption after a reconnect) lives here, once, so every driver reports lost samples the
+same way.
 """
 
 from __future__ import annotations
@@ -44,6 +46,7 @@ from angvel.drivers.daq.errors import (
     DaqStateError,
 )
 from angvel.instrument.checks import finite_float, integer, positive_float
+from angvel.instrument.errors import ParameterError
 
 log = logging.getLogger(__name__)
 
@@ -501,11 +504,14 @@ class DaqDriver(ABC):
         raise DaqStateError(msg)
 
     def _fail(self, exc: BaseException) -> None:
+        # The error is raised to the caller, who decides whether it is an event (a reconnect)
+        # or the end of the run: one line here, the stack only at DEBUG.
         if self._state != DaqState.FAILED:
             self._failed_from = self._state
         self._last_error = exc
         self._move(DaqState.FAILED)
-        log.error("%s: failed: %s", self._label(), exc, exc_info=exc)
+        log.info("%s: failed: %s", self._label(), exc)
+        log.debug("%s: the failure's stack", self._label(), exc_info=exc)
 
     def _call(self, hook: Any, *args: Any) -> Any:
         try:

@@ -86,8 +86,9 @@ def list_screens() -> list[ScreenInfo]:
 def _window_class() -> type:
     """The QWidget subclass that paints the frame (built on first use: Qt is lazy)."""
     QtCore, QtGui, QtWidgets = _qt()
+    QWidget: Any = QtWidgets.QWidget  # a class only known at run time (PySide6 is imported lazily)
 
-    class FrameWindow(QtWidgets.QWidget):
+    class FrameWindow(QWidget):
         """Frameless window painting ``image`` at (0, 0) with composition mode Source."""
 
         def __init__(self) -> None:

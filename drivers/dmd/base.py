@@ -1,5 +1,10 @@
 """The abstract DMD device: what the rest of angvel may ask of any DMD, real or simulated.
 
+It speaks patterns, videos and playback states only: a :class:`~angvel.drivers.dmd.video.DmdVideo`
+goes in, a device-neutral :class:`PlaybackStatus` comes out. What a particular controller has
+to say besides (status registers, display modes, firmware) stays in its driver and reaches
+the rest of angvel as text, through :meth:`DmdDevice.identity` and :meth:`DmdDevice.diagnostics`.
+
 Public methods check their input and the device state, keep the state machine, and then
 call the ``_do_*`` hooks that a concrete driver implements (template methods). "Upload" means
 the whole job: the video is prepared, the device configured and validated, playback started
@@ -12,19 +17,13 @@ before anything is sent.
 from __future__ import annotations
 
 import abc
+import dataclasses
 import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from enum import Enum
 from typing import Any, Callable, TypeVar
 
-from angvel.drivers.dmd.commands import (
-    DisplayMode,
-    HardwareStatus,
-    MainStatus,
-    SequenceAction,
-    ValidationResult,
-)
 from angvel.drivers.dmd.errors import DmdError, DmdParameterError, DmdStateError, DmdValidationError
 from angvel.drivers.dmd.sequence import PatternSequence
 from angvel.drivers.dmd.video import DmdVideo
@@ -60,44 +59,76 @@ class DmdState(Enum):
     FAILED = "failed"
 
 
+class PlaybackState(Enum):
+    """What the device says its pattern sequence is doing."""
+
+    STOPPED = "stopped"  #: not playing; a start begins at the first pattern
+    PAUSED = "paused"  #: held on the current pattern; a start resumes there
+    PLAYING = "playing"  #: the sequence runs
+
+
+@dataclass(frozen=True)
+class DmdIdentity:
+    """Who the open device says it is: ``model``, ``port`` (where it was opened, e.g. the USB
+    IDs) and ``firmware`` (as the device reports it; "" when it cannot say)."""
+
+    model: str
+    port: str = ""
+    firmware: str = ""
+
+    def __str__(self) -> str:
+        text = self.model + (f" at {self.port}" if self.port else "")
+        return text + (f", firmware {self.firmware}" if self.firmware else "")
+
+
+@dataclass(frozen=True)
+class ValidationReport:
+    """The device's verdict on a configured sequence: ``ok`` (it may start; warnings allowed),
+    ``errors`` and ``warnings`` as one phrase each."""
+
+    ok: bool
+    errors: tuple[str, ...] = ()
+    warnings: tuple[str, ...] = ()
+
+    def describe(self) -> str:
+        """A one-line account of the errors and warnings."""
+        parts = list(self.errors) or ["no error"]
+        if self.warnings:
+            parts.append("warnings: " + "; ".join(self.warnings))
+        return "; ".join(parts)
+
+
 @dataclass(frozen=True)
 class PlaybackStatus:
     """What the device reports about playback.
 
-    sequence: the start/stop read-back; main, hardware: status registers; display_mode;
-    validation: the last validation result when the status was taken right after one.
+    state: the sequence's :class:`PlaybackState`; healthy: False when the device reports a
+    fault; detail: the driver's own account in one line ("" if none), for messages;
+    validation: the verdict when the status was taken right after an upload's validation.
     """
 
-    sequence: SequenceAction
-    main: MainStatus
-    hardware: HardwareStatus
-    display_mode: DisplayMode
-    validation: ValidationResult | None = None
+    state: PlaybackState
+    healthy: bool = True
+    detail: str = ""
+    validation: ValidationReport | None = None
 
     @property
     def running(self) -> bool:
-        """True when the sequence is started, the sequencer runs and no hardware error is set."""
-        return (
-            self.sequence == SequenceAction.START
-            and self.main.sequencer_running
-            and self.hardware.healthy
-        )
+        """True when the sequence plays and the device reports no fault."""
+        return self.state is PlaybackState.PLAYING and self.healthy
 
-
-def describe_validation(result: ValidationResult) -> str:
-    """A one-line account of a validation result's errors and warnings."""
-    parts = list(result.errors) or ["no error"]
-    if result.warnings:
-        parts.append("warnings: " + "; ".join(result.warnings))
-    return "; ".join(parts)
+    def __str__(self) -> str:
+        text = self.state.value + ("" if self.healthy else ", device fault")
+        return text + (f" ({self.detail})" if self.detail else "")
 
 
 class DmdDevice(abc.ABC):
     """A DMD that plays :class:`~angvel.drivers.dmd.video.DmdVideo` sequences.
 
     Subclasses implement :attr:`constraints` and the hooks ``_do_open``, ``_do_close``,
-    ``_do_configure``, ``_do_validate``, ``_do_sequence`` and ``_do_status``. A hook that
-    raises a :class:`~angvel.drivers.dmd.errors.DmdError` other than a validation refusal moves the
+    ``_do_configure``, ``_do_validate``, ``_do_playback`` and ``_do_status``, and may override
+    ``_do_identity`` and ``_do_diagnostics``. A hook that raises a
+    :class:`~angvel.drivers.dmd.errors.DmdError` other than a validation refusal moves the
     device to ``FAILED``; :meth:`close` and a new :meth:`open` recover.
     """
 
@@ -126,16 +157,24 @@ class DmdDevice(abc.ABC):
         """Configure ``sequence`` (already checked) on the device, sequence stopped."""
 
     @abc.abstractmethod
-    def _do_validate(self) -> ValidationResult:
-        """Have the device validate its configuration; return the decoded result."""
+    def _do_validate(self) -> ValidationReport:
+        """Have the device validate its configuration; return its verdict."""
 
     @abc.abstractmethod
-    def _do_sequence(self, action: SequenceAction) -> None:
-        """Start, pause or stop the sequence and confirm the read-back."""
+    def _do_playback(self, state: PlaybackState) -> None:
+        """Play (start or resume), pause or stop the sequence and confirm the read-back."""
 
     @abc.abstractmethod
     def _do_status(self) -> PlaybackStatus:
-        """Read the playback status."""
+        """Read the playback status (``validation`` left None)."""
+
+    def _do_identity(self) -> DmdIdentity:
+        """The open device's identity; by default only the driver's class name."""
+        return DmdIdentity(type(self).__name__)
+
+    def _do_diagnostics(self) -> dict[str, str]:
+        """Driver-specific detail of the open device, label → text; by default none."""
+        return {}
 
     # --- public interface ----------------------------------------------------------------------
 
@@ -220,21 +259,17 @@ class DmdDevice(abc.ABC):
             def job() -> PlaybackStatus:
                 self._do_configure(sequence)
                 self._state = DmdState.CONFIGURED
-                result = self._do_validate()
-                if not result.ok:
+                report = self._do_validate()
+                if not report.ok:
                     raise DmdValidationError(
-                        "the DMD rejected the sequence on validation: "
-                        + describe_validation(result),
-                        result,
+                        "the DMD rejected the sequence on validation: " + report.describe(), report
                     )
-                self._do_sequence(SequenceAction.START)
+                self._do_playback(PlaybackState.PLAYING)
                 status = self._do_status()
                 if not status.running:
                     raise DmdStateError(f"playback did not start: device reports {status}")
                 self._state = DmdState.RUNNING
-                return PlaybackStatus(
-                    status.sequence, status.main, status.hardware, status.display_mode, result
-                )
+                return dataclasses.replace(status, validation=report)
 
             return self._guard(job)
 
@@ -242,7 +277,7 @@ class DmdDevice(abc.ABC):
         """Configure, validate and start ``video`` and confirm by status that it plays.
 
         Raises DmdParameterError before anything is sent if the video does not suit the
-        device; DmdValidationError (with the decoded result) if the device refuses it;
+        device; DmdValidationError (with the :class:`ValidationReport`) if the device refuses it;
         DmdStateError if playback does not start; USB errors as DmdUsbError subclasses.
         """
         sequence = self.check_video(video)
@@ -265,7 +300,7 @@ class DmdDevice(abc.ABC):
             self._require(DmdState.CONFIGURED, DmdState.PAUSED, DmdState.RUNNING)
 
             def job() -> PlaybackStatus:
-                self._do_sequence(SequenceAction.START)
+                self._do_playback(PlaybackState.PLAYING)
                 return self._do_status()
 
             status = self._guard(job)
@@ -276,14 +311,14 @@ class DmdDevice(abc.ABC):
         """Pause the running sequence (a later start resumes on the current pattern)."""
         with self._lock:
             self._require(DmdState.RUNNING)
-            self._guard(lambda: self._do_sequence(SequenceAction.PAUSE))
+            self._guard(lambda: self._do_playback(PlaybackState.PAUSED))
             self._state = DmdState.PAUSED
 
     def stop(self) -> None:
         """Stop the sequence (a later start begins from the first pattern)."""
         with self._lock:
             self._require(DmdState.IDLE, DmdState.CONFIGURED, DmdState.RUNNING, DmdState.PAUSED)
-            self._guard(lambda: self._do_sequence(SequenceAction.STOP))
+            self._guard(lambda: self._do_playback(PlaybackState.STOPPED))
             if self._state is not DmdState.IDLE:
                 self._state = DmdState.CONFIGURED
 
@@ -292,3 +327,17 @@ class DmdDevice(abc.ABC):
         with self._lock:
             self._require(DmdState.IDLE, DmdState.CONFIGURED, DmdState.RUNNING, DmdState.PAUSED)
             return self._guard(self._do_status)
+
+    def identity(self) -> DmdIdentity:
+        """Who the open device says it is (may talk to the device)."""
+        with self._lock:
+            self._require(DmdState.IDLE, DmdState.CONFIGURED, DmdState.RUNNING, DmdState.PAUSED)
+            return self._guard(self._do_identity)
+
+    def diagnostics(self) -> dict[str, str]:
+        """The driver's own detail on the open device as label → text (e.g. controller status
+        registers), for a person to read: callers show it, they do not parse it. Empty when
+        the driver has nothing to add. May talk to the device."""
+        with self._lock:
+            self._require(DmdState.IDLE, DmdState.CONFIGURED, DmdState.RUNNING, DmdState.PAUSED)
+            return dict(self._guard(self._do_diagnostics))

@@ -56,9 +56,11 @@ class DmdDisconnectedError(DmdUsbError):
 
 
 class DmdValidationError(DmdError):
-    """The DLPC350 rejected the configured pattern sequence on validation (0x1A1A).
+    """The device rejected the configured pattern sequence on validation (DLPC350: 0x1A1A).
 
-    Attribute ``result``: the decoded :class:`angvel.drivers.dmd.commands.ValidationResult`.
+    Attribute ``result``: the verdict, with ``ok``, ``errors`` and ``warnings`` — a
+    :class:`angvel.drivers.dmd.base.ValidationReport` from ``DmdDevice.upload``, the decoded
+    :class:`angvel.drivers.dmd.commands.ValidationResult` bits from the DLPC350 controller.
     """
 
     def __init__(self, message: str, result: object) -> None:

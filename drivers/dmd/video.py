@@ -227,3 +227,11 @@ def make_video(
     sequence = playback.sequence()
     rendered = render_transit(transit, placement)
     return DmdVideo(rendered, playback, sequence)
+
+
+def hold_video(transit: DiscTransit, frame_rate_hz: float, placement: BeamOnDmd | None = None) -> DmdVideo:
+    """The validation video of ``transit`` in HOLD playback: each binary frame held
+    1/``frame_rate_hz`` s (a whole number of VSYNCs; :class:`Playback` checks it). The video
+    maker a validation run on a LightCrafter uses (``ValidationRig.make_video``).
+    Raises DmdParameterError / DmdVideoError as :func:`make_video` does."""
+    return make_video(transit, Playback(mode=PlaybackMode.HOLD, hold_s=1.0 / frame_rate_hz), placement)

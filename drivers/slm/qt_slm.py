@@ -10,12 +10,16 @@ back from the window and compared bit for bit before ``show`` returns, then the 
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from angvel.drivers.slm.base import SLMIdentity, SpatialLightModulator
 from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
 from angvel.instrument.optics.slm_models import SLMModel
+
+if TYPE_CHECKING:  # imported on open only: importing the SLM drivers needs no Qt module
+    from angvel.drivers.display.qt import PixelExactDisplay
 
 #: Default wait after a new frame for the liquid crystal to settle, s.
 DEFAULT_SETTLE_S = 0.2
@@ -49,7 +53,7 @@ class QtSLM(SpatialLightModulator):
         self._serial = str(serial)
         self._settle_s = float(settle_s)
         self._verify = bool(verify)
-        self._display = None
+        self._display: PixelExactDisplay | None = None
 
     def _do_open(self) -> None:
         from angvel.drivers.display.errors import DisplayGeometryError

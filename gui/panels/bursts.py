@@ -13,8 +13,9 @@ from collections import deque
 
 import numpy as np
 from PySide6.QtGui import QFontDatabase
-from PySide6.QtWidgets import QCheckBox, QGraphicsPathItem, QHBoxLayout, QLabel, QPlainTextEdit, QSizePolicy, QVBoxLayout, QWidget
+from PySide6.QtWidgets import QCheckBox, QGraphicsPathItem, QGridLayout, QPlainTextEdit, QVBoxLayout, QWidget
 
+from angvel.gui.panels.elided import NBSP, ElidedLabel
 from angvel.gui.paths import area, fixed_plot, line_item, path_item, polyline
 from angvel.instrument.acquire.results import LiveResult, flag_names
 
@@ -31,17 +32,27 @@ _COLOURS = [(31, 119, 180), (255, 127, 14), (44, 160, 44), (214, 39, 40), (148, 
             (227, 119, 194), (127, 127, 127), (188, 189, 34), (23, 190, 207)]
 
 
-def describe(r: LiveResult) -> str:
-    """One line: the verdict and, when there is one, Ω ± σ_Ω and the flags."""
+def describe_parts(r: LiveResult) -> tuple[str, str]:
+    """(verdict, the rest): "accepted" and the fit, Ω ± σ_Ω and the flags when there are
+    some; or the rejection ("rejected", …) and its reason."""
     if not r.accepted:
-        return f"{r.status.value}: {r.reason}"
+        return r.status.value, r.reason
     f = r.analysis.fit
-    txt = f"accepted, K = {f.n_gaussians}, R² = {f.r2:.3f}" if f is not None else "accepted"
+    parts = [f"K = {f.n_gaussians}", f"R² = {f.r2:.3f}"] if f is not None else []
     if r.has_omega:
-        txt += f", Ω = {r.omega:.0f} ± {r.omega_std:.0f} rad/s"
+        omega = f"Ω = {r.omega:.0f} ± {r.omega_std:.0f} rad/s"
         if r.flags:
-            txt += f" (flagged: {', '.join(flag_names(r.flags))})"
-    return txt
+            omega += f" (flagged: {', '.join(flag_names(r.flags))})"
+        parts.append(omega)
+    return "accepted", ", ".join(parts)
+
+
+def _keep_together(text: str) -> str:
+    """Non-breaking spaces around "=", "±" and before units, so that "Ω = 801 ± 25 rad/s"
+    never wraps inside."""
+    for old in (" = ", " ± "):
+        text = text.replace(old, old.replace(" ", NBSP))
+    return text.replace(" rad/s", NBSP + "rad/s").replace(" s ", NBSP + "s ")
 
 
 class BurstPanel(QWidget):
@@ -58,9 +69,11 @@ class BurstPanel(QWidget):
         self._plot_at = 0.0
         self.plot = fixed_plot(None, "time in burst", "detector (V)", bottom_units="s")
         self._range = (0.0, 1.0, 0.0, 1.0)
-        self.title = QLabel("no burst yet")
-        # text changes must not re-lay out the window (that repaints every plot)
-        self.title.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        # Two fixed lines, elided (never cut) when the window is narrow: the burst and its
+        # verdict beside "follow", then the fit and Ω across the panel. Fixed heights, so a
+        # text change does not re-lay out the window (that repaints every plot).
+        self.title = ElidedLabel("no burst yet")
+        self.fit_line = ElidedLabel(wrap=True)
         self.shades: list[QGraphicsPathItem] = []
         for k in range(MAX_GAUSSIANS):
             c = _COLOURS[k % len(_COLOURS)]
@@ -79,9 +92,12 @@ class BurstPanel(QWidget):
         self.table.setReadOnly(True)
         self.table.setLineWrapMode(QPlainTextEdit.LineWrapMode.NoWrap)
         self.table.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
-        top = QHBoxLayout()
-        top.addWidget(self.title, 1)
-        top.addWidget(self.follow)
+        top = QGridLayout()
+        top.setVerticalSpacing(0)
+        top.addWidget(self.title, 0, 0)
+        top.addWidget(self.follow, 0, 1)
+        top.addWidget(self.fit_line, 1, 0, 1, 2)
+        top.setColumnStretch(0, 1)
         lay = QVBoxLayout(self)
         lay.setContentsMargins(0, 0, 0, 0)
         lay.addLayout(top)
@@ -153,7 +169,13 @@ class BurstPanel(QWidget):
             self.model_curve.setPath(polyline(np.zeros(0), np.zeros(0)))
         for item in self.shades[k:]:
             item.setVisible(False)
-        self.title.setText(f"burst #{r.sequence} at t = {b.start / self.fs:.3f} s — {describe(r)}")
+        verdict, rest = describe_parts(r)
+        head = f"burst #{r.sequence} at t = {b.start / self.fs:.3f} s — {verdict}"
+        self.title.setText(_keep_together(head))
+        self.fit_line.setText(_keep_together(rest))
+        whole = f"{head}: {rest}" if rest else head
+        self.title.set_tooltip(whole)
+        self.fit_line.set_tooltip(whole)
 
     def _fit_range(self, t1: float, lo: float, hi: float) -> None:
         # keep the axes while the new burst fits well in them: re-ranging redraws the axes

@@ -1,6 +1,7 @@
 """Connecting the wizard's rig (on its device thread): the virtual bench is built, a rig the
 wizard cannot drive is probed device by device; each device's identity or error is a line of
-the setup page. Only :func:`angvel.drivers.bench.build_rig` and the drivers' own open/close are used.
+the setup page. Only :func:`angvel.drivers.bench.build_rig` (the validation rig),
+:func:`angvel.drivers.bench.build_daq` (a probed DAQ) and the drivers' own open/close are used.
 """
 
 from __future__ import annotations
@@ -9,7 +10,7 @@ from dataclasses import dataclass
 from typing import Any, Callable
 
 from angvel.instrument.errors import AngvelError
-from angvel.instrument.validate.rig import RigConfig
+from angvel.instrument.validate.rig import RigConfig, check_validation_rig
 
 
 @dataclass(frozen=True)
@@ -50,7 +51,7 @@ def rig_runnable(config: RigConfig) -> str:
     for the whole video. Running it from the wizard would either touch widgets from a worker
     thread or freeze the window, so the wizard refuses with this message instead.
     """
-    qt = [t for t, d in (("slm", config.slm), ("display", config.display)) if d.kind == "qt"]
+    qt = [t for t, d in (("slm", config.slm), ("display", config.display)) if d is not None and d.kind == "qt"]
     if not qt:
         return ""
     return (
@@ -88,19 +89,19 @@ def _probe(role: str, open_and_describe: Callable[[], str]) -> DeviceLine:
 
 def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
     """Open and close each real device once to show who answers."""
-    from angvel.drivers.daq import create_driver
+    from angvel.drivers.bench import build_daq
     from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 
     def dmd() -> str:
         dev = LightCrafter4500()
         dev.open()
         try:
-            return f"LightCrafter 4500 at {dev.transport.description}; {dev.state.value}"
+            return f"{dev.identity()}; {dev.state.value}"
         finally:
             dev.close()
 
     def daq() -> str:
-        drv = create_driver(config.daq.kind, **config.daq.options.get("options", {}))
+        drv = build_daq(config)
         drv.open()
         try:
             return str(drv.identity)
@@ -108,9 +109,10 @@ def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
             drv.close()
 
     slm = config.slm
+    assert slm is not None  # a rig the wizard probes has passed check_validation_rig
     slm_line = DeviceLine(
         "SLM",
-        {"qt": f"{slm.options.get('model', 'SDE1024')} on screen {slm.options.get('screen')!r} (a Qt window)",
+        {"qt": f"{slm.model} on screen {slm.screen!r} (a Qt window)",
          "external": "external SLM (not driven by angvel)"}.get(slm.kind, slm.kind),
     )
     return (slm_line, _probe("DMD", dmd), _probe("DAQ", daq))
@@ -125,6 +127,10 @@ def connect_rig(config: RigConfig) -> Connection:
     """
     from angvel.drivers.bench import build_rig
 
+    try:
+        check_validation_rig(config)
+    except AngvelError as exc:
+        return Connection(None, (), str(exc))
     why = rig_runnable(config)
     if why:
         devices = _probe_hardware(config) if not config.is_virtual else ()

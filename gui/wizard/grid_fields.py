@@ -18,6 +18,7 @@ from angvel.instrument.validate.run import (
     ValidationSettings,
     plan_runs,
 )
+from angvel.drivers.dmd.video import hold_video
 
 #: The paper's frame rate (Sec. 3.1), the default on a hardware rig, Hz.
 RIG_FRAME_RATE_HZ = 0.225
@@ -105,7 +106,7 @@ def check_grid(fields: GridFields, scene: Scene, settings: ValidationSettings) -
     for bad input: the message says what is wrong."""
     try:
         grid = fields.grid()
-        plan = plan_runs(grid, scene, settings)
+        plan = plan_runs(grid, scene, settings, make_video=hold_video)
     except AngvelError as exc:
         return GridCheck(None, (), str(exc))
     return GridCheck(grid, tuple(p.video.n_binary_frames for p in plan))

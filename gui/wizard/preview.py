@@ -14,6 +14,7 @@ from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.simulator import Simulator
 from angvel.instrument.validate.grid import ValidationGrid
 from angvel.instrument.validate.run import ValidationInputError, ValidationSettings, plan_runs
+from angvel.drivers.dmd.video import hold_video
 
 
 @dataclass(frozen=True, eq=False)
@@ -58,7 +59,7 @@ def preview_run(grid: ValidationGrid, index: int, scene: Scene, settings: Valida
         raise ValidationInputError(f"run {index} is not in the grid (0..{len(points) - 1})")
     point = points[index]
     one = ValidationGrid(grid.name, grid.R, grid.phi, (point.D,), (point.omega,))
-    video = plan_runs(one, scene, settings)[0].video
+    video = plan_runs(one, scene, settings, make_video=hold_video)[0].video
     n = video.n_binary_frames
     shown = tuple(sorted({int(round(k)) for k in np.linspace(0, n - 1, n_shown)}))
     frames = tuple(video.binary_frame(k) for k in shown)

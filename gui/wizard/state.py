@@ -13,7 +13,7 @@ from typing import Any
 from PySide6.QtCore import QObject, Signal
 
 from angvel.instrument.sim.scene import Scene
-from angvel.instrument.validate.rig import RigConfig
+from angvel.instrument.validate.rig import RigConfig, validation_range_v
 from angvel.instrument.validate.run import VIRTUAL_FRAME_RATE_HZ, ValidationSettings
 
 from angvel.gui.wizard.jobs import JobThread
@@ -65,7 +65,7 @@ class WizardState(QObject):
 
     def settings(self) -> ValidationSettings:
         """The run settings of the current fields (as ``angvel validate`` makes them)."""
-        range_v = float(self.config.daq.options.get("range_v", 5.0))
+        range_v = validation_range_v(self.config)
         return validation_settings(self.fields.frame_rate_hz, self.fields.daq_rate_hz, range_v, self.hologram_l)
 
     def connect(self, config: RigConfig) -> Connection:

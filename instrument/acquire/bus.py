@@ -11,7 +11,8 @@ Each subscriber has its own bounded queue and its own, explicit policy for a ful
 - :attr:`FullPolicy.DROP` — the new message is dropped and counted (a best-effort logger).
 
 A subscriber that leaves (:meth:`Subscription.close`) is never waited on again, so a
-recorder that failed cannot stall processing. :meth:`ResultsBus.end` marks the end of the
+recorder that failed cannot stall processing, and is forgotten at the next publish (a GUI
+that subscribes anew after each reconnect does not grow the subscriber list). :meth:`ResultsBus.end` marks the end of the
 run: subscribers drain what is queued, then see :attr:`Subscription.exhausted`.
 """
 
@@ -235,6 +236,8 @@ class ResultsBus:
             if self._ended:
                 raise StateError("results bus: publish after the run ended")
             subs = [s for s in self._subs if not s.closed]
+            if len(subs) != len(self._subs):  # forget subscribers that left without unsubscribing
+                self._subs = subs
         for sub in subs:
             sub._offer(msg)
         self.published += 1

@@ -3,7 +3,7 @@
 ``instrument/cli.py`` calls :func:`add_subcommands` with its sub-parsers; each sub-command
 sets ``func`` to a function of the parsed arguments that returns the exit status (errors of
 the project's own types propagate to ``cli.main``, which prints them and exits with 2).
-:func:`main` runs the two commands on their own (``python -m angvel.instrument.acquire.commands``).
+:func:`main` runs these commands on their own (``python -m angvel.instrument.acquire.commands``).
 """
 
 from __future__ import annotations
@@ -45,7 +45,7 @@ def _positive(text: str) -> float:
 
 
 def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``measure`` and ``daemon`` to ``subparsers`` (of the ``angvel`` parser)."""
+    """Add ``measure``, ``daemon`` and ``recording repair`` to ``subparsers`` (of the ``angvel`` parser)."""
     from angvel.instrument.acquire.model import MODEL_NAMES
     from angvel.instrument.signal.presets import PRESETS
 
@@ -89,6 +89,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file (default: the rig's)")
     d.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
     d.set_defaults(func=cmd_daemon)
+
+    from angvel.instrument.acquire.repair import add_subcommands as add_recording
+
+    add_recording(subparsers)  # angvel recording repair
 
 
 def _rig(args: argparse.Namespace):
@@ -158,8 +162,15 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
             )
         if predictor is not None:
             scene = load_scene(args.scene) if args.scene else None
+            if scene is None and cfg["scene"].get("parameters"):
+                from angvel.instrument.sim.scene import scene_from_dict
+
+                scene = scene_from_dict(cfg["scene"]["parameters"])  # the scene the run recorded
             if scene is not None:
-                predictor.check_scene(scene.with_fs(rec.fs).content_hash(), scene.name)
+                verdict = predictor.check_scene(scene.with_fs(rec.fs).content_hash(), scene.name, scene.with_fs(rec.fs))
+                if verdict is not None and not verdict.inside:
+                    print(f"warning: the recording's scene is outside model {predictor.name}'s envelope "
+                          f"({'; '.join(verdict.outside)}): every estimate is flagged", file=sys.stderr)
             else:
                 predictor.check_scene(cfg["scene"]["hash"], cfg["scene"]["name"])
         bar = None

@@ -1,7 +1,10 @@
 """``angvel daemon``: the live path headless, until SIGTERM or SIGINT (docs/daemon.md).
 
 - Records into a directory, rotating files by size or age (``[recording]`` of the rig, or
-  the command line).
+  the command line). At start it clears the writer flags that a killed writer (a previous
+  daemon killed with ``kill -9``, a power cut) left in recordings of that directory, so plain
+  HDF5 tools open them (:func:`~angvel.instrument.acquire.repair.repair_directory`, one log
+  line per such file).
 - Logs JSON lines (one object per record: time, level, logger, message, and the exception
   when there is one) to stderr — the journal under systemd.
 - Writes a status file every second, atomically (a temporary file in the same folder, fsync,
@@ -30,6 +33,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
+from angvel.instrument.acquire.repair import repair_directory
 from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
 from angvel.instrument.errors import AngvelError
@@ -132,6 +136,7 @@ def _serve(
     record = None
     if directory is not None:
         directory.mkdir(parents=True, exist_ok=True)
+        repair_directory(directory, log)  # files a killed writer left: plain HDF5 readers refuse them
         record = recording_settings_for(rig, directory=directory)
     else:
         log.warning("no recording directory (--record-dir or [recording] directory): results are not recorded")

@@ -33,6 +33,11 @@ class RecordingFormatError(AcquireError, ValueError):
     """A file is not an angvel recording, or not one this version can read."""
 
 
+class RecordingInUseError(AcquireError):
+    """A recording's writer flags cannot be cleared: a process still has the file open (or,
+    where open files cannot be listed, it was modified moments ago)."""
+
+
 class SessionError(AcquireError):
     """A live session cannot go on: the DAQ failed and could not be reconnected, the fit
     processes died, or a component did not stop in time."""

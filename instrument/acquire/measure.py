@@ -7,6 +7,10 @@ result latency, Ω statistics with a Student-t confidence interval of the mean (
 when a model gives Ω, and with a simulated flow the comparison against the truth: results
 matched to transits by sample index (the burst core overlaps the transit), detections
 missed, split, merged and spurious, and the Ω error against the true Ω.
+
+Results are tallied as they arrive (:class:`RunTally`: counts, Welford moments, log-binned
+histograms, a :class:`TruthScorer` that follows the flow's truth), so a run of any length
+takes the same memory; nothing is kept per burst.
 """
 
 from __future__ import annotations
@@ -16,7 +20,8 @@ import signal as os_signal
 import sys
 import threading
 import time
-from collections import Counter
+from collections import Counter, deque
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TextIO
@@ -27,7 +32,9 @@ from scipy import stats
 from angvel.instrument.acquire.bus import FullPolicy
 from angvel.instrument.acquire.results import LiveResult
 from angvel.instrument.acquire.rig import RigConfig
+from angvel.instrument.acquire.running import LogHistogram, RunningMoments
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
+from angvel.instrument.acquire.worker import MAX_REASONS, REASON_OTHER
 from angvel.instrument.sim.stream import TransitTruth
 
 #: Confidence level of the intervals in the summary.
@@ -57,12 +64,59 @@ def student_t_interval(values: np.ndarray, confidence: float = CONFIDENCE) -> Me
     n = int(x.size)
     if n == 0:
         return None
-    mean = float(x.mean())
+    return _interval(n, float(x.mean()), float(x.std(ddof=1)) if n > 1 else 0.0, confidence)
+
+
+def moments_interval(m: RunningMoments, confidence: float = CONFIDENCE) -> MeanInterval | None:
+    """As :func:`student_t_interval`, from running moments (Welford) instead of the values."""
+    if m.n == 0:
+        return None
+    return _interval(m.n, m.mean, m.std, confidence)
+
+
+def _interval(n: int, mean: float, std: float, confidence: float) -> MeanInterval:
     if n < 2:
         return MeanInterval(n, mean, 0.0, None, None, confidence)
-    std = float(x.std(ddof=1))
     half = float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * std / math.sqrt(n)
     return MeanInterval(n, mean, std, mean - half, mean + half, confidence)
+
+
+#: Range and bin ratio of the |Ω error| / |true Ω| histogram (its median to ±0.5 %).
+REL_ERROR_RANGE = (1e-6, 1e3)
+
+
+@dataclass
+class OmegaErrorTally:
+    """The Ω error against the truth of the unflagged matches, in fixed memory.
+
+    n_matches: every match (flagged too); error: moments of estimate − true Ω (rad/s; bias,
+    std, RMS); relative: histogram of |error| / |true Ω| (its median to ±0.5 %); within: matches
+    with |error| ≤ σ_Ω; std_finite: every unflagged match had a finite σ_Ω.
+    """
+
+    n_matches: int = 0
+    error: RunningMoments = field(default_factory=RunningMoments)
+    relative: LogHistogram = field(default_factory=lambda: LogHistogram(*REL_ERROR_RANGE))
+    within: int = 0
+    std_finite: bool = True
+
+    def add(self, estimate: float, std: float, true: float, flags: int) -> None:
+        """Count one match (estimate, σ_Ω and true Ω in rad/s, estimate flags)."""
+        self.n_matches += 1
+        if flags:
+            return
+        e = estimate - true
+        self.error.add(e)
+        self.relative.add(abs(e) / abs(true) if true else math.inf)
+        if math.isfinite(std):
+            self.within += abs(e) <= std
+        else:
+            self.std_finite = False
+
+    @property
+    def n(self) -> int:
+        """Unflagged matches."""
+        return self.error.n
 
 
 @dataclass
@@ -71,8 +125,10 @@ class TruthScore:
 
     transits: transits in the run; detected: transits with at least one burst on them;
     missed, split (more than one burst on one transit), merged (one burst on more than one
-    transit), spurious (bursts on no transit); matches: (estimate, σ_Ω, true Ω, flags), rad/s,
-    of the accepted results with an Ω on exactly one transit (empty without a model).
+    transit), spurious (bursts on no transit); error: the Ω error of the matches (accepted
+    results with an Ω on exactly one transit) in fixed memory; matches: those matches as
+    (estimate, σ_Ω, true Ω, flags), rad/s — kept by :func:`score_against_truth` only (the
+    streaming :class:`TruthScorer` keeps none).
     """
 
     transits: int = 0
@@ -81,6 +137,7 @@ class TruthScore:
     split: int = 0
     merged: int = 0
     spurious: int = 0
+    error: OmegaErrorTally = field(default_factory=OmegaErrorTally)
     matches: list[tuple[float, float, float, int]] = field(default_factory=list)
 
     @property
@@ -156,6 +213,7 @@ def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], 
         if len(hits) == 1 and r.accepted and r.omega is not None:
             std = r.omega_std if r.omega_std is not None else math.nan
             score.matches.append((r.omega, std, ordered[hits[0]].omega, r.flags))
+            score.error.add(r.omega, std, ordered[hits[0]].omega, r.flags)
     for o in owners.values():
         if not o:
             score.missed += 1
@@ -164,6 +222,149 @@ def score_against_truth(results: list[ResultDigest], truth: list[TransitTruth], 
             if len(o) > 1:
                 score.split += 1
     return score
+
+
+@dataclass
+class _OpenTransit:
+    truth: TransitTruth
+    hits: int = 0
+
+
+class TruthScorer:
+    """:func:`score_against_truth` as the run goes, in memory that does not grow with it.
+
+    Feed it the flow's transits as they are scheduled (:meth:`add_transits`, in start order)
+    and the results in burst order (:meth:`add`; burst cores come in increasing sample
+    order). A transit is settled — detected, missed, split — once a result's core starts at
+    or after its end (no later burst can reach it), so it keeps only the transits a coming
+    burst can still overlap and those not yet reached. :meth:`finish` settles the rest and
+    gives the same counts and error statistics as :func:`score_against_truth` on the whole
+    run (``matches`` stays empty).
+    """
+
+    def __init__(self) -> None:
+        self.score = TruthScore()
+        self._ahead: deque[TransitTruth] = deque()  # not yet reached by a burst core
+        self._open: deque[_OpenTransit] = deque()  # reached, a later burst may still overlap it
+
+    @property
+    def held(self) -> int:
+        """Transits held now (bounded by how far the flow runs ahead of the detector)."""
+        return len(self._ahead) + len(self._open)
+
+    def add_transits(self, transits: Iterable[TransitTruth]) -> None:
+        """Transits newly scheduled (in start order)."""
+        self._ahead.extend(transits)
+
+    def add(self, r: ResultDigest) -> int | None:
+        """Match one result; returns the index (into :meth:`add_transits`' order, the
+        transit's ``index``) of its only transit, or None when it has none or several."""
+        cs, ce = r.core_start, r.core_stop
+        while self._open and self._open[0].truth.stop <= cs:
+            self._settle(self._open.popleft(), None)
+        while self._ahead and self._ahead[0].start < ce:
+            t = self._ahead.popleft()
+            if t.stop <= cs:  # passed between two bursts: nobody hit it
+                self._settle(_OpenTransit(t), None)
+            else:
+                self._open.append(_OpenTransit(t))
+        hits = [o for o in self._open if o.truth.stop > cs]
+        sc = self.score
+        if not hits:
+            sc.spurious += 1
+            return None
+        if len(hits) > 1:
+            sc.merged += 1
+        for o in hits:
+            o.hits += 1
+        if len(hits) != 1:
+            return None
+        if r.accepted and r.omega is not None:
+            std = r.omega_std if r.omega_std is not None else math.nan
+            sc.error.add(r.omega, std, hits[0].truth.omega, r.flags)
+        return hits[0].truth.index
+
+    def true_omega(self, r: ResultDigest) -> float | None:
+        """The true Ω of the only transit still held that ``r``'s core overlaps (for the
+        latest estimates), or None."""
+        hits = [o.truth for o in self._open if o.truth.start < r.core_stop and o.truth.stop > r.core_start]
+        return hits[0].omega if len(hits) == 1 else None
+
+    def _settle(self, o: _OpenTransit, n_samples: int | None) -> None:
+        t = o.truth
+        if t.start < 0 or (n_samples is not None and t.stop > n_samples):
+            return  # not entirely inside the run: not counted
+        sc = self.score
+        sc.transits += 1
+        if o.hits:
+            sc.detected += 1
+            if o.hits > 1:
+                sc.split += 1
+        else:
+            sc.missed += 1
+
+    def finish(self, n_samples: int) -> TruthScore:
+        """Settle every transit held (counted when inside [0, n_samples)); the score."""
+        while self._open:
+            self._settle(self._open.popleft(), n_samples)
+        while self._ahead:
+            self._settle(_OpenTransit(self._ahead.popleft()), n_samples)
+        return self.score
+
+
+class RunTally:
+    """What the summary needs of a run's results, in memory that does not grow with the run:
+    counts by status and reason (at most :data:`MAX_REASONS` distinct reasons), running
+    moments of the unflagged Ω (Welford), the flagged count, the latest :data:`RECENT`
+    estimates with their true Ω, and a :class:`TruthScorer` when the flow's truth is known
+    (``truth=True``)."""
+
+    def __init__(self, truth: bool = False) -> None:
+        self.bursts = 0
+        self.accepted = 0
+        self.rejected = 0
+        self.reasons: Counter = Counter()
+        self.omega = RunningMoments()
+        self.flagged = 0
+        self.recent: deque[tuple[ResultDigest, float | None]] = deque(maxlen=RECENT)
+        self.scorer: TruthScorer | None = TruthScorer() if truth else None
+
+    def add_transits(self, transits: Iterable[TransitTruth]) -> None:
+        """The flow's newly scheduled transits (needs ``truth=True``)."""
+        if self.scorer is not None:
+            self.scorer.add_transits(transits)
+
+    def add(self, r: ResultDigest) -> None:
+        """Count one result (in burst order)."""
+        self.bursts += 1
+        if r.accepted:
+            self.accepted += 1
+        else:
+            if r.status == "rejected":
+                self.rejected += 1
+            reason = r.reason
+            if reason not in self.reasons and len(self.reasons) >= MAX_REASONS:
+                reason = REASON_OTHER
+            self.reasons[reason] += 1
+        if self.scorer is not None:
+            self.scorer.add(r)
+        if r.accepted and r.omega is not None:
+            if r.flags:
+                self.flagged += 1
+            else:
+                self.omega.add(r.omega)
+            true = self.scorer.true_omega(r) if self.scorer is not None else None
+            self.recent.append((r, true))
+
+    @classmethod
+    def of(cls, results: Iterable[ResultDigest], truth: list[TransitTruth] | None) -> RunTally:
+        """The tally of finished results (and the whole truth, if any)."""
+        tally = cls(truth is not None)
+        if truth is not None:
+            tally.add_transits(sorted(truth, key=lambda t: t.start))
+        for r in results:
+            tally.add(r)
+        return tally
 
 
 @dataclass
@@ -192,6 +393,8 @@ class MeasureSummary:
     failure: str | None
     recorder_error: str | None
     stopped_in_time: bool
+    recent_true_omega: list[float | None] = field(default_factory=list)
+    run_warning: str | None = None
 
     @property
     def acceptance(self) -> float:
@@ -273,11 +476,23 @@ def _run(
     stop_asked: threading.Event,
 ) -> MeasureSummary:
     tty = hasattr(err, "isatty") and err.isatty()
-    print(f"angvel measure: {rig.name} ({rig.daq.driver}), scene {rig.analysis.scene}, preset "
+    print(f"angvel measure: {rig.name} ({rig.daq.driver}), scene {rig.analysis.scene_name}, preset "
           f"{rig.analysis.preset}, model {rig.analysis.model}; starting ...", file=err, flush=True)
     results_sub = session.subscribe("measure", capacity=1 << 14, policy=FullPolicy.BLOCK)
     session.start()
-    results: list[ResultDigest] = []
+    tally = RunTally(truth=session.truth_since(0) is not None)
+    seen_transits = 0
+
+    def take() -> None:  # the flow's new transits first: a result's transits are scheduled before it
+        nonlocal seen_transits
+        new = session.truth_since(seen_transits)
+        if new is not None:
+            tally.add_transits(new[0])
+            seen_transits = new[1]
+        for m in results_sub.drain():
+            if isinstance(m, LiveResult):
+                tally.add(ResultDigest.of(m))
+
     t0 = time.monotonic()
     last_line = 0.0
     try:
@@ -286,7 +501,7 @@ def _run(
             if elapsed >= duration_s:
                 break
             ended = session.wait(min(line_interval_s, duration_s - elapsed))
-            results.extend(ResultDigest.of(m) for m in results_sub.drain() if isinstance(m, LiveResult))
+            take()
             now = time.monotonic()
             if tty or now - last_line >= 5.0 or ended:
                 line = live_line(session.status())
@@ -296,84 +511,80 @@ def _run(
                 break
     finally:
         in_time = session.stop(2.0)
-        results.extend(ResultDigest.of(m) for m in results_sub.drain() if isinstance(m, LiveResult))
+        take()
         if tty:
             print(file=err)
-    summary = summarize(session, results, time.monotonic() - t0, in_time)
+    summary = summarize(session, tally, time.monotonic() - t0, in_time)
     print(format_summary(summary, rig, session), file=out, flush=True)
     return summary
 
 
-def summarize(session: LiveSession, results: list[ResultDigest], duration_s: float, stopped_in_time: bool) -> MeasureSummary:
-    """Build the :class:`MeasureSummary` of a stopped session and its results."""
+def summarize(
+    session: LiveSession,
+    results: RunTally | Iterable[ResultDigest],
+    duration_s: float,
+    stopped_in_time: bool,
+) -> MeasureSummary:
+    """Build the :class:`MeasureSummary` of a stopped session from the tally of its results
+    (or from the results themselves, tallied here against the session's whole truth)."""
     st = session.status()
     p = st["processing"] or {}
     n_samples = st["daq"]["samples"]
-    reasons = Counter(r.reason for r in results if not r.accepted)
-    with_omega = [r for r in results if r.accepted and r.omega is not None]
-    omegas = np.array([r.omega for r in with_omega if not r.flags], dtype=np.float64)
-    truth = session.truth
-    score = score_against_truth(results, truth, n_samples) if truth is not None else None
+    tally = results if isinstance(results, RunTally) else RunTally.of(results, session.truth)
+    score = tally.scorer.finish(n_samples) if tally.scorer is not None else None
     failure = session.failed
     rec = session.recorder
     return MeasureSummary(
         duration_s=duration_s,
         samples=n_samples,
         fs=session.fs,
-        bursts=len(results),
-        accepted=sum(r.accepted for r in results),
-        rejected=sum(r.status == "rejected" for r in results),
+        bursts=tally.bursts,
+        accepted=tally.accepted,
+        rejected=tally.rejected,
         skipped_overload=p.get("skipped_overload", 0),
         skipped_stopped=p.get("skipped_stopped", 0),
-        reasons=dict(reasons),
+        reasons=dict(tally.reasons),
         overruns=st["overruns"],
         lost_samples=st["lost_samples"],
         latency_p50_s=p.get("latency_p50_s"),
         latency_p99_s=p.get("latency_p99_s"),
-        omega=student_t_interval(omegas) if omegas.size else None,
+        omega=moments_interval(tally.omega),
         truth=score,
-        flagged=sum(bool(r.flags) for r in with_omega),
-        recent=with_omega[-RECENT:],
+        flagged=tally.flagged,
+        recent=[r for r, _ in tally.recent],
         recording=st["recorder"],
         failure=str(failure) if failure is not None else None,
         recorder_error=str(rec.error) if rec is not None and rec.error is not None else None,
         stopped_in_time=stopped_in_time,
+        recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
+        run_warning=p.get("run_warning"),
     )
 
 
-def _truth_lines(t: TruthScore, recent: list[ResultDigest], session: LiveSession | None) -> list[str]:
-    """Ω against the simulated truth: the latest estimates, then bias, RMS, median relative
-    error and ±σ_Ω coverage over the unflagged matches."""
+def _truth_lines(t: TruthScore, recent: list[ResultDigest], true_omega: list[float | None]) -> list[str]:
+    """Ω against the simulated truth: the latest estimates (with their true Ω, None when not
+    matched to one transit), then bias, RMS, median relative error and ±σ_Ω coverage over
+    the unflagged matches."""
     lines = []
-    truth = session.truth if session is not None else None
-    if recent and truth:
-        index = TruthIndex(truth)
-        ordered = index.ordered
+    if recent and true_omega:
         lines.append("latest Ω estimates (rad/s)   true Ω   error")
-        for r in recent:
-            hits = index.hits(r.core_start, r.core_stop)
+        for r, true_om in zip(recent, true_omega):
             om = r.omega if r.omega is not None else math.nan
-            if len(hits) == 1:
-                true_om = ordered[hits[0]].omega
+            if true_om is not None:
                 cols = f"{true_om:7.1f}   {100 * (om - true_om) / true_om:+6.1f} %"
             else:
                 cols = "      ?"
             flag = "   flagged" if r.flags else ""
             lines.append(f"  {om:7.1f} ± {r.omega_std or 0.0:5.1f}          {cols}{flag}")
-    good = t.unflagged()
-    if not good:
+    te = t.error
+    if not te.n:
         return lines
-    est = np.array([m[0] for m in good])
-    std = np.array([m[1] for m in good])
-    true = np.array([m[2] for m in good])
-    e = est - true
-    err = student_t_interval(e)
-    rms = float(np.sqrt(np.mean(np.square(e))))
-    rel = float(np.median(np.abs(e) / true))
-    cover = f", within ±σ_Ω {100 * float(np.mean(np.abs(e) <= std)):.0f} %" if np.all(np.isfinite(std)) else ""
+    err = moments_interval(te.error)
+    rel = te.relative.quantile(0.5) or 0.0
+    cover = f", within ±σ_Ω {100 * te.within / te.n:.0f} %" if te.std_finite else ""
     ci = f", {100 * err.confidence:.0f} % CI of the bias [{err.low:.1f}, {err.high:.1f}]" if err and err.low is not None else ""
     lines.append(
-        f"Ω error against the truth (unflagged): n {e.size}, bias {e.mean():.1f} rad/s{ci}, RMS {rms:.1f} rad/s, "
+        f"Ω error against the truth (unflagged): n {te.n}, bias {te.error.mean:.1f} rad/s{ci}, RMS {te.error.rms:.1f} rad/s, "
         f"median |error| {100 * rel:.1f} %{cover}"
     )
     return lines
@@ -415,7 +626,7 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
             f"truth (simulated flow): {t.transits} transits in the run, detected {t.detected} ({found:.1f} %), "
             f"missed {t.missed}, split {t.split}, merged {t.merged}, spurious {t.spurious}"
         )
-        lines.extend(_truth_lines(t, s.recent, session))
+        lines.extend(_truth_lines(t, s.recent, s.recent_true_omega))
     if s.recording is not None:
         r = s.recording
         state = "complete" if r["state"] == "stopped" else r["state"]
@@ -429,4 +640,6 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
         lines.append(f"run FAILED: {s.failure}")
     if not s.stopped_in_time:
         lines.append("warning: the run did not stop within 2 s")
+    if s.run_warning:
+        lines.append(f"warning: {s.run_warning}")
     return "\n".join(lines)

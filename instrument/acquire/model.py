@@ -10,14 +10,20 @@ validation, ``measure --model``, the daemon and the GUI all follow.
 from __future__ import annotations
 
 import json
+import logging
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from angvel.instrument.acquire.results import flag_bits
+from angvel.instrument.acquire.runcheck import ModelExpectation, RunCheck
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.runtime import BUNDLED, OmegaModel, bundled_model_path, resolve_model
+from angvel.instrument.regress.envelope import EnvelopeVerdict
+from angvel.instrument.regress.runtime import FLAG_ENVELOPE, BUNDLED, OmegaModel, bundled_model_path, resolve_model
+from angvel.instrument.sim.scene import Scene
+
+log = logging.getLogger(__name__)
 
 #: Model names the live path accepts besides a path to an .onnx file.
 MODEL_NAMES: tuple[str, ...] = ("none", *BUNDLED)
@@ -72,6 +78,10 @@ class ModelPredictor:
     def __init__(self, model: OmegaModel) -> None:
         self.model = model
         self.schema_id: str = str(model.card["schema"])
+        self._scene_flags = 0  # bits every estimate carries (the run's scene outside the envelope)
+        #: The run-level check of this run (:mod:`angvel.instrument.acquire.runcheck`); the
+        #: live worker feeds it every estimated burst and flags the rest of a run it warns about.
+        self.run_check = RunCheck(ModelExpectation.from_card(model.card))
 
     @property
     def name(self) -> str:
@@ -83,10 +93,25 @@ class ModelPredictor:
         """The fitter preset of the model's training set (None if the card does not say)."""
         return card_trained_preset(self.model.card)
 
-    def check_scene(self, scene_hash: str, scene_name: str) -> None:
-        """Raise ModelMismatchError if the model was not trained for this scene (its content
-        hash at the DAQ's sample rate)."""
-        self.model.check_compatible(self.schema_id, scene_hash, scene_name)
+    def check_scene(self, scene_hash: str, scene_name: str, scene: Scene | None = None) -> EnvelopeVerdict | None:
+        """Check the run's scene against the model.
+
+        With the ``scene`` itself (at the DAQ's sample rate) the envelope rule applies
+        (:mod:`angvel.instrument.regress.envelope`): ModelMismatchError when its fixed parts
+        (probe, grid, rate) differ; when it leaves the model's envelope, every later estimate
+        is flagged ``scene outside the model's envelope`` and the verdict says why. With only
+        its content hash (an older recording), the hash must be the model's scene's.
+        """
+        if scene is None:
+            self.model.check_compatible(self.schema_id, scene_hash, scene_name)
+            return None
+        verdict = self.model.check_scene(scene)
+        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card))  # a new run
+        self._scene_flags = 0 if verdict.inside else flag_bits([FLAG_ENVELOPE])
+        if not verdict.inside:
+            log.warning("model %s: the run's scene %r is outside the model's envelope (%s): every estimate is flagged",
+                        self.name, scene_name, "; ".join(verdict.outside))
+        return verdict
 
     def predict(
         self,
@@ -105,7 +130,7 @@ class ModelPredictor:
             "omega": np.array([e.omega for e in est], dtype=np.float64),
             "omega_std": np.array([e.omega_std for e in est], dtype=np.float64),
             "R": np.array([e.R for e in est], dtype=np.float64),
-            "flags": np.array([flag_bits(e.flags) for e in est], dtype=np.int64),
+            "flags": np.array([flag_bits(e.flags) | self._scene_flags for e in est], dtype=np.int64),
         }
 
 

@@ -2,9 +2,12 @@
 
 :func:`open_recording` opens a recording — finished, still being written (SWMR), or left by
 a writer that crashed or hit a full disk (it holds what was flushed; ``progress`` says how
-much, and only that much is read). :func:`analyze_recording` runs the same streaming
-detector and the same fit call as the live path over the recorded samples, with the
-recorded settings, so its results equal the live ones. Layout: docs/recording.md.
+much, and only that much is read). A file whose writer was killed keeps the writer flags in
+its superblock: it opens here (an SWMR reader) but plain HDF5 readers refuse it until
+``angvel recording repair`` (:mod:`angvel.instrument.acquire.repair`) clears them.
+:func:`analyze_recording` runs the same streaming detector and the same fit call as the live
+path over the recorded samples, with the recorded settings, so its results equal the live
+ones. Layout: docs/recording.md.
 """
 
 from __future__ import annotations
@@ -137,7 +140,11 @@ def _open_h5(path: Path) -> h5py.File:
     try:  # not written in SWMR mode (another program's file, or a very old one)
         return h5py.File(path, "r")
     except OSError as exc:
-        raise RecordingFormatError(f"{str(path)!r} cannot be opened as an HDF5 recording: {first}") from exc
+        hint = ""
+        if "already open for write" in str(exc):
+            hint = (f"; its writer did not close it: if that writer is gone, `angvel recording repair {path}` "
+                    "clears the flags")
+        raise RecordingFormatError(f"{str(path)!r} cannot be opened as an HDF5 recording: {first}{hint}") from exc
 
 
 def open_recording(path: str | Path, run: str | None = None) -> Recording:
@@ -318,7 +325,7 @@ def analyze_recording(
             sc = scene if isinstance(scene, Scene) else load_scene(scene)
             tail = int(cfg["detector"].get("tail_seed", 0))
             settings = DetectorSettings.for_scene(sc, fs=fs, tail_seed=tail)
-            schema = FeatureSchema(slots=2 * abs(int(getattr(sc.beam, "l", 4))), version=recorded_schema.version)
+            schema = FeatureSchema(slots=sc.fit_slots, version=recorded_schema.version)
         wanted = getattr(predictor, "schema_id", None)
         if schema_version is None and wanted:
             schema_version = FeatureSchema.from_id(wanted).version
@@ -326,6 +333,12 @@ def analyze_recording(
             schema = FeatureSchema(slots=schema.slots, version=int(schema_version))
         if wanted and FeatureSchema.from_id(wanted).id != schema.id:
             raise ParameterError(f"the predictor wants features {wanted!r}; this recording gives {schema.id!r}")
+        if settings.saturation_v is None:
+            # the DAQ's input range (recordings carry it): clipped bursts are rejected offline too
+            daq = cfg.get("daq") or {}
+            range_v = daq.get("range_v")
+            if isinstance(range_v, (int, float)) and range_v > 0 and not daq.get("float32_samples", False):
+                settings = replace(settings, saturation_v=float(range_v))
         if seed is not None:
             settings = replace(settings, tail_seed=int(seed))
         if not math.isclose(settings.fs, fs, rel_tol=1e-12):

@@ -30,10 +30,13 @@ from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.runtime import (
     FLAG_AMBIGUOUS,
     FLAG_DURATION,
+    FLAG_ENVELOPE,
     FLAG_OMEGA_RANGE,
     FLAG_R_CRITICAL,
+    FLAG_RUN,
     FLAG_SAMPLES,
     FLAG_SNR,
+    FLAG_UNLIKE,
 )
 from angvel.instrument.signal.analysis import BurstResult, analyze_burst
 from angvel.instrument.signal.detector import Burst
@@ -52,6 +55,9 @@ FLAG_BITS: Mapping[str, int] = {
     FLAG_SNR: 1 << 3,
     FLAG_SAMPLES: 1 << 4,
     FLAG_AMBIGUOUS: 1 << 5,
+    FLAG_UNLIKE: 1 << 6,
+    FLAG_ENVELOPE: 1 << 7,
+    FLAG_RUN: 1 << 8,
     "predictor error": FLAG_PREDICTOR_ERROR,
 }
 

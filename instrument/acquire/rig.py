@@ -1,18 +1,24 @@
-"""Rig configuration: which DAQ driver with which settings, the scene, fitter preset, model,
-processing and recording — one TOML file, validated completely when it is loaded.
+"""Rig configuration: one TOML file for a whole rig — the DAQ driver with its settings, the SLM,
+the DMD and its video port, the scene, fitter preset and Ω model, processing and recording —
+validated completely when it is loaded. The live path (``angvel measure``, ``angvel daemon``,
+the lab window) uses ``[daq]``, ``[analysis]``, ``[processing]`` and ``[recording]``; the
+validation (``angvel validate``, the wizard) uses ``[slm]``, ``[dmd]``, ``[display]`` and the
+DAQ. :func:`angvel.drivers.bench.build_rig` composes the devices; this module is data only
+(the DAQ registry is looked up when a file is loaded, never on import).
 
-Every error names the key (``daq.options.url``, ``recording.flush_interval_s``) and the
+Every error names the key (``daq.driver``, ``slm.kind``, ``daq.options.url``) and the
 offending value; unknown sections and keys are errors, not silently ignored
 (INSTRUMENT_ANCHORS lesson 13). Without a file, :func:`virtual_bench` is the default rig: the
-simulated serial DAQ on a pseudo-terminal, streaming the paper scene's flow in real time.
+simulated serial DAQ on a pseudo-terminal streaming the paper scene's flow in real time, and
+the virtual bench's simulated SLM, emulated DMD and video port for validation.
 
-Example (docs/daemon.md has every key)::
+Example (docs/daemon.md and docs/validation.md have every key; docs/rigs/ has whole rigs)::
 
     [rig]
     name = "bench A"
 
     [daq]
-    driver = "serial"          # serial | usb-bulk | nidaqmx | sim-serial
+    driver = "serial"          # serial | usb-bulk | nidaqmx | sim-serial | bench
     rate_hz = 100000.0
     range_v = 10.0
     channel = 0
@@ -20,39 +26,77 @@ Example (docs/daemon.md has every key)::
     [daq.options]              # the driver's own options
     url = "/dev/serial/by-id/usb-angvel_SIM-DAQ-1-if00"
 
+    [slm]                      # validation: the SLM
+    kind = "qt"                # simulated | qt (a screen) | external (not driven by angvel)
+    model = "SDE1024"
+    screen = "HDMI-1"
+
+    [dmd]
+    kind = "lightcrafter"      # simulated (the DLPC350 emulator) | lightcrafter (USB)
+
+    [display]                  # the DMD's video port
+    kind = "qt"                # simulated (with dmd simulated) | qt (with dmd lightcrafter)
+    screen = "HDMI-2"
+
     [analysis]
-    scene = "paper"
+    scene = "paper"            # a built-in name, a .toml path, or an inline [analysis.scene] table
     preset = "fast"            # the preset the default model was trained on
     model = "default"          # none, default, paper-mlp or a path to an .onnx model
 
     [recording]
     directory = "/var/lib/angvel"
     rotate_mb = 1024
+
+What may be combined, and why (checked on load): a simulated DMD makes no real light, so it
+needs a simulated DAQ (``sim-serial`` or ``bench``) and the emulator's in-process video port
+(``display.kind = "simulated"``, the default with it); a real DMD needs a real DAQ, real light
+(``slm.kind`` "qt" or "external") and a screen as its video port (``display.kind = "qt"``).
+``rig.clock``, ``rig.seed`` and ``rig.imperfections`` set up the virtual bench and are allowed
+only with ``dmd.kind = "simulated"``.
+
+Validation rig files of the old format (``[daq] kind = "bench"``, ``options = {...}``) still
+load: ``daq.kind`` is read as ``daq.driver`` (with one warning line saying to rename it).
 """
 
 from __future__ import annotations
 
 import inspect
+import logging
 import math
 import tomllib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from angvel.drivers.daq import DaqDriver, create_driver, driver_registry
-from angvel.drivers.daq.errors import DaqError
 from angvel.instrument.acquire.errors import RigConfigError
 from angvel.instrument.acquire.model import check_model_spec
 from angvel.instrument.errors import AngvelError
 from angvel.instrument.signal.presets import PRESETS
 
+if TYPE_CHECKING:
+    from angvel.drivers.daq import DaqDriver
+    from angvel.instrument.sim.scene import Scene
+
+log = logging.getLogger(__name__)
+
 #: The live path's default fitter preset: the one the default model was trained on (its fits
 #: cost ~2.5× less than ``balanced``, and that model on them is the more accurate one).
 DEFAULT_PRESET = "fast"
-#: Driver name of the virtual bench.
+#: Driver name of the virtual bench's live-path DAQ (a simulated particle flow).
 VIRTUAL_DRIVER = "sim-serial"
+#: Driver name of the virtual bench's photodetector (what the simulated DMD's mirrors send).
+BENCH_DRIVER = "bench"
+#: DAQ drivers that measure simulated light (they go with a simulated DMD, never a real one).
+SIMULATED_DRIVERS = (VIRTUAL_DRIVER, BENCH_DRIVER)
+SLM_KINDS = ("simulated", "qt", "external")
+DMD_KINDS = ("simulated", "lightcrafter")
+DISPLAY_KINDS = ("simulated", "qt")
+#: ``rig.clock`` of the virtual bench: simulated time running free, or paced to the wall clock.
+CLOCKS = ("free", "paced")
+#: ``rig.imperfections`` of the virtual bench (:class:`angvel.drivers.bench.BenchImperfections`).
+IMPERFECTIONS = ("default", "none")
 
-_SECTIONS = {"rig", "daq", "analysis", "processing", "recording"}
+_SECTIONS = ("rig", "daq", "slm", "dmd", "display", "analysis", "processing", "recording")
 
 
 @dataclass(frozen=True)
@@ -71,15 +115,60 @@ class DaqSection:
 
 
 @dataclass(frozen=True)
+class SlmSection:
+    """``[slm]``: ``kind`` (simulated, qt: a fullscreen window on ``screen``, a name or an
+    index; external: an SLM angvel does not drive), the panel ``model``, its ``serial`` and
+    how long a new hologram takes to settle (``settle_s``, s)."""
+
+    kind: str = "simulated"
+    model: str = "SDE1024"
+    screen: str | int | None = None
+    serial: str = ""
+    settle_s: float = 0.2
+
+
+@dataclass(frozen=True)
+class DmdSection:
+    """``[dmd]``: ``kind`` (simulated: the DLPC350 emulator on the virtual bench;
+    lightcrafter: the LightCrafter 4500 over USB)."""
+
+    kind: str = "simulated"
+
+
+@dataclass(frozen=True)
+class DisplaySection:
+    """``[display]``, the DMD's video port: ``kind`` (simulated: the emulator's in-process
+    port; qt: a fullscreen window on ``screen``, a name or an index)."""
+
+    kind: str = "simulated"
+    screen: str | int | None = None
+
+
+@dataclass(frozen=True)
 class AnalysisSection:
-    """``[analysis]``: scene (built-in name or .toml path), fitter preset, Ω model (``none``,
+    """``[analysis]``: scene (built-in name, .toml path, or an inline scene table, kept as a
+    dict with ``scene_dir`` for its relative paths), fitter preset, Ω model (``none``,
     ``default``, ``paper-mlp`` or an .onnx path; the bundled models are for the paper scene),
     seed of the detector's random tails."""
 
-    scene: str = "paper"
+    scene: str | dict = "paper"
     preset: str = DEFAULT_PRESET
     model: str = "default"
     tail_seed: int = 0
+    scene_dir: str | None = None
+
+    @property
+    def scene_name(self) -> str:
+        """The scene as a short text: its name or path, or ``"inline scene"``."""
+        return self.scene if isinstance(self.scene, str) else "inline scene"
+
+    def load_scene(self) -> Scene:
+        """The scene, loaded (a name or path) or built from the inline table. Raises SceneError."""
+        from angvel.instrument.sim.scene import load_scene, scene_from_dict
+
+        if isinstance(self.scene, dict):
+            return scene_from_dict(self.scene, Path(self.scene_dir) if self.scene_dir else None)
+        return load_scene(self.scene)
 
 
 @dataclass(frozen=True)
@@ -108,7 +197,9 @@ class RecordingSection:
 
 @dataclass(frozen=True)
 class RigConfig:
-    """A validated rig: name, description, and the sections above; ``source``: the file it
+    """A validated rig: name, description, the virtual bench's ``clock``, ``seed`` and
+    ``imperfections`` (``[rig]``), the sections above (``slm``, ``dmd``, ``display``: None when
+    the file has no such section — a rig for the live path only); ``source``: the file it
     came from ("" for a built-in rig)."""
 
     name: str = "virtual bench"
@@ -118,6 +209,12 @@ class RigConfig:
     processing: ProcessingSection = field(default_factory=ProcessingSection)
     recording: RecordingSection = field(default_factory=RecordingSection)
     source: str = ""
+    slm: SlmSection | None = None
+    dmd: DmdSection | None = None
+    display: DisplaySection | None = None
+    clock: str = "free"
+    seed: int = 0
+    imperfections: str = "default"
 
     def to_dict(self) -> dict:
         """The rig as plain data (for recordings and status files)."""
@@ -125,8 +222,32 @@ class RigConfig:
 
     @property
     def simulated(self) -> bool:
-        """True when the DAQ is a simulated device (its flow's truth is known)."""
+        """True when the DAQ streams a simulated flow (its truth is known)."""
         return self.daq.driver.startswith("sim")
+
+    @property
+    def is_virtual(self) -> bool:
+        """True when the validation light is simulated (the virtual bench: a simulated DMD)."""
+        return self.dmd is not None and self.dmd.kind == "simulated"
+
+    @property
+    def can_validate(self) -> bool:
+        """True when the rig has what a validation run drives: an SLM, a DMD and its video port."""
+        return self.slm is not None and self.dmd is not None and self.display is not None
+
+    def daq_options(self) -> dict:
+        """The keyword options the ``[daq]`` driver is made with: ``daq.options``, and for the
+        bench DAQ of a virtual-bench rig the rig's ``seed``, ``imperfections`` and ``clock``
+        (one bench, one set of settings)."""
+        options = dict(self.daq.options)
+        if self.daq.driver == BENCH_DRIVER and self.is_virtual:
+            options.update(seed=self.seed, imperfections=self.imperfections, paced=self.clock == "paced")
+        return options
+
+    @classmethod
+    def virtual(cls, imperfections: str = "default", seed: int = 0, clock: str = "free") -> RigConfig:
+        """The virtual bench (:func:`virtual_bench`) with the validation's bench settings."""
+        return virtual_bench(seed=seed, imperfections=imperfections, clock=clock)
 
 
 def _plain(obj: Any) -> Any:
@@ -141,18 +262,35 @@ def _plain(obj: Any) -> Any:
 
 
 def virtual_bench(*, seed: int = 0, paced: bool = True, scene: str = "paper", preset: str = DEFAULT_PRESET,
-                  frame_samples: int = 256, model: str = AnalysisSection.model) -> RigConfig:
-    """The default rig: the simulated serial DAQ on a pty (``sim-serial``), the ``scene``'s
-    flow at 100 kS/s, real time (``paced``) or as fast as the host reads, seeded by ``seed``,
-    analyzed with fitter ``preset`` and Ω ``model``."""
+                  frame_samples: int = 256, model: str = AnalysisSection.model, imperfections: str = "default",
+                  clock: str = "free") -> RigConfig:
+    """The default rig, all simulated. Live path: the simulated serial DAQ on a pty
+    (``sim-serial``) streaming the ``scene``'s flow at 100 kS/s, real time (``paced``) or as
+    fast as the host reads, seeded by ``seed``, analyzed with fitter ``preset`` and Ω
+    ``model``. Validation: the virtual bench (simulated SLM, emulated DMD and video port, the
+    bench's photodetector) with ``imperfections``, its noise seeded by ``seed``, on a ``clock``
+    running ``free`` or ``paced``. Raises RigConfigError for an unknown imperfections or clock."""
+    if imperfections not in IMPERFECTIONS:
+        raise RigConfigError(f"rig.imperfections must be one of {', '.join(IMPERFECTIONS)}, got {imperfections!r}")
+    if clock not in CLOCKS:
+        raise RigConfigError(f"rig.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
+    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
+        raise RigConfigError(f"rig.seed must be an integer >= 0, got {seed!r}")
     return RigConfig(
         name="virtual bench",
-        description="simulated serial DAQ on a pseudo-terminal, streaming a simulated flow",
+        description="simulated serial DAQ on a pseudo-terminal, streaming a simulated flow; "
+        "simulated SLM and emulated DMD for validation",
         daq=DaqSection(
             driver=VIRTUAL_DRIVER,
             options={"scene": scene, "seed": int(seed), "paced": bool(paced), "frame_samples": int(frame_samples)},
         ),
         analysis=AnalysisSection(scene=scene, preset=preset, model=model),
+        slm=SlmSection("simulated"),
+        dmd=DmdSection("simulated"),
+        display=DisplaySection("simulated"),
+        clock=clock,
+        seed=int(seed),
+        imperfections=imperfections,
     )
 
 
@@ -226,7 +364,8 @@ def _kind_names(kinds: tuple[type, ...]) -> str:
 
 def load_rig(path: str | Path) -> RigConfig:
     """Read and validate a rig TOML file. Raises RigConfigError naming the file and the key
-    (unknown keys, wrong types, bad values, unknown driver / preset / model / scene)."""
+    (unknown keys, wrong types, bad values, unknown driver / preset / model / scene, devices
+    that cannot work together)."""
     p = Path(path)
     try:
         text = p.read_text()
@@ -242,26 +381,148 @@ def load_rig(path: str | Path) -> RigConfig:
 def rig_from_dict(data: dict, where: str = "rig", base_dir: Path | None = None, source: str = "") -> RigConfig:
     """Validate a rig given as a dict (as TOML parses it); see :func:`load_rig`."""
     top = _Table(data, where, "")
-    unknown = sorted(set(data) - _SECTIONS)
+    unknown = sorted(set(data) - set(_SECTIONS))
     if unknown:
         raise RigConfigError(
             f"{where}: unknown section [{unknown[0]}]; the sections are: {', '.join(sorted(_SECTIONS))}"
         )
     rig_t = top.table("rig")
     name = rig_t.get("name", str, "rig")
+    if not name:
+        raise rig_t.fail("name", "must be a non-empty string, got ''")
     description = rig_t.get("description", str, "")
+    clock = _choice(rig_t, "clock", CLOCKS, "free")
+    seed = rig_t.positive("seed", int, 0, strict=False)
+    imperfections = _choice(rig_t, "imperfections", IMPERFECTIONS, "default")
     rig_t.done()
     daq = _daq(top.table("daq"))
+    slm = _slm(top.table("slm")) if "slm" in data else None
+    dmd = _dmd(top.table("dmd")) if "dmd" in data else None
+    display = _display(top.table("display")) if "display" in data else None
+    slm, display = _check_devices(top, daq, slm, dmd, display, {k for k in ("clock", "seed", "imperfections")
+                                                                 if k in rig_t.data})
     analysis = _analysis(top.table("analysis"), base_dir)
     processing = _processing(top.table("processing"))
     recording = _recording(top.table("recording"), base_dir)
-    top.seen |= _SECTIONS
+    top.seen |= set(_SECTIONS)
     top.done()
-    return RigConfig(name, description, daq, analysis, processing, recording, source)
+    return RigConfig(name=name, description=description, daq=daq, analysis=analysis, processing=processing,
+                     recording=recording, source=source, slm=slm, dmd=dmd, display=display, clock=clock,
+                     seed=seed, imperfections=imperfections)
+
+
+def _choice(t: _Table, k: str, allowed: tuple[str, ...], default: str | None, *, required: bool = False) -> str:
+    v = t.get(k, str, default, required=required)
+    if v not in allowed:
+        raise t.fail(k, f"must be one of {', '.join(allowed)}, got {v!r}")
+    return v
+
+
+def _screen(t: _Table, kind: str) -> str | int | None:
+    screen = t.get("screen", (str, int), None)
+    if kind == "qt" and screen is None:
+        raise t.fail("screen", f"(a screen name or an index) is required for {t.name('kind')} = 'qt'")
+    if isinstance(screen, int) and screen < 0:
+        raise t.fail("screen", f"a screen index must be >= 0, got {screen!r}")
+    return screen
+
+
+def _slm(t: _Table) -> SlmSection:
+    from angvel.instrument.optics.slm_models import slm_model
+
+    kind = _choice(t, "kind", SLM_KINDS, None, required=True)
+    model = t.get("model", str, "SDE1024")
+    try:
+        slm_model(model)
+    except AngvelError as exc:
+        raise t.fail("model", str(exc)) from exc
+    screen = _screen(t, kind)
+    serial = t.get("serial", str, "")
+    settle = t.positive("settle_s", float, 0.2, strict=False)
+    t.done()
+    return SlmSection(kind, model, screen, serial, settle)
+
+
+def _dmd(t: _Table) -> DmdSection:
+    kind = _choice(t, "kind", DMD_KINDS, None, required=True)
+    t.done()
+    return DmdSection(kind)
+
+
+def _display(t: _Table) -> DisplaySection:
+    kind = _choice(t, "kind", DISPLAY_KINDS, None, required=True)
+    screen = _screen(t, kind)
+    t.done()
+    return DisplaySection(kind, screen)
+
+
+def _check_devices(
+    top: _Table,
+    daq: DaqSection,
+    slm: SlmSection | None,
+    dmd: DmdSection | None,
+    display: DisplaySection | None,
+    bench_keys: set[str],
+) -> tuple[SlmSection | None, DisplaySection | None]:
+    """What can work together (module docstring); fills the simulated SLM and video port a
+    simulated DMD implies. Returns (slm, display)."""
+    where = top.where
+
+    def fail(msg: str) -> RigConfigError:
+        return RigConfigError(f"{where}: {msg}")
+
+    if dmd is None:
+        for table, section in (("slm", slm), ("display", display)):
+            if section is not None:
+                raise fail(f"[{table}] is part of the validation rig and needs a [dmd] section "
+                           "(kind = 'simulated' for the virtual bench, or 'lightcrafter')")
+        if bench_keys:
+            raise fail(f"rig.{sorted(bench_keys)[0]} sets up the virtual bench and needs [dmd] kind = 'simulated'")
+        return slm, display
+    if dmd.kind == "simulated":
+        display = display if display is not None else DisplaySection("simulated")
+        slm = slm if slm is not None else SlmSection("simulated")
+        if display.kind != "simulated":
+            raise fail("display.kind must be 'simulated' with dmd.kind = 'simulated' (the emulator's video port "
+                       f"is in-process), got {display.kind!r}")
+        if daq.driver not in SIMULATED_DRIVERS:
+            raise fail(f"daq.driver = {daq.driver!r} measures real light, but dmd.kind = 'simulated' makes none: "
+                       "use daq.driver = 'sim-serial' (a simulated flow) or 'bench' (the bench's photodetector), "
+                       "or a real DMD")
+        if daq.driver == BENCH_DRIVER:
+            given = sorted(set(daq.options) & {"seed", "imperfections", "paced"})
+            if given:
+                raise fail(f"daq.options.{given[0]}: on the virtual bench (dmd.kind = 'simulated') the bench DAQ "
+                           "is the bench's own; set rig.seed, rig.imperfections and rig.clock instead")
+        return slm, display
+    # a real DMD
+    if bench_keys:
+        raise fail(f"rig.{sorted(bench_keys)[0]} sets up the virtual bench; it has no meaning with "
+                   "dmd.kind = 'lightcrafter' (remove it)")
+    if display is None or display.kind != "qt":
+        raise fail("display.kind must be 'qt' with dmd.kind = 'lightcrafter' (frames reach it over HDMI)"
+                   + ("" if display is not None else ": the [display] section is missing"))
+    if daq.driver in SIMULATED_DRIVERS:
+        raise fail(f"daq.driver = {daq.driver!r} sees only simulated light; with dmd.kind = 'lightcrafter' "
+                   "use a real DAQ")
+    if slm is None or slm.kind == "simulated":
+        raise fail("slm.kind = 'simulated' makes no real light for dmd.kind = 'lightcrafter'; use 'qt' or 'external'"
+                   if slm is not None else
+                   "slm.kind is required with dmd.kind = 'lightcrafter' (the [slm] section is missing): "
+                   "'qt' or 'external'")
+    return slm, display
 
 
 def _daq(t: _Table) -> DaqSection:
+    from angvel.drivers.daq import driver_registry
+
     registry = driver_registry()
+    if "kind" in t.data:  # the old validation rig file's name of the key
+        if "driver" in t.data:
+            raise t.fail("kind", "is the old name of daq.driver; give only daq.driver")
+        kind = t.data["kind"]
+        log.warning("%s: daq.kind is the old name of daq.driver; rename it (daq.driver = %r)", t.where, kind)
+        t.data = {("driver" if k == "kind" else k): v for k, v in t.data.items()}
     driver = t.get("driver", str, VIRTUAL_DRIVER)
     if driver not in registry:
         raise t.fail("driver", f"unknown DAQ driver {driver!r}; known: {', '.join(sorted(registry))}")
@@ -311,17 +572,27 @@ def _driver_options(t: _Table, driver: str, cls: type[DaqDriver]) -> dict:
 
 
 def _analysis(t: _Table, base_dir: Path | None) -> AnalysisSection:
-    from angvel.instrument.sim.scene import builtin_scene_names, load_scene
+    from angvel.instrument.sim.scene import builtin_scene_names, load_scene, scene_from_dict
 
-    scene = t.get("scene", str, "paper")
-    if scene not in builtin_scene_names() and base_dir is not None and not Path(scene).is_absolute():
-        candidate = base_dir / scene
-        if candidate.exists():
-            scene = str(candidate)
-    try:
-        load_scene(scene)
-    except AngvelError as exc:
-        raise t.fail("scene", str(exc)) from exc
+    t.seen.add("scene")
+    scene: str | dict = t.data.get("scene", "paper")
+    scene_dir = None
+    if isinstance(scene, dict):  # an inline [analysis.scene] table
+        scene_dir = str(base_dir) if base_dir is not None else None
+        try:
+            scene_from_dict(scene, base_dir)
+        except AngvelError as exc:
+            raise t.fail("scene", str(exc)) from exc
+    else:
+        scene = t.get("scene", (str, dict), "paper")
+        if scene not in builtin_scene_names() and base_dir is not None and not Path(scene).is_absolute():
+            candidate = base_dir / scene
+            if candidate.exists():
+                scene = str(candidate)
+        try:
+            load_scene(scene)
+        except AngvelError as exc:
+            raise t.fail("scene", str(exc)) from exc
     preset = t.get("preset", str, DEFAULT_PRESET)
     if preset not in PRESETS:
         raise t.fail("preset", f"unknown fitter preset {preset!r}; known: {', '.join(PRESETS)}")
@@ -332,7 +603,7 @@ def _analysis(t: _Table, base_dir: Path | None) -> AnalysisSection:
         raise t.fail("model", str(exc)) from exc
     tail_seed = t.positive("tail_seed", int, 0, strict=False)
     t.done()
-    return AnalysisSection(scene, preset, model, tail_seed)
+    return AnalysisSection(scene, preset, model, tail_seed, scene_dir)
 
 
 def _processing(t: _Table) -> ProcessingSection:
@@ -357,9 +628,13 @@ def _recording(t: _Table, base_dir: Path | None) -> RecordingSection:
 
 
 def build_driver(rig: RigConfig) -> DaqDriver:
-    """A new, closed driver for the rig's ``[daq]`` section. Raises RigConfigError naming
-    ``daq.options`` if the driver refuses its options."""
+    """A new, closed driver for the rig's ``[daq]`` section from the DAQ registry, with
+    :meth:`RigConfig.daq_options`. Raises RigConfigError naming ``daq.options`` if the driver
+    refuses its options."""
+    from angvel.drivers.daq import create_driver
+    from angvel.drivers.daq.errors import DaqError
+
     try:
-        return create_driver(rig.daq.driver, **rig.daq.options)
+        return create_driver(rig.daq.driver, **rig.daq_options())
     except DaqError as exc:
         raise RigConfigError(f"{rig.source or 'rig'}: daq.options: {exc}") from exc

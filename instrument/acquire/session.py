@@ -37,7 +37,7 @@ from angvel.instrument.checks import positive_float
 from angvel.instrument.signal.detector import DetectorSettings
 from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.signal.presets import get_preset
-from angvel.instrument.sim.scene import Scene, load_scene
+from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.stream import TransitTruth
 
 log = logging.getLogger(__name__)
@@ -150,11 +150,11 @@ class LiveSession:
         if self._executor is None:  # fit processes start while the DAQ opens and the detector is tuned
             self._executor, warm_up = start_fit_pool(self.processing_settings.fit_workers)
             self._own_executor = True
-        self.scene = load_scene(a.scene)
+        self.scene = a.load_scene()  # a name, a path or an inline table
         preset = get_preset(a.preset)
         if not self._predictor_given:
             self._predictor = load_predictor(a.model)
-        slots = 2 * abs(int(getattr(self.scene.beam, "l", 4)))
+        slots = self.scene.fit_slots
         wanted = getattr(self._predictor, "schema_id", None)  # a model declares its schema
         schema = FeatureSchema.from_id(wanted) if wanted else FeatureSchema(slots=slots)
         if schema.slots != slots:
@@ -186,10 +186,15 @@ class LiveSession:
             det = DetectorSettings.for_scene(self.scene, fs=fs, tail_seed=a.tail_seed)
         elif det.fs != fs:
             raise SessionError(f"detector settings are for {det.fs:g} Hz but the DAQ samples at {fs:g} Hz")
+        if det.saturation_v is None and not self.source.sample_float32:
+            # ADC codes end at the input range: a burst that reaches it is clipped and rejected.
+            # (A DAQ streaming float volts says nothing of where it clips: the simulated serial
+            # DAQ's F32 frames carry the scene's units unclipped.)
+            det = replace(det, saturation_v=float(getattr(self.source.config, "range_v", d.range_v)))
         self._detector = det
         measured = self.scene.with_fs(fs)  # the scene as measured, at the DAQ's rate
-        if hasattr(self._predictor, "check_scene"):  # refuse a model trained for another scene or rate
-            self._predictor.check_scene(measured.content_hash(), self.scene.name)
+        if hasattr(self._predictor, "check_scene"):  # refuse another probe or rate; flag outside the envelope
+            self._predictor.check_scene(measured.content_hash(), self.scene.name, measured)
         self.meta = RunMetadata(
             run_id=RunMetadata.new_id(),
             start_unix=time.time(),
@@ -331,7 +336,10 @@ class LiveSession:
 
     @property
     def truth(self) -> list[TransitTruth] | None:
-        """A simulated DAQ's flow truth in run sample indices (one device session only), else None."""
+        """A simulated DAQ's flow truth in run sample indices (one device session only), else
+        None. The device's endless flow keeps only its latest transits
+        (:data:`~angvel.instrument.sim.stream.ENDLESS_TRUTH_KEPT`): follow a long run with
+        :meth:`truth_since`."""
         dev = self._sim_device
         core = getattr(dev, "core", None)
         if core is None:
@@ -343,6 +351,27 @@ class LiveSession:
         flow = core.flows[s.flow]
         shift = s.world_start
         return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in list(flow.truth)]
+
+    def truth_since(self, k: int) -> tuple[list[TransitTruth], int] | None:
+        """The simulated flow's transits from the ``k``-th one scheduled on (run sample
+        indices) and the number to pass next time, or None without a simulated flow (as
+        :attr:`truth`). Lets a scorer follow the truth as it grows without copying all of it;
+        transits the flow no longer keeps are skipped (call it more often than the flow
+        schedules :data:`~angvel.instrument.sim.stream.ENDLESS_TRUTH_KEPT` / 2 transits)."""
+        dev = self._sim_device
+        core = getattr(dev, "core", None)
+        if core is None:
+            return None
+        sessions = core.sessions
+        if len(sessions) != 1:
+            return None
+        s = sessions[0]
+        kept = core.flows[s.flow].truth[:]  # one copy of the list (the device thread appends)
+        if not kept or kept[-1].index < k:
+            return [], k
+        new = kept[max(0, k - kept[0].index):]  # `index` counts every transit scheduled
+        shift = s.world_start
+        return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in new], kept[-1].index + 1
 
     def recent_results(self) -> list[LiveResult]:
         """The last results published (newest last)."""
@@ -367,6 +396,7 @@ class LiveSession:
         dt = mono - t0
         started = src.started_unix if src is not None else None
         lat = st.latency_percentiles() if st is not None else None
+        lat_recent = st.recent_latency_percentiles() if st is not None else None
         errors = [e for e in (self.failed, rec.error if rec else None) if e is not None]
         published = st.published if st is not None else 0
         accepted = st.accepted if st is not None else 0
@@ -411,8 +441,11 @@ class LiveSession:
                 "overruns": st.overruns,
                 "lost_samples": st.lost_samples,
                 "predict_errors": st.predict_errors,
+                "run_warning": st.run_warning,
                 "latency_p50_s": lat[0] if lat else None,
                 "latency_p99_s": lat[1] if lat else None,
+                "latency_recent_p50_s": lat_recent[0] if lat_recent else None,
+                "latency_recent_p99_s": lat_recent[1] if lat_recent else None,
                 "reasons": dict(st.reasons),
             }
             fs = self.fs

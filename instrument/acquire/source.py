@@ -4,8 +4,10 @@ The driver is used from this one thread only (its contract): it is opened, confi
 started, read, stopped and closed here. Each block goes into the ring at its run index;
 samples the driver reports lost before a block are written as a NaN gap with the driver's
 reason, so indices stay aligned with the device's counter. A link failure (cable pulled,
-device reset) is retried with :meth:`DaqDriver.reconnect` (bounded attempts with backoff);
-if that fails the source is ``failed`` and the ring is closed — the session then stops.
+device reset) is retried with :meth:`DaqDriver.reconnect` (bounded attempts with backoff),
+logged as one WARNING line with the error's message (the stack only at DEBUG) and one INFO
+line when the link is back; if the reconnect fails the source is ``failed`` (one ERROR line)
+and the ring is closed — the session then stops.
 
 For benchmarks, ``throttle_hz`` paces reads from a free-running simulated device (which
 sends as fast as the host reads) to a chosen sample rate, with blocking waits.
@@ -25,6 +27,7 @@ from angvel.instrument.acquire.errors import SessionError
 from angvel.instrument.acquire.ring import RingBuffer
 from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
 from angvel.instrument.checks import positive_float
+from angvel.instrument.errors import AngvelError
 
 log = logging.getLogger(__name__)
 
@@ -245,20 +248,27 @@ class DaqSource:
         if self.stats.reconnects >= p.max_reconnects:
             self._fail(SessionError(f"DAQ link failed again after {p.max_reconnects} reconnects: {exc}"))
             return False
-        log.warning("DAQ link failed (%s); reconnecting", exc)
+        log.warning("DAQ link lost at sample %d: %s; reconnecting", self.driver.next_index, exc)
+        t0 = time.monotonic()
         try:
             attempt = self.driver.reconnect(p.attempts, p.first_delay_s, p.max_delay_s)
         except DaqError as exc2:
             self._fail(SessionError(f"DAQ link failed and could not be reconnected: {exc2}"))
             return False
         self.stats.reconnects += 1
-        log.warning("DAQ reconnected on attempt %d; run indices continue at %d", attempt, self.driver.next_index)
+        log.info("DAQ reconnected on attempt %d after %.1f s; run indices continue at %d",
+                 attempt, time.monotonic() - t0, self.driver.next_index)
         return True
 
     def _fail(self, exc: BaseException) -> None:
         if self.error is None:
             self.error = exc
-        log.error("DAQ source failed: %s", exc, exc_info=exc)
+        # angvel's own errors say what happened in their message; anything else is a bug whose
+        # stack is wanted
+        expected = isinstance(exc, AngvelError)
+        log.error("DAQ source failed: %s", exc, exc_info=None if expected else exc)
+        if expected:
+            log.debug("DAQ source failure's stack", exc_info=exc)
         if self.sm.state not in FINAL_STATES:
             self.sm.move(RunState.FAILED)
 

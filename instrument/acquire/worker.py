@@ -31,13 +31,14 @@ import time
 from collections import Counter, deque
 from collections.abc import Callable
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
 from angvel.instrument.acquire.bus import ResultsBus
 from angvel.instrument.acquire.errors import SessionError
 from angvel.instrument.acquire.results import (
+    FLAG_BITS,
     FLAG_PREDICTOR_ERROR,
     REASON_OVERLOAD,
     REASON_STOPPED,
@@ -50,9 +51,12 @@ from angvel.instrument.acquire.results import (
     skipped,
 )
 from angvel.instrument.acquire.ring import RingBuffer, RingConsumer
+from angvel.instrument.acquire.runcheck import BurstSummary, RunCheck
+from angvel.instrument.acquire.running import LogHistogram, RecentWindow
 from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
 from angvel.instrument.checks import integer, positive_float
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.runtime import FLAG_RUN, FLAG_UNLIKE
 from angvel.instrument.signal.analysis import BurstResult
 from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
 from angvel.instrument.signal.features import FeatureSchema
@@ -60,8 +64,15 @@ from angvel.instrument.signal.presets import FitPreset
 
 log = logging.getLogger(__name__)
 
-#: Latencies kept for the percentiles (the most recent ones).
-LATENCY_WINDOW = 1 << 17
+#: Most recent latencies kept for the exact "recent" percentiles (a fixed float64 ring).
+LATENCY_WINDOW = 4096
+#: Range (s) and bin ratio of the whole-run latency histogram: quantiles to ±0.5 %.
+LATENCY_RANGE_S = (1e-5, 1e3)
+LATENCY_BIN_RATIO = 1.01
+#: Distinct rejection/skip reasons counted one by one; further ones are counted together
+#: under "other" (a reason may carry an exception's text).
+MAX_REASONS = 64
+REASON_OTHER = "other"
 #: Niceness added to the fit processes (see :func:`_fit_process_init`).
 FIT_NICE = 5
 #: NaN filler fed to the detector per push when it lost samples (bounds the allocation).
@@ -162,13 +173,40 @@ def _warm_up() -> int:
 
 
 @dataclass
+class LatencyStats:
+    """Result latencies (s) in fixed memory, however long the run: ``run``, a log-binned
+    histogram of every latency of the run (quantiles to ±0.5 %,
+    :class:`~angvel.instrument.acquire.running.LogHistogram`), and ``recent``, the last
+    ``window`` latencies exactly (a preallocated ring)."""
+
+    window: int = LATENCY_WINDOW
+    run: LogHistogram = field(init=False, repr=False)
+    recent: RecentWindow = field(init=False, repr=False)
+
+    def __post_init__(self) -> None:
+        self.run = LogHistogram(*LATENCY_RANGE_S, ratio=LATENCY_BIN_RATIO)
+        self.recent = RecentWindow(self.window)
+
+    def __len__(self) -> int:
+        return self.run.n
+
+    def add(self, latency_s: float) -> None:
+        """Count one latency (s)."""
+        self.run.add(latency_s)
+        self.recent.add(latency_s)
+
+
+@dataclass
 class ProcessingStats:
-    """Counters of the worker (cumulative over the run).
+    """Counters of the worker (cumulative over the run, in fixed memory).
 
     samples: samples fed to the detector; bursts: detected; accepted/rejected/skipped:
-    published results by status; reasons: count per rejection/skip reason; overruns and
+    published results by status; reasons: count per rejection/skip reason (at most
+    :data:`MAX_REASONS` distinct ones, the rest under ``"other"``); overruns and
     lost_samples: the detector fell behind the ring; queued_fits: fits queued or running now;
-    predict_errors: batches the predictor failed on; latencies_s: recent result latencies.
+    predict_errors: batches the predictor failed on; latency: result latencies
+    (:class:`LatencyStats`); run_warning: the run-level check's warning (the run does not
+    look like the model's scene), or None.
     """
 
     samples: int = 0
@@ -183,13 +221,24 @@ class ProcessingStats:
     lost_samples: int = 0
     queued_fits: int = 0
     predict_errors: int = 0
-    latencies_s: deque = field(default_factory=lambda: deque(maxlen=LATENCY_WINDOW))
+    latency: LatencyStats = field(default_factory=LatencyStats)
+    run_warning: str | None = None
 
     def latency_percentiles(self, qs: tuple[float, ...] = (50.0, 99.0)) -> tuple[float, ...] | None:
-        """Latency percentiles (s) over the recent results, or None when there are none."""
-        if not self.latencies_s:
-            return None
-        return tuple(float(v) for v in np.percentile(np.fromiter(self.latencies_s, float), qs))
+        """Latency percentiles (s, ``qs`` in %) over every result of the run (±0.5 %), or None
+        when there are none."""
+        return self.latency.run.quantiles([q / 100.0 for q in qs])
+
+    def recent_latency_percentiles(self, qs: tuple[float, ...] = (50.0, 99.0)) -> tuple[float, ...] | None:
+        """Exact latency percentiles (s) over the last :data:`LATENCY_WINDOW` results, or None."""
+        return self.latency.recent.percentiles(qs)
+
+    def count_reason(self, reason: str) -> None:
+        """Count one result not accepted for ``reason`` (a new reason beyond
+        :data:`MAX_REASONS` distinct ones is counted as ``"other"``)."""
+        if reason not in self.reasons and len(self.reasons) >= MAX_REASONS:
+            reason = REASON_OTHER
+        self.reasons[reason] += 1
 
 
 @dataclass
@@ -232,6 +281,7 @@ class ProcessingWorker:
         self.detector_settings = detector
         self.preset = preset
         self.schema = schema
+        self._feature_names = schema.names
         self.predictor = predictor
         self.fs = detector.fs
         self.bus = bus
@@ -463,18 +513,42 @@ class ProcessingWorker:
                     r if not r.accepted else LiveResult(r.sequence, r.analysis, flags=FLAG_PREDICTOR_ERROR)
                     for r in results
                 ]
+        check = getattr(self.predictor, "run_check", None)
+        if check is not None:
+            results = [self._judge_run(check, r) for r in results]
         now = time.monotonic()
         for r in results:
             t_end = self.ring.arrival_time(r.burst.stop - 1)
             latency = None if t_end is None else max(0.0, now - t_end)
             if latency is not None:
                 r = LiveResult(r.sequence, r.analysis, r.skip_reason, r.omega, r.omega_std, r.R, r.flags, latency)
-                self.stats.latencies_s.append(latency)
+                self.stats.latency.add(latency)
             self._count(r)
             self.bus.publish(r)
             self.recent.append(r)
             if self._on_result is not None:
                 self._on_result(r)
+
+    def _judge_run(self, check: RunCheck, r: LiveResult) -> LiveResult:
+        """Feed the run-level check an estimated burst; once it has warned (one log line, kept
+        in :attr:`ProcessingStats.run_warning`), every estimate is flagged as from a run unlike
+        the model's scene."""
+        if not r.accepted or r.omega is None or r.analysis.features is None:
+            return r
+        names = self._feature_names
+        f = r.analysis.features
+        b = r.burst
+        warning = check.add(BurstSummary(
+            noise_sigma=float(b.noise_sigma), peak_snr=float(f[names.index("peak_snr")]),
+            duration=float(f[names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
+            unlike=bool(r.flags & FLAG_BITS[FLAG_UNLIKE]),
+        ))
+        if warning is not None:
+            self.stats.run_warning = warning
+            log.warning("%s", warning)
+        if check.warning is not None and not r.flags & FLAG_BITS[FLAG_RUN]:
+            return replace(r, flags=r.flags | FLAG_BITS[FLAG_RUN])
+        return r
 
     def _count(self, r: LiveResult) -> None:
         st = self.stats
@@ -483,10 +557,10 @@ class ProcessingWorker:
             st.accepted += 1
         elif r.skip_reason == REASON_OVERLOAD:
             st.skipped_overload += 1
-            st.reasons[r.reason] += 1
+            st.count_reason(r.reason)
         elif r.skip_reason == REASON_STOPPED:
             st.skipped_stopped += 1
-            st.reasons[r.reason] += 1
+            st.count_reason(r.reason)
         else:
             st.rejected += 1
-            st.reasons[r.reason] += 1
+            st.count_reason(r.reason)

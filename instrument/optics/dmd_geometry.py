@@ -125,18 +125,26 @@ class BeamOnDmd:
         object.__setattr__(self, "axis_u_um", finite_float("axis_u_um", self.axis_u_um))
         object.__setattr__(self, "axis_v_um", finite_float("axis_v_um", self.axis_v_um))
 
+    @property
+    def axis_um(self) -> tuple[float, float]:
+        """(u, v) of the beam axis on the array, µm (never None once constructed)."""
+        assert self.axis_u_um is not None and self.axis_v_um is not None  # set in __post_init__
+        return self.axis_u_um, self.axis_v_um
+
     # The one place where beam-frame px and array µm are converted.
     def to_array_um(self, x_px: np.ndarray, y_px: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Array-frame (u, v) in µm of beam-frame points (x, y) in px."""
         x = np.asarray(x_px, dtype=np.float64)
         y = np.asarray(y_px, dtype=np.float64)
-        return self.axis_u_um + x * self.px_um, self.axis_v_um - y * self.px_um
+        u0, v0 = self.axis_um
+        return u0 + x * self.px_um, v0 - y * self.px_um
 
     def to_beam_px(self, u_um: np.ndarray, v_um: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Beam-frame (x, y) in px of array-frame points (u, v) in µm."""
         u = np.asarray(u_um, dtype=np.float64)
         v = np.asarray(v_um, dtype=np.float64)
-        return (u - self.axis_u_um) / self.px_um, (self.axis_v_um - v) / self.px_um
+        u0, v0 = self.axis_um
+        return (u - u0) / self.px_um, (v0 - v) / self.px_um
 
     def mirror_beam_px(self, row: np.ndarray, col: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Beam-frame (x, y) in px of mirror centres (row, col)."""

@@ -12,7 +12,11 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument import __version__
+from angvel.instrument.errors import AngvelError
 from angvel.instrument.regress.dataset import TrainingSet
+from angvel.instrument.regress.envelope import scene_envelope
+from angvel.instrument.regress.errors import DatasetError
+from angvel.instrument.sim.scene import scene_from_dict
 from angvel.instrument.signal.features import FeatureSchema
 
 
@@ -59,6 +63,10 @@ def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, datase
         "software": software_versions(),
         "metrics": {},
     }
+    try:
+        card["envelope"] = scene_envelope(scene_from_dict(scene))
+    except AngvelError as exc:  # a scene whose image beam is not beside the data any more
+        raise DatasetError(f"the training set's scene cannot be rebuilt for the model's envelope: {exc}") from exc
     card.update(train_card)
     return card
 

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import shlex
 import sys
 from pathlib import Path
@@ -13,7 +12,9 @@ def cmd_dataset(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+    from angvel.instrument.scheduler import parse_scheduler
 
+    scheduler = parse_scheduler(args.scheduler)  # a bad value fails before anything is simulated
     spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam,
                        args.schema_version)
     bar = tqdm(total=spec.n_bursts, unit="burst", desc="dataset", file=sys.stderr, disable=args.quiet)
@@ -23,7 +24,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
         bar.update(done - last[0])
         last[0] = done
 
-    build_dataset(spec, args.out, workers=args.workers, scheduler=args.scheduler, progress=progress)
+    build_dataset(spec, args.out, workers=args.workers, scheduler=scheduler, progress=progress)
     bar.close()
     ts = load_dataset(args.out)
     reasons: dict[str, int] = {}
@@ -68,9 +69,13 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from angvel.instrument.regress.errors import ModelMismatchError
     from angvel.instrument.regress.evaluate import evaluate_model, format_comparison, format_table, write_comparison, write_report
     from angvel.instrument.regress.runtime import resolve_model
+    from angvel.instrument.scheduler import parse_scheduler
     from angvel.instrument.signal.features import FeatureSchema
     from angvel.instrument.sim.scene import load_scene
 
+    scheduler = parse_scheduler(args.scheduler)
+    if args.panel:
+        return _evaluate_panel(args, scheduler)
     scene = load_scene(args.scene)
     specs = args.model or ["default"]
     models = []
@@ -79,7 +84,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if model is None:
             raise ModelMismatchError("--model none cannot be evaluated")
         schema = FeatureSchema.from_id(model.card["schema"])
-        model.check_compatible(FeatureSchema(2 * abs(scene.beam.l), schema.version).id, scene.content_hash(), scene.name)
+        model.check_compatible(FeatureSchema(scene.fit_slots, schema.version).id, scene.content_hash(), scene.name)
         train_spec = model.card.get("dataset", {}).get("spec", {})
         used = set(train_spec.get("seeds") or [train_spec.get("seed")])
         if args.seed in used:
@@ -102,7 +107,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         # the same transits for every model (the seed); each model's own schema and preset
         data = out / f"heldout_seed{args.seed}_v{schema.version}_{train['preset']}_r{train['n_reparam']}.h5"
         build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
-                                  schema.version), data, workers=args.workers)
+                                  schema.version), data, workers=args.workers, scheduler=scheduler)
         report = evaluate_model(model, load_dataset(data))
         report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
         where = out if len(models) == 1 else out / model.name
@@ -121,8 +126,41 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     return 0
 
 
+def _evaluate_panel(args: argparse.Namespace, scheduler) -> int:
+    """``angvel evaluate --panel P``: every ``--model`` on every scene of the panel."""
+    from angvel.instrument.regress.card import write_card
+    from angvel.instrument.regress.errors import ModelMismatchError
+    from angvel.instrument.regress.panel import evaluate_panel, format_panel, load_panel, write_panel
+    from angvel.instrument.regress.runtime import resolve_model
+
+    panel = load_panel(args.panel)
+    models = []
+    for spec in args.model or ["default"]:
+        model = resolve_model(spec)
+        if model is None:
+            raise ModelMismatchError("--model none cannot be evaluated")
+        models.append(model)
+    out = Path(args.out)
+    cache = Path(args.cache) if args.cache else out / "heldout"
+    report = evaluate_panel(models, panel, seed=args.seed, n_bursts=args.n_bursts, cache_dir=cache,
+                            scheduler=scheduler, workers=args.workers, log=lambda s: None)
+    report["panel"] = args.panel
+    print(format_panel(report))
+    pj, png = write_panel(report, out)
+    print(f"wrote {pj}" + (f" and {png}" if png else ""))
+    if args.update_card:
+        for model in models:
+            model.card.setdefault("panels", {})[str(args.panel)] = [
+                {k: v for k, v in r.items() if k not in ("model",)} for r in report["rows"] if r["model"] == model.name
+            ]
+            write_card(model.card, model.path)
+            print(f"stored the panel in {model.path.with_suffix('.json')}")
+    return 0
+
+
 def add_subcommands(sub, float_type) -> None:
     """Register dataset, train and evaluate on the ``angvel`` subparsers."""
+    from angvel.instrument.scheduler import add_scheduler_arguments
     from angvel.instrument.signal.presets import PRESETS
 
     d = sub.add_parser("dataset", help="simulate and parameterize a training set (paper Sec. 4.2)")
@@ -130,13 +168,13 @@ def add_subcommands(sub, float_type) -> None:
     d.add_argument("--n-bursts", type=int, required=True, help="number of simulated transits")
     d.add_argument("--seed", type=int, required=True)
     d.add_argument("--out", required=True, help="output .h5 (resumed if it exists with the same options)")
-    d.add_argument("--workers", type=int, default=None, help="local processes (default: all cores)")
-    d.add_argument("--scheduler", default=None, metavar="ADDRESS", help="Dask scheduler, e.g. tcp://host:8786 ('dist' extra)")
+    add_scheduler_arguments(d)
     d.add_argument("--preset", default="balanced", choices=list(PRESETS))
     d.add_argument("--reparam", type=int, default=3, help="parameterizations per burst with different tails (paper: 3)")
     d.add_argument("--chunk-size", type=int, default=250, help="transits per seeded chunk")
-    d.add_argument("--schema-version", type=int, default=1, choices=[1, 2],
-                   help="feature schema: 1 = the paper's 29 numbers, 2 = those plus the burst shape")
+    d.add_argument("--schema-version", type=int, default=1, choices=[1, 2, 3],
+                   help="feature schema: 1 = the paper's 29 numbers, 2 = those plus the burst shape, "
+                        "3 = inputs on the burst's own scale, fixed K = 2|l| (docs/signal.md)")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dataset)
 
@@ -161,6 +199,11 @@ def add_subcommands(sub, float_type) -> None:
     e.add_argument("--n-bursts", type=int, default=3000)
     e.add_argument("--seed", type=int, required=True, help="a seed never used for training")
     e.add_argument("--out", required=True, help="output folder (report.json, fig5.png, the held-out set)")
-    e.add_argument("--workers", type=int, default=None)
+    add_scheduler_arguments(e)
     e.add_argument("--update-card", action="store_true", help="store the metrics in the model card")
+    e.add_argument("--panel", default=None,
+                   help="evaluate on a panel of scenes that differ from the model's own: standard, beyond, "
+                        "or a panel TOML file (instrument/regress/panel.py); --scene is then ignored")
+    e.add_argument("--cache", default=None,
+                   help="folder of cached held-out sets for --panel (default: OUT/heldout)")
     e.set_defaults(func=cmd_evaluate)

@@ -2,7 +2,8 @@
 
 A set of N transits is split in chunks of ``chunk_size``; chunk k draws everything from a
 generator seeded by SeedSequence([seed, k]), so the content does not depend on how many
-workers (local processes or a Dask cluster) computed it, or in which order. Each chunk is a
+workers computed it, on which scheduler (local processes, a Dask LocalCluster or a Dask
+scheduler: :mod:`angvel.instrument.scheduler`), or in which order. Each chunk is a
 paper-scene flow (:class:`FlowStream`) run through :func:`detect_bursts`; every detected burst
 is parameterized up to ``n_reparam`` times with different random tails (the paper's
 augmentation, Sec. 4.2). The HDF5 file holds one group per chunk, written when the chunk is
@@ -22,25 +23,26 @@ Layout of ``train.h5``::
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
 import time
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Callable, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
 from angvel.instrument import __version__
 from angvel.instrument.regress.errors import DatasetError
-from angvel.instrument.signal.analysis import analyze_burst
+from angvel.instrument.scheduler import SchedulerSpec, open_pool, parse_scheduler
+from angvel.instrument.signal.analysis import analyze_burst, parameterize
 from angvel.instrument.signal.detector import DetectorSettings, detect_bursts
-from angvel.instrument.signal.features import FeatureSchema, feature_vector
-from angvel.instrument.signal.fitter import fit_burst
+from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.signal.presets import get_preset
 from angvel.instrument.sim.scene import Scene, load_scene
+from angvel.instrument.sim.simulator import Simulator
 from angvel.instrument.sim.stream import FlowStream
 
 
@@ -48,7 +50,9 @@ from angvel.instrument.sim.stream import FlowStream
 class DatasetSpec:
     """What a training set is made of. scene: built-in name or TOML path; n_bursts: transits;
     seed: master seed; chunk_size: transits per chunk; preset: fitter preset; n_reparam:
-    parameterizations per burst (paper: up to 3); schema_version: feature schema (1 or 2)."""
+    parameterizations per burst (paper: up to 3); schema_version: feature schema (1, 2 or 3);
+    detector_scene: the scene whose burst-detector tuning is used (default: ``scene``'s own) —
+    a held-out set of a changed scene is detected as a model's live run would detect it."""
 
     scene: str
     n_bursts: int
@@ -57,6 +61,7 @@ class DatasetSpec:
     preset: str = "balanced"
     n_reparam: int = 3
     schema_version: int = 1
+    detector_scene: str | None = None
 
     def __post_init__(self) -> None:
         if self.n_bursts < 1:
@@ -92,16 +97,25 @@ class ChunkResult:
     seconds: float = 0.0
 
 
+@functools.lru_cache(maxsize=2)
+def _simulator(scene: Scene) -> Simulator:
+    """One simulator per scene in each worker process, so that its blurred field and field
+    bank (:mod:`angvel.instrument.sim.fieldbank`) are built once, not once per chunk. A cache
+    only: a chunk's content does not depend on which chunks its process computed before."""
+    return Simulator(scene)
+
+
 def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, k: int) -> ChunkResult:
     """Simulate, detect and parameterize chunk ``k`` of ``spec`` (pure function of its inputs)."""
     t0 = time.perf_counter()
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k]))
     stream_rng, tail_rng = rng.spawn(2)
     n = spec.chunk_transits(k)
-    stream = FlowStream(scene, stream_rng, n_transits=n)
+    # every transit draws the scene's per-run nuisances anew, so a set covers the envelope
+    stream = FlowStream(scene, stream_rng, n_transits=n, simulator=_simulator(scene), per_transit_runs=True)
     signal = stream.read_to_end()
     bursts = detect_bursts(signal, settings)
-    schema = FeatureSchema(2 * abs(scene.beam.l), spec.schema_version)
+    schema = FeatureSchema(scene.fit_slots, spec.schema_version)
     preset = get_preset(spec.preset)
     truth = stream.truth
     starts = np.array([t.start for t in truth])
@@ -146,9 +160,9 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
         reason = first.reason
         for r in range(1, spec.n_reparam):
             _, _, samples = b.with_tails(tail_rng)
-            fit = fit_burst(samples, scene.fs, b.noise_level, b.noise_sigma, schema.slots, preset)
-            if fit.accepted:
-                rows.append(feature_vector(fit, schema, b.core - b.noise_level, scene.fs))
+            _, feats = parameterize(samples, b, scene.fs, schema, preset)  # the schema's fit (v3: K = 2|l|)
+            if feats is not None:
+                rows.append(feats)
                 tr_idx.append(j)
                 rp_idx.append(r)
                 got += 1
@@ -170,7 +184,10 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
 
 
 def _spec_json(spec: DatasetSpec, scene: Scene) -> str:
-    return json.dumps({"spec": asdict(spec), "scene_hash": scene.content_hash()}, sort_keys=True)
+    d = asdict(spec)
+    if d["detector_scene"] is None:
+        del d["detector_scene"]  # files made before the key existed resume as before
+    return json.dumps({"spec": d, "scene_hash": scene.content_hash()}, sort_keys=True)
 
 
 def _completed_chunks(h5, spec_json: str) -> set[int]:
@@ -206,26 +223,33 @@ def build_dataset(
     spec: DatasetSpec,
     out: str | os.PathLike,
     workers: int | None = None,
-    scheduler: str | None = None,
+    scheduler: str | SchedulerSpec | Any | None = None,
     progress: Callable[[int, float], None] | None = None,
 ) -> Path:
     """Create (or resume) the training set ``out`` for ``spec``.
 
-    workers: local processes (default: all cores; 1 runs in this process); scheduler: a Dask
-    distributed scheduler address (``tcp://host:8786``) or a ``distributed.Client``, instead
-    of local processes. progress(transits_done, seconds) is called after each chunk.
-    Raises DatasetError for a file made with another specification.
+    scheduler: where the chunks are computed, in the ``--scheduler`` vocabulary of
+    :mod:`angvel.instrument.scheduler` (``"processes"``, the default; ``"local"``, a Dask
+    LocalCluster; a Dask scheduler address ``tcp://host:8786``), a parsed SchedulerSpec, or
+    an open ``distributed.Client``. workers: processes for ``processes`` and ``local``
+    (default: all cores; 1 with ``processes``, or a single chunk left to do, runs in this
+    process). The file's content is the same whichever scheduler and how many workers compute
+    it (each chunk is seeded on its own). progress(transits_done, seconds) is called after
+    each chunk. Raises DatasetError for a file made with another specification and
+    SchedulerError for a scheduler that cannot be used.
     """
     import h5py
 
+    if isinstance(scheduler, str) or scheduler is None:
+        scheduler = parse_scheduler(scheduler)  # bad values fail before any file is touched
     scene = load_scene(spec.scene)
-    settings = DetectorSettings.for_scene(scene)
+    settings = DetectorSettings.for_scene(load_scene(spec.detector_scene) if spec.detector_scene else scene)
     out = Path(out)
     spec_json = _spec_json(spec, scene)
     with h5py.File(out, "a") as h5:
         done = _completed_chunks(h5, spec_json)
         h5.attrs["spec"] = spec_json
-        h5.attrs["schema"] = FeatureSchema(2 * abs(scene.beam.l), spec.schema_version).id
+        h5.attrs["schema"] = FeatureSchema(scene.fit_slots, spec.schema_version).id
         h5.attrs["scene_hash"] = scene.content_hash()
         h5.attrs["scene"] = json.dumps(scene.to_dict())
         h5.attrs["angvel_version"] = __version__
@@ -234,48 +258,17 @@ def build_dataset(
         n_done = sum(spec.chunk_transits(k) for k in done)
         if progress is not None:
             progress(n_done, 0.0)
-
-        def finished(res: ChunkResult) -> None:
-            nonlocal n_done
-            _write_chunk(h5, res)
-            n_done += spec.chunk_transits(res.index)
-            if progress is not None:
-                progress(n_done, time.perf_counter() - t0)
-
-        if scheduler is not None:
-            _run_dask(scheduler, scene, settings, spec, todo, finished)
-        elif workers == 1 or len(todo) <= 1:
-            for k in todo:
-                finished(simulate_chunk(scene, settings, spec, k))
-        else:
-            n_workers = workers or os.cpu_count() or 1
-            with ProcessPoolExecutor(max_workers=n_workers) as pool:
-                pending = set()
-                queue = list(todo)
-                # Keep a bounded number of chunks in flight so results are written as they come.
-                while queue or pending:
-                    while queue and len(pending) < 2 * n_workers:
-                        pending.add(pool.submit(simulate_chunk, scene, settings, spec, queue.pop(0)))
-                    ready, pending = wait(pending, return_when=FIRST_COMPLETED)
-                    for fut in ready:
-                        finished(fut.result())
+        if not todo:
+            return out
+        if isinstance(scheduler, SchedulerSpec) and scheduler.kind == "processes" and len(todo) == 1:
+            workers = 1  # no pool for a single chunk
+        with open_pool(scheduler, workers) as pool:
+            for res in pool.map_unordered(simulate_chunk, [(scene, settings, spec, k) for k in todo]):
+                _write_chunk(h5, res)
+                n_done += spec.chunk_transits(res.index)
+                if progress is not None:
+                    progress(n_done, time.perf_counter() - t0)
     return out
-
-
-def _run_dask(scheduler, scene, settings, spec, todo, finished) -> None:
-    try:
-        from distributed import Client, as_completed
-    except ImportError as exc:  # pragma: no cover - depends on the extra
-        raise DatasetError("--scheduler needs the 'dist' extra: pip install 'angvel[dist]'") from exc
-    own = not hasattr(scheduler, "submit")
-    client = Client(scheduler) if own else scheduler
-    try:
-        futures = [client.submit(simulate_chunk, scene, settings, spec, k, pure=False) for k in todo]
-        for fut in as_completed(futures):
-            finished(fut.result())
-    finally:
-        if own:
-            client.close()
 
 
 @dataclass

@@ -8,7 +8,11 @@ per bin: count, mean and standard deviation of the predictions, mean σ_Ω and t
   (the paper's "±14 % on average");
 - limit of linearity: a line is fitted to the bin means below 500 rad/s; the limit is the
   centre of the last bin, counting up from the first without a gap, whose mean lies within
-  10 % of that line;
+  10 % of that line. It is None (JSON ``null``) when there is none, and
+  ``limit_of_linearity_reason`` then says why: fewer than two bins below 500 rad/s hold two
+  bursts (no line), the first bin holds fewer than two, or the first bin's mean is already
+  more than 10 % off the line (not linear anywhere in 50–1037.5 rad/s);
+  :func:`format_linearity` words it for the terminal;
 - coverage: fraction of bursts (50–800 rad/s, and all) with |Ω̂ − Ω| ≤ σ_Ω;
 - fit acceptance: fraction of transits with an accepted parameterization.
 """
@@ -51,6 +55,7 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
     avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else float("nan")
     low = [b for b in full if b["centre"] < 500.0]
     limit = None
+    why = None
     if len(low) >= 2:
         slope, icpt = np.polyfit([b["centre"] for b in low], [b["mean"] for b in low], 1)
         for b in bins:
@@ -60,12 +65,23 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
             if abs(b["mean"] - line) > 0.1 * abs(line):
                 break
             limit = b["centre"]
+        if limit is None:
+            first = bins[0]
+            if "mean" not in first:
+                why = (f"not determined: the first bin ({first['lo']:g}–{first['hi']:g} rad/s) holds "
+                       f"{first['count']} burst{'s' if first['count'] != 1 else ''}, fewer than 2")
+            else:
+                why = (f"not linear anywhere in {edges[0]:g}–{edges[-1]:g} rad/s: the first bin's mean "
+                       f"is more than 10 % off the line fitted below 500 rad/s")
     else:
         slope = icpt = float("nan")
+        why = (f"not determined: {len(low)} bin{'s' if len(low) != 1 else ''} below 500 rad/s "
+               "with 2 bursts or more, 2 needed to fit the line")
     mid = (true >= 50.0) & (true <= 800.0)
     return {
         "average_relative_uncertainty_50_800": avg_rel,
         "limit_of_linearity_rad_s": limit,
+        "limit_of_linearity_reason": why,
         "linear_fit_below_500": {"slope": float(slope), "intercept": float(icpt)},
         "coverage_50_800": float(np.mean(np.abs(pred[mid] - true[mid]) <= sd[mid])) if mid.any() else None,
         "coverage_all": float(np.mean(np.abs(pred - true) <= sd)) if pred.size else None,
@@ -115,17 +131,25 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     }
 
 
-def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
-    """Write ``report.json`` and, where matplotlib is installed, ``fig5.png``."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    rj = out_dir / "report.json"
-    rj.write_text(json.dumps(report, indent=2) + "\n")
+def agg_pyplot():
+    """matplotlib's pyplot on the file-only Agg backend, or None where matplotlib is missing."""
     try:
         import matplotlib
 
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
     except ImportError:
+        return None
+    return plt
+
+
+def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
+    """Write ``report.json`` and, where matplotlib is installed, ``fig5.png``."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    rj = out_dir / "report.json"
+    rj.write_text(json.dumps(report, indent=2) + "\n")
+    plt = agg_pyplot()
+    if plt is None:
         return rj, None
     fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
     full = [b for b in report["bins"] if "mean" in b]
@@ -151,6 +175,21 @@ def _finish_fig5(plt, fig, ax, png: Path, legend_size: int) -> Path:
     return png
 
 
+def format_linearity(metrics: dict) -> str:
+    """The limit of linearity of a :func:`fig5_metrics` dict in words: ``"939.2 rad/s"``, or
+    why there is none (its ``limit_of_linearity_reason``)."""
+    limit = metrics.get("limit_of_linearity_rad_s")
+    if limit is not None:
+        return f"{limit:.1f} rad/s"
+    return "none, " + (metrics.get("limit_of_linearity_reason") or "not determined")
+
+
+def _short_linearity(metrics: dict) -> str:
+    """The limit for a table column or a legend: the number, or "none"."""
+    limit = metrics.get("limit_of_linearity_rad_s")
+    return "none" if limit is None else f"{limit:.1f}"
+
+
 def format_table(report: dict) -> str:
     """The per-bin table and the summary, for the terminal."""
     lines = [f"{'bin (rad/s)':>16s} {'n':>5s} {'mean':>8s} {'std':>8s} {'std/Ω':>7s} {'σ̂':>8s} {'cover':>6s}"]
@@ -162,7 +201,7 @@ def format_table(report: dict) -> str:
             lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}")
     lines.append(
         f"average relative uncertainty (50–800 rad/s): {100 * report['average_relative_uncertainty_50_800']:.1f} %; "
-        f"limit of linearity: {report['limit_of_linearity_rad_s']} rad/s; coverage of ±σ_Ω (50–800): "
+        f"limit of linearity: {format_linearity(report)}; coverage of ±σ_Ω (50–800): "
         f"{100 * (report['coverage_50_800'] or 0):.1f} %; fit acceptance {100 * report['fit_acceptance']:.1f} %; "
         f"flagged {100 * report['flagged_fraction']:.1f} %"
     )
@@ -171,15 +210,15 @@ def format_table(report: dict) -> str:
         lines.append(
             f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
             f"uncertainty {100 * t['average_relative_uncertainty_50_800']:.1f} %; limit of linearity "
-            f"{t['limit_of_linearity_rad_s']} rad/s; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
+            f"{format_linearity(t)}; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
         )
     one = report.get("single_parameterization")
     if one:
         lines.append(
             f"one parameterization per burst (as live): {100 * one['average_relative_uncertainty_50_800']:.1f} %, "
-            f"linear to {one['limit_of_linearity_rad_s']} rad/s; unflagged: "
-            f"{100 * one['trusted']['average_relative_uncertainty_50_800']:.1f} %, linear to "
-            f"{one['trusted']['limit_of_linearity_rad_s']} rad/s ({100 * one['trusted']['fraction_of_transits']:.1f} % kept)"
+            f"limit of linearity {format_linearity(one)}; unflagged: "
+            f"{100 * one['trusted']['average_relative_uncertainty_50_800']:.1f} %, limit of linearity "
+            f"{format_linearity(one['trusted'])} ({100 * one['trusted']['fraction_of_transits']:.1f} % kept)"
         )
     return "\n".join(lines)
 
@@ -193,9 +232,9 @@ def format_comparison(reports: list[dict]) -> str:
         t = r.get("trusted") or {}
         lines.append(
             f"{r['model']:>14s} {100 * r['average_relative_uncertainty_50_800']:10.1f}% "
-            f"{str(r['limit_of_linearity_rad_s']):>9s} {100 * (r['coverage_50_800'] or 0):5.1f}% "
+            f"{_short_linearity(r):>9s} {100 * (r['coverage_50_800'] or 0):5.1f}% "
             f"{100 * r['fit_acceptance']:5.1f}%   {100 * t.get('average_relative_uncertainty_50_800', float('nan')):21.1f}% "
-            f"{str(t.get('limit_of_linearity_rad_s')):>9s} {100 * (t.get('coverage_50_800') or 0):5.1f}% "
+            f"{_short_linearity(t):>9s} {100 * (t.get('coverage_50_800') or 0):5.1f}% "
             f"{100 * t.get('fraction_of_transits', 0):5.1f}%"
         )
     return "\n".join(lines)
@@ -207,12 +246,8 @@ def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | N
     out_dir.mkdir(parents=True, exist_ok=True)
     cj = out_dir / "comparison.json"
     cj.write_text(json.dumps([{k: v for k, v in r.items() if k != "bins"} for r in reports], indent=2) + "\n")
-    try:
-        import matplotlib
-
-        matplotlib.use("Agg")
-        import matplotlib.pyplot as plt
-    except ImportError:
+    plt = agg_pyplot()
+    if plt is None:
         return cj, None
     fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
     for k, r in enumerate(reports):
@@ -221,5 +256,5 @@ def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | N
         ax.errorbar([b["centre"] + shift for b in full], [b["mean"] for b in full], yerr=[b["std"] for b in full],
                     fmt="o", ms=3, capsize=2,
                     label=f"{r['model']}: ±{100 * r['average_relative_uncertainty_50_800']:.1f} %, "
-                          f"linear to {r['limit_of_linearity_rad_s']}")
+                          f"linear to {_short_linearity(r)}")
     return cj, _finish_fig5(plt, fig, ax, out_dir / "fig5-comparison.png", legend_size=7)

@@ -8,7 +8,11 @@ made it. The runtime refuses a model whose schema or scene does not match the da
 Trust (paper Sec. 6.1): an estimate whose predicted R exceeds the scene's critical radius R_c,
 whose burst lies outside the training ranges (duration, peak SNR, samples in the burst), or
 whose relative uncertainty σ_Ω/Ω exceeds the model's trust limit (a nearly ambiguous burst,
-paper Fig. 6; the limit is in the model card) is flagged, not silently reported.
+paper Fig. 6; the limit is in the model card) is flagged, not silently reported. So is an
+estimate whose burst's features lie farther from the training features than the card's
+threshold (squared Mahalanobis distance beyond a validation-split quantile,
+:mod:`angvel.instrument.regress.envelope`), and the scene check reports a run's scene that leaves
+the model's envelope (:meth:`OmegaModel.check_scene`).
 """
 
 from __future__ import annotations
@@ -21,7 +25,10 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.envelope import EnvelopeVerdict, FeatureDensity, check_scene_against_card
 from angvel.instrument.regress.errors import ModelError, ModelMismatchError
+from angvel.instrument.regress.onnx_graph import FeatureTransform
+from angvel.instrument.sim.scene import Scene
 
 FLAG_R_CRITICAL = "R above the critical radius"
 FLAG_OMEGA_RANGE = "Ω outside the training range"
@@ -29,6 +36,9 @@ FLAG_DURATION = "duration outside the training range"
 FLAG_SNR = "peak SNR outside the training range"
 FLAG_SAMPLES = "samples outside the training range"
 FLAG_AMBIGUOUS = "σ_Ω/Ω above the model's trust limit"
+FLAG_UNLIKE = "features unlike the training set"
+FLAG_ENVELOPE = "scene outside the model's envelope"
+FLAG_RUN = "run unlike the model's scene"
 
 BUNDLED = ("default", "paper-mlp")
 
@@ -86,6 +96,33 @@ class OmegaModel:
         if outs != ["omega", "omega_std", "R"] or [i.name for i in self._session.get_inputs()] != ["features"]:
             raise ModelError(f"model file {str(self.path)!r} has inputs/outputs {outs}, not an angvel Ω model")
         self.n_features = int(self._session.get_inputs()[0].shape[1])
+        self.density: FeatureDensity | None = None
+        self._density_transform: FeatureTransform | None = None
+        if "feature_density" in self.card:
+            try:
+                self.density = FeatureDensity.from_card(self.card["feature_density"])
+                tr = self.card["transform"]
+                self._density_transform = FeatureTransform(
+                    np.asarray(tr["log_mask"], dtype=bool), np.asarray(tr["eps"], dtype=np.float64),
+                    np.asarray(tr["mean"], dtype=np.float64), np.asarray(tr["std"], dtype=np.float64),
+                )
+            except (KeyError, TypeError, ValueError, ParameterError) as exc:
+                raise ModelError(f"model card {str(card_path)!r} has a malformed feature density: {exc}") from exc
+
+    def feature_distance2(self, features: np.ndarray) -> np.ndarray | None:
+        """Squared Mahalanobis distance d² of each row of ``features`` (n, F) from the training
+        features (in the model's input transform), or None when the card holds no density."""
+        if self.density is None or self._density_transform is None:
+            return None
+        return self.density.distance2(self._density_transform.apply(np.atleast_2d(features)))
+
+    def check_scene(self, scene: Scene) -> EnvelopeVerdict:
+        """The envelope verdict of a run's ``scene`` (:mod:`angvel.instrument.regress.envelope`).
+
+        Raises ModelMismatchError naming each fixed part (beam kind, l, p, fit slots, grid, fs)
+        that differs from the model's; ranges outside the envelope are returned, not raised.
+        """
+        return check_scene_against_card(self.card, scene)
 
     @property
     def name(self) -> str:
@@ -140,6 +177,7 @@ class OmegaModel:
         tr = self.card["training_ranges"]
         rc = float(self.card.get("critical_radius", np.inf))
         trust = float(self.card.get("trust_relative_sigma", np.inf))
+        d2 = self.feature_distance2(np.stack([r[0] for r in rows])) if self.density is not None else None
         for k, r in enumerate(use):
             m = r.shape[0]
             o, s, rad = om[pos : pos + m], sd[pos : pos + m], rr[pos : pos + m]
@@ -155,6 +193,8 @@ class OmegaModel:
             if not tr["omega"][0] <= omega <= tr["omega"][1]:
                 flags.append(FLAG_OMEGA_RANGE)
             first = rows[k][0]
+            if self.density is not None and d2 is not None and d2[k] > self.density.threshold:
+                flags.append(FLAG_UNLIKE)
             if not fr["duration_10_90"][0] <= first[i_dur] <= fr["duration_10_90"][1]:
                 flags.append(FLAG_DURATION)
             if not fr["peak_snr"][0] <= first[i_snr] <= fr["peak_snr"][1]:

@@ -28,6 +28,7 @@ import numpy as np
 
 from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
+from angvel.instrument.regress.envelope import feature_density
 from angvel.instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
 from angvel.instrument.signal.features import FeatureSchema
 
@@ -286,8 +287,12 @@ def train_model(
             "trust_quantile": TRUST_QUANTILE,
             "reparam_average": True,
         }
+    # Where the training features lie (in the network's input transform), so that a burst unlike
+    # them is flagged; the threshold is a quantile of the validation split's distances.
+    density = feature_density(transform.apply(x[tr]), transform.apply(x[va]))
     card.update(
         {
+            "feature_density": density.to_card(),
             "train_seconds": time.perf_counter() - t0,
             "batch_size": batch or (256 if arch == "paper" else 512),
             "max_epochs": max_epochs,

@@ -74,6 +74,25 @@ class BurstResult:
         return rec
 
 
+def parameterize(
+    samples: np.ndarray, burst: Burst, fs: float, schema: FeatureSchema, preset: FitPreset
+) -> tuple[GaussianFit, np.ndarray | None]:
+    """Fit ``samples`` (``burst`` with some tails, V) and build its feature vector in ``schema``.
+
+    The fit follows the schema (v3: a fixed K = 2|l|, ``schema.fixed_k``). Returns (fit,
+    features); features is None for a rejected fit, and a fit whose features cannot be made
+    comes back rejected with the reason (never a NaN feature).
+    """
+    fit = fit_burst(samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset, fixed_k=schema.fixed_k)
+    if not fit.accepted:
+        return fit, None
+    try:
+        feats = feature_vector(fit, schema, burst.core - burst.noise_level, fs, samples=samples)
+    except ParameterError as exc:
+        return replace(fit, accepted=False, reason=f"non-finite features ({exc})"), None
+    return fit, feats
+
+
 def analyze_burst(burst: Burst, fs: float, schema: FeatureSchema, preset: FitPreset, seed: int = 0) -> BurstResult:
     """Fit one detected burst (with ``preset.n_reparam`` parameterizations) and build features.
 
@@ -82,25 +101,15 @@ def analyze_burst(burst: Burst, fs: float, schema: FeatureSchema, preset: FitPre
     """
     if not burst.ok:
         return BurstResult(burst, None, None)
-    fit = fit_burst(burst.samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
-    feats = None
-    core = burst.core - burst.noise_level
-    if fit.accepted:
-        try:
-            feats = feature_vector(fit, schema, core, fs)
-        except ParameterError as exc:
-            fit = replace(fit, accepted=False, reason=f"non-finite features ({exc})")
+    fit, feats = parameterize(burst.samples, burst, fs, schema, preset)
     extra = []
     if preset.n_reparam > 1:
         rng = np.random.default_rng([seed, burst.core_start, 1])
         for _ in range(preset.n_reparam - 1):
             _, _, samples = burst.with_tails(rng)
-            f2 = fit_burst(samples, fs, burst.noise_level, burst.noise_sigma, schema.slots, preset)
-            if f2.accepted:
-                try:
-                    extra.append(feature_vector(f2, schema, core, fs))
-                except ParameterError:
-                    pass  # that parameterization is simply not counted
+            _, f2 = parameterize(samples, burst, fs, schema, preset)
+            if f2 is not None:  # a parameterization without features is simply not counted
+                extra.append(f2)
     return BurstResult(burst, fit, feats, tuple(extra))
 
 

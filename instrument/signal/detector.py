@@ -36,6 +36,10 @@ REASON_START = "starts before data"
 REASON_SHORT = "too short to parameterize"
 REASON_OVERLAP = "overlap: more than one particle"
 REASON_TOO_LONG = "too long for one transit"
+REASON_SATURATED = "saturated: the burst reaches the DAQ's input range"
+#: A sample within this fraction of the input range counts as at it (the end codes of any ADC
+#: of 10 bits or more; the simulated 16-bit DAQ clips at range·(1 − 1/32768)).
+SATURATION_MARGIN = 1e-3
 
 
 @dataclass(frozen=True)
@@ -53,7 +57,10 @@ class DetectorSettings:
     min_samples: fewer core samples cannot be parameterized (3·2|l| + 1); max_peaks: 2|l|,
     more separate peaks mean two particles; max_duration_s: longest core of one transit;
     tail_fraction: (low, high) of the core duration drawn for each tail; tail_seed: seeds the
-    tails; frame: samples per processing frame; noise_tau_s: noise-tracking time constant.
+    tails; frame: samples per processing frame; noise_tau_s: noise-tracking time constant;
+    saturation_v: the DAQ's input range ±V (None: unknown) — a burst with a sample within
+    :data:`SATURATION_MARGIN` of it is clipped, its shape is not the particle's, and it is
+    rejected as saturated.
     """
 
     fs: float
@@ -70,6 +77,7 @@ class DetectorSettings:
     tail_seed: int = 0
     frame: int = 4096
     noise_tau_s: float = 0.5
+    saturation_v: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("fs", "rect_long_s", "rect_short_s", "k_long", "k_short", "max_duration_s", "noise_tau_s"):
@@ -83,6 +91,8 @@ class DetectorSettings:
             raise ParameterError(
                 f"rect_short_s={self.rect_short_s} must be shorter than rect_long_s={self.rect_long_s}"
             )
+        if self.saturation_v is not None:
+            positive_float("saturation_v", self.saturation_v)
 
     @property
     def w_long(self) -> int:
@@ -549,8 +559,14 @@ class BurstDetector:
             start = max(c.cs - left, ctx_start)
             stop = min(c.ce + right, ctx_stop)
             reason = ""
+            context = self._buf[ctx_start - self._buf0 : ctx_stop - self._buf0].copy()
+            sat = self.s.saturation_v
             if c.nonfinite:
                 reason = REASON_NONFINITE
+            elif sat is not None and stop > start and float(
+                np.max(np.abs(context[start - ctx_start : stop - ctx_start]))
+            ) >= sat * (1 - SATURATION_MARGIN):
+                reason = REASON_SATURATED
             elif c.too_long or d > self.s.max_duration_s * self.s.fs:
                 reason = REASON_TOO_LONG
             elif c.cs - self._hs <= 0:
@@ -559,7 +575,6 @@ class BurstDetector:
                 reason = REASON_END
             elif d < self.s.min_samples:
                 reason = REASON_SHORT
-            context = self._buf[ctx_start - self._buf0 : ctx_stop - self._buf0].copy()
             burst = Burst(start, stop, c.cs, c.ce, reason, c.level, c.sigma, ctx_start, context,
                           self.s.tail_fraction)
             if not reason and self._too_many_peaks(burst.samples, c):

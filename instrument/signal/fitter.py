@@ -18,6 +18,9 @@ analytic Jacobian. "Residual exceeds the noise level" is read as: the residual R
 ``residual_factor`` × the noise σ (with a floor, ``model_floor`` of the peak, below which
 a sum of Gaussians is taken to be exact — a noise-free burst would otherwise never stop).
 Reaching 2|l| Gaussians without meeting that is not itself a rejection; the r² test decides.
+
+Feature schema v3 asks for ``fixed_k=True``: always 2|l| Gaussians, so that K (and with it
+the slots) does not follow the noise level (docs/signal.md, "Fitter").
 """
 
 from __future__ import annotations
@@ -53,7 +56,8 @@ class GaussianFit:
     burst's peak above the baseline; rect_time: rect-effective width (s); duration: time
     between 10 % and 90 % of the cumulative area (s); peak_snr: smoothed peak above the
     baseline / noise σ; converged_to_noise: the residual reached the noise level; nfev:
-    function evaluations over all fits; seconds: wall time of the fit.
+    function evaluations over all fits; seconds: wall time of the fit; baseline: the noise
+    level the fit was given (V), the baseline of the schema-v3 core (features.burst_core).
     """
 
     accepted: bool
@@ -72,6 +76,7 @@ class GaussianFit:
     converged_to_noise: bool = False
     nfev: int = 0
     seconds: float = 0.0
+    baseline: float = 0.0
 
     def model(self, t: np.ndarray) -> np.ndarray:
         """Eq. 3 evaluated at times ``t`` (s after the burst's first sample), V."""
@@ -194,6 +199,8 @@ def fit_burst(
     noise_sigma: float,
     max_gaussians: int,
     preset: FitPreset,
+    *,
+    fixed_k: bool = False,
 ) -> GaussianFit:
     """Parameterize one burst with up to ``max_gaussians`` (= 2|l|) Gaussians (Eq. 3).
 
@@ -201,6 +208,16 @@ def fit_burst(
     baseline (V) the detector tracked; noise_sigma: the noise σ (V), may be 0. Never raises
     on bad data: a burst that cannot be parameterized is returned with accepted=False and a
     reason.
+
+    fixed_k=False (feature schemas v1, v2): the paper's rule — Gaussians are added while the
+    residual RMS exceeds ``preset.residual_factor`` × the noise σ, and seed peaks need a
+    prominence of 3 σ of the smoothed copy, so K follows the noise level.
+    fixed_k=True (schema v3): K = ``max_gaussians`` whatever the noise — seed peaks need only
+    ``preset.seed_prominence`` of the smoothed peak, and Gaussians are added at the largest
+    residuals until all 2|l| slots are used, so the fit's choices do not depend on σ. Fewer
+    only when the burst does not hold 2|l| distinct Gaussians: when the added ones keep
+    degenerating (more than 3 drops), the last fit whose Gaussians were all sound is kept
+    instead of rejecting the burst.
     """
     t0 = time.perf_counter()
     y_raw = np.asarray(samples, dtype=np.float64).ravel()
@@ -225,7 +242,10 @@ def fit_burst(
     tau_rect = float(y.sum()) / smooth_peak  # rect-effective width, points
     tau_rect = min(max(tau_rect, 1.0), float(n))
     width0 = max(tau_rect / 10.0, 0.5)
-    prominence = max(3.0 * sigma_n / math.sqrt(w_s), preset.seed_prominence * smooth_peak)
+    if fixed_k:
+        prominence = preset.seed_prominence * smooth_peak
+    else:
+        prominence = max(3.0 * sigma_n / math.sqrt(w_s), preset.seed_prominence * smooth_peak)
     peaks, props = sps.find_peaks(ys, prominence=prominence)
     if peaks.size == 0:
         peaks = np.array([int(np.argmax(ys))])
@@ -246,6 +266,7 @@ def fit_burst(
     added: list[float] = []
     nfev = 0
     drops = 0
+    last_good: tuple[np.ndarray, np.ndarray] | None = None
     warm = preset.warm_start
     converged = False
     while True:
@@ -261,18 +282,25 @@ def fit_burst(
         problem._solve(theta)
         width = np.exp(np.clip(theta[k:], -30.0, 30.0))
         # Degenerate Gaussians carry no information about the burst: one that wandered off
-        # it, one wider than the burst (it only mimics the offset), one narrower than a
+        # it, one wider than twice the burst (with a fixed K: than the burst; it only mimics
+        # the offset), one narrower than a
         # third of a point, or one of a cancelling pair with an amplitude far above the peak.
         outside = (
             (theta[:k] < -0.25 * n)
             | (theta[:k] > 1.25 * n)
-            | (width > 2.0 * n)
+            | (width > (1.0 if fixed_k else 2.0) * n)
             | (width < 0.3)
             | (np.abs(problem.c[:k]) > 5.0)
         )
         if outside.any():
             drops += 1
             if drops > 3 or outside.all():
+                if fixed_k and last_good is not None:
+                    # The burst does not hold 2|l| distinct Gaussians (a transit over one or
+                    # two petals): keep the last fit whose Gaussians were all sound.
+                    theta, resid = last_good
+                    problem._solve(theta)
+                    break
                 return _rejected(f"{REASON_NO_CONVERGENCE} (degenerate Gaussians)", t0, nfev=nfev)
             mu = list(theta[:k][~outside])
             log_sg = list(theta[k:][~outside])
@@ -280,10 +308,12 @@ def fit_burst(
             continue
         problem._solve(theta)
         resid = y - problem.model()
+        last_good = (theta, resid)
         rms = float(np.sqrt(np.mean(resid * resid)))
         if rms <= tol:
             converged = True
-            break
+            if not fixed_k:
+                break
         if k >= max_gaussians:
             break
         # New Gaussians at the largest residuals (the paper adds one per round; faster
@@ -328,7 +358,7 @@ def fit_burst(
     common = dict(
         n_gaussians=k, n_gaussians_first=k_first, amplitude=amp_v, centre=centre_s, width=width_s,
         offset=offset_v, r2=r2, max_error=max_err, rect_time=tau_rect * m / fs, duration=duration,
-        peak_snr=peak_snr, converged_to_noise=converged, nfev=nfev,
+        peak_snr=peak_snr, converged_to_noise=converged, nfev=nfev, baseline=noise_level,
     )
     if r2 <= R2_MIN:
         reason = REASON_R2_MAXG if (k >= max_gaussians and not converged) else REASON_R2

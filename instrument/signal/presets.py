@@ -18,9 +18,10 @@ class FitPreset:
     to at most this many points (noise is reduced by the same average); n_reparam: number
     of parameterizations of each burst with different random tails (paper: up to three);
     residual_factor: add Gaussians while the residual RMS exceeds this × the noise σ
-    (paper: 1.1); model_floor: relative residual RMS below which the sum of Gaussians is
-    taken to have converged even on a noise-free burst; seed_prominence: smallest
-    prominence (relative to the peak) of a seed peak; bounded: keep centres and widths in a
+    (paper: 1.1; feature schemas v1, v2 — v3 always fits 2|l|); model_floor: relative
+    residual RMS below which the sum of Gaussians is taken to have converged even on a
+    noise-free burst (v1, v2); seed_prominence: smallest prominence (relative to the peak)
+    of a seed peak (v1, v2 also ask for 3 σ of the smoothed copy); bounded: keep centres and widths in a
     box (trust-region reflective) instead of unbounded Levenberg–Marquardt;
     gaussians_per_round: Gaussians added per refit (the paper: 1).
     """

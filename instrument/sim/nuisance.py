@@ -294,12 +294,26 @@ class Nuisances:
         return out
 
     def envelope(self) -> dict[str, list[float]]:
-        """The central 99 % interval of each distribution that is set (key → [low, high])."""
+        """The central 99 % interval of each distribution that is set (key → [low, high]).
+
+        Where a distribution's support reaches its parameter's ideal limit — a pedestal of 0,
+        an axis ratio of 1, a pixel-snap probability of 0 or 1 — the envelope is closed there:
+        the draws come arbitrarily close to the ideal beam, so the ideal beam is inside.
+        """
         out: dict[str, list[float]] = {}
         for key in DIST_KEYS:
             d = getattr(self, key)
-            if d is not None:
-                out[key] = list(d.envelope())
+            if d is None:
+                continue
+            lo, hi = d.envelope()
+            a, b = _support(d)
+            limit = _IDEAL_LIMITS.get(key)
+            if limit is not None:
+                if a == limit[0]:
+                    lo = a
+                if b == limit[1]:
+                    hi = b
+            out[key] = [lo, hi]
         return out
 
 
@@ -346,6 +360,10 @@ def _support(d: Distribution) -> tuple[float, float]:
     if isinstance(d, Normal):
         return (-math.inf, math.inf) if d.std > 0 else (d.mean, d.mean)
     raise SceneError(f"unknown distribution {d!r}")
+
+
+#: Ideal ends of the parameters whose ideal value is a bound of their range (low, high).
+_IDEAL_LIMITS = {"pedestal": (0.0, None), "ellipticity": (1.0, None), "pixel_snap": (0.0, 1.0)}
 
 
 def _check_limits(n: Nuisances) -> None:

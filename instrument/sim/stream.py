@@ -32,10 +32,14 @@ from angvel.instrument.sim.nuisance import ConditionDrawer, Conditions, Drift, N
 from angvel.instrument.sim.sampler import sample_orbits
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.simulator import Simulator
-from angvel.instrument.sim.trajectory import Trajectory
+from angvel.instrument.sim.trajectory import GridPass, Trajectory
 
 #: Orbits simulated (noise-free) to estimate a scene's mean transit time.
 PILOT_ORBITS = 256
+#: An endless flow (``n_transits`` None, a simulated DAQ's) keeps the truth of about its last
+#: this-many transits (between half and all of it), so a long run's memory stays bounded; a
+#: finite flow keeps every transit's.
+ENDLESS_TRUTH_KEPT = 4096
 
 TRUTH_COLUMNS = (
     "index", "start", "stop", "omega", "R", "D", "phi", "direction", "peak", "full_orbit",
@@ -124,7 +128,9 @@ class FlowStream:
     n_transits: stop scheduling after this many (None: endless); rate_hz: overrides the
     scene's ``flow.rate_hz``; simulator: share a field cache; per_transit_runs: draw the run's
     nuisance conditions anew for every transit (training sets; see the module docstring).
-    Attributes: ``truth`` (one :class:`TransitTruth` per scheduled transit), ``run`` (the
+    Attributes: ``truth`` (one :class:`TransitTruth` per scheduled transit; an endless flow
+    keeps only its latest, :data:`ENDLESS_TRUTH_KEPT`, and counts the others in
+    ``truth_dropped``), ``run`` (the
     run's drawn conditions, a dict; the scene's own values without nuisances).
     """
 
@@ -152,6 +158,7 @@ class FlowStream:
         self.mean_transit_s = mean_transit_time(scene, pilot_rng)
         self.min_gap_s = scene.flow.min_gap_fraction * self.mean_transit_s
         self.truth: list[TransitTruth] = []
+        self.truth_dropped = 0  # oldest transits of an endless flow no longer in `truth`
         self.redrawn = 0  # orbits that never reached the grid and were drawn again
         self._pending: deque[tuple[int, np.ndarray]] = deque()
         self._sigma_now = scene.detector.noise_std
@@ -209,7 +216,7 @@ class FlowStream:
             run = {**self._drawer.draw_run(self._transit_rng), "offset": self.run["offset"]}
         return self._drawer.draw_transit(self._transit_rng, run)
 
-    def _transit_power(self, orbit: Trajectory) -> tuple[object, np.ndarray, Conditions]:
+    def _transit_power(self, orbit: Trajectory) -> tuple[GridPass, np.ndarray, Conditions]:
         """The pass, noiseless power (px², with a per-transit gain folded in) and conditions."""
         if not self._nuisance:
             gp, power = self.sim.clean_power(orbit)
@@ -219,9 +226,10 @@ class FlowStream:
         if self._bank is None:
             gp, power = self.sim.clean_power(orbit)
         else:
-            gp = orbit.grid_pass(self.scene.grid)
-            if gp is None:
+            found = orbit.grid_pass(self.scene.grid)
+            if found is None:
                 raise ParameterError(f"trajectory {orbit.describe()} never crosses the grid")
+            gp = found
             n = self.sim.sample_count(gp)
             t = np.arange(n, dtype=np.float64) / self.scene.fs
             if not gp.full_orbit:
@@ -265,7 +273,7 @@ class FlowStream:
                 self._sigma_steps.append((start + power.size, self._upcoming.noise_std))
             self.truth.append(
                 TransitTruth(
-                    index=len(self.truth),
+                    index=self.truth_dropped + len(self.truth),
                     start=start,
                     stop=start + power.size,
                     omega=orbit.omega,
@@ -290,6 +298,10 @@ class FlowStream:
             )
             self._pending.append((start, power))
             self._next_start = start + power.size + self._gap_samples()
+            if self.n_transits is None and len(self.truth) > ENDLESS_TRUTH_KEPT:
+                drop = len(self.truth) - ENDLESS_TRUTH_KEPT // 2
+                del self.truth[:drop]
+                self.truth_dropped += drop
             if self.n_transits is not None and len(self.truth) >= self.n_transits:
                 self._end = self._next_start
 

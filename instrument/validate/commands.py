@@ -22,33 +22,43 @@ _float = finite_float_arg
 def cmd_validate(args: argparse.Namespace) -> int:
     """Run the validation on the virtual bench or a rig file; write the report."""
     from angvel.drivers.bench import build_rig
+    from angvel.instrument.acquire.rig import virtual_bench
+    from angvel.instrument.errors import ParameterError
     from angvel.instrument.sim.scene import load_scene
     from angvel.instrument.validate.grid import parse_grid
     from angvel.instrument.validate.report import write_report
-    from angvel.instrument.validate.rig import AcquisitionSettings, RigConfig, load_rig
+    from angvel.instrument.validate.rig import AcquisitionSettings, check_validation_rig, load_rig, validation_range_v
     from angvel.instrument.validate.run import (
         HologramDesign,
         ValidationSettings,
         plan_runs,
         run_validation,
     )
+    from angvel.drivers.dmd.video import hold_video
 
+    bench_options = {"--imperfections": args.imperfections, "--seed": args.seed, "--paced": args.paced or None}
     if args.rig is not None:
+        given = [k for k, v in bench_options.items() if v is not None]
+        if given:
+            raise ParameterError(f"{given[0]} sets up the virtual bench without --rig; with --rig {args.rig} "
+                                 "the rig file's [rig] section says it (rig.imperfections, rig.seed, rig.clock)")
         config = load_rig(args.rig)
+        check_validation_rig(config)  # before the grid: a rig without a DMD is the first thing to fix
     else:
-        config = RigConfig.virtual(imperfections=args.imperfections, seed=args.seed,
-                                   clock="paced" if args.paced else "free")
+        config = virtual_bench(imperfections=args.imperfections or "default", seed=args.seed or 0,
+                               clock="paced" if args.paced else "free")
     frame_rate = args.frame_rate if args.frame_rate is not None else (60.0 if config.is_virtual else 0.225)
-    range_v = float(config.daq.options.get("range_v", 5.0))
+    daq_rate = args.daq_rate if args.daq_rate is not None else config.daq.rate_hz
     settings = ValidationSettings(
         frame_rate_hz=frame_rate,
-        acquisition=AcquisitionSettings(rate_hz=args.daq_rate, range_v=range_v, dark_s=max(0.1, 3.0 / frame_rate)),
+        acquisition=AcquisitionSettings(rate_hz=daq_rate, range_v=validation_range_v(config),
+                                        dark_s=max(0.1, 3.0 / frame_rate)),
         hologram=HologramDesign(l=args.hologram_l),
         threshold=args.threshold,
     )
-    scene = load_scene(args.scene)
+    scene = load_scene(args.scene) if args.scene is not None else config.analysis.load_scene()
     grid = parse_grid(args.grid)
-    plan_runs(grid, scene, settings)  # every input error before a device is opened
+    plan_runs(grid, scene, settings, make_video=hold_video)  # every input error before a device is opened
     rig = build_rig(config)
 
     def progress(i: int, n: int, run: Any) -> None:
@@ -104,17 +114,19 @@ def add_subcommands(subparsers: Any) -> None:
                    help="'paper' (R = 1200 px, φ = 0, 10 D in 1150..1305 px x 7 Ω in 223..655 rad/s) or "
                         "'R=1200,phi=0,D=lo:hi:n,omega=lo:hi:n'")
     v.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    v.add_argument("--scene", default="paper", help="scene the simulation assumes (default: paper)")
-    v.add_argument("--imperfections", choices=["default", "none"], default="default",
-                   help="virtual bench: documented default imperfections, or none")
+    v.add_argument("--scene", default=None,
+                   help="scene the simulation assumes (default: the rig's [analysis] scene; paper on the virtual bench)")
+    v.add_argument("--imperfections", choices=["default", "none"], default=None,
+                   help="virtual bench (no --rig): documented default imperfections, or none; a rig file says rig.imperfections")
     v.add_argument("--hologram-l", type=int, default=None, metavar="L",
                    help="show a hologram of this l instead of the scene's (a deliberately wrong beam)")
     v.add_argument("--frame-rate", type=_float, default=None, metavar="HZ",
                    help="DMD frames per second (default 60 on the virtual bench, 0.225 on a rig as in the paper)")
-    v.add_argument("--daq-rate", type=_float, default=100_000.0, metavar="HZ", help="DAQ sample rate (default 100 kHz)")
+    v.add_argument("--daq-rate", type=_float, default=None, metavar="HZ",
+                   help="DAQ sample rate (default: the rig's daq.rate_hz, 100 kHz on the virtual bench)")
     v.add_argument("--threshold", type=_float, default=0.90, help="pass threshold on the mean correlation (0.90)")
-    v.add_argument("--seed", type=int, default=0, help="seed of the bench's noise")
-    v.add_argument("--paced", action="store_true", help="virtual bench in real time instead of simulated time")
+    v.add_argument("--seed", type=int, default=None, help="virtual bench (no --rig): seed of the bench's noise (0)")
+    v.add_argument("--paced", action="store_true", help="virtual bench (no --rig) in real time instead of simulated time")
     v.add_argument("--quiet", action="store_true", help="no per-run lines")
     v.set_defaults(func=cmd_validate)
 

@@ -1,66 +1,46 @@
-"""What a validation run needs from a rig, and the rig configuration file (data only).
+"""What a validation run needs from a rig (data only).
 
 A *rig* is the SLM, the DMD with its video port, and the DAQ behind the photodetector. The
 validation (:mod:`angvel.instrument.validate.run`) talks to any rig through :class:`ValidationRig`;
-the concrete rigs — the virtual bench and the hardware rig — are built from a
-:class:`RigConfig` by :func:`angvel.drivers.bench.build_rig`, so ``instrument`` never imports a
-device class.
+the concrete rigs — the virtual bench and the hardware rig — are built from the one rig
+configuration (:class:`angvel.instrument.acquire.rig.RigConfig`, the same file ``angvel measure``
+and ``angvel daemon`` read; its ``[slm]``, ``[dmd]`` and ``[display]`` sections are the
+validation's) by :func:`angvel.drivers.bench.build_rig`, so ``instrument`` never imports a device
+class. :class:`RigConfig`, :func:`load_rig`, :func:`rig_from_dict` and :class:`RigConfigError`
+are that module's, named here for the validation's callers.
 
-Rig file (TOML), one table per device; ``kind`` chooses real or simulated::
-
-    [rig]
-    name = "lab"
-    clock = "free"            # virtual bench only: "free" (simulated time) or "paced" (real time)
-    seed = 1                  # of the simulated noise
-    imperfections = "default" # or "none" (virtual bench)
-
-    [slm]
-    kind = "qt"               # "simulated" | "qt" (a screen) | "external" (not driven by angvel)
-    model = "SDE1024"
-    screen = "HDMI-1"         # qt only: name or index
-
-    [dmd]
-    kind = "lightcrafter"     # "simulated" (DLPC350 emulator) | "lightcrafter" (USB)
-
-    [display]                 # the DMD's video port
-    kind = "qt"               # "simulated" (needs dmd simulated) | "qt" (needs dmd lightcrafter)
-    screen = "HDMI-2"
-
-    [daq]
-    kind = "serial"           # "bench" (the bench's simulated detector) | a angvel.drivers.daq registry name
-    range_v = 5.0
-    options = { url = "/dev/ttyACM0" }   # the driver's own options (serial: url)
-
-What may be combined, and why: a simulated detector (``daq.kind = "bench"``) sees only the
-simulated mirrors, so it needs ``dmd.kind = "simulated"``, and a real DAQ needs the real DMD;
-the emulator's video port is in-process (``display.kind = "simulated"``), the LightCrafter's is
-a screen (``"qt"``); with a simulated DMD the light comes from the bench's SLM model, which may
-also show the hologram on a real screen (``slm.kind = "qt"``); a real DMD needs real light
-(``slm.kind`` "qt" or "external"). Every error names the key.
+On the virtual bench (``dmd.kind = "simulated"``) the light the validation measures exists only
+in the simulation, so the DAQ that records it is always the bench's photodetector: ``[daq]``
+with ``driver = "bench"`` sets its range, while a ``sim-serial`` ``[daq]`` (the live path's
+simulated flow) leaves it at :data:`BENCH_RANGE_V` (:func:`validation_range_v`).
 """
 
 from __future__ import annotations
 
-import math
-import tomllib
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
-from angvel.instrument.errors import ParameterError
+from angvel.instrument.acquire.errors import RigConfigError
+from angvel.instrument.acquire.rig import BENCH_DRIVER, RigConfig, load_rig, rig_from_dict
 
-SLM_KINDS = ("simulated", "qt", "external")
-DMD_KINDS = ("simulated", "lightcrafter")
-DISPLAY_KINDS = ("simulated", "qt")
-CLOCKS = ("free", "paced")
-IMPERFECTIONS = ("default", "none")
+__all__ = [
+    "BENCH_RANGE_V",
+    "AcquisitionSettings",
+    "Recording",
+    "RigConfig",
+    "RigConfigError",
+    "ValidationRig",
+    "check_validation_rig",
+    "load_rig",
+    "rig_from_dict",
+    "validation_range_v",
+]
 
-
-class RigConfigError(ParameterError):
-    """A rig file or table is malformed or combines devices that cannot work together; the
-    message names the key."""
+#: Input range of the bench's photodetector DAQ in a validation on the virtual bench unless
+#: ``[daq]`` is the bench DAQ itself, ±V.
+BENCH_RANGE_V = 5.0
 
 
 @dataclass(frozen=True)
@@ -107,6 +87,11 @@ class ValidationRig(Protocol):
     def show_hologram(self, hologram: Any) -> None:
         """Show a :class:`angvel.instrument.optics.hologram.Hologram` on the SLM (and wait for it)."""
 
+    def make_video(self, transit: Any, frame_rate_hz: float, placement: Any = None) -> Any:
+        """This rig's DMD video of a rendered :class:`angvel.instrument.optics.dmd_render.DiscTransit`,
+        each binary frame held 1/``frame_rate_hz`` s, on a ``placement`` (a
+        :class:`angvel.instrument.optics.dmd_geometry.BeamOnDmd`, None: the default)."""
+
     def upload(self, video: Any) -> Any:
         """Configure, validate and start a :class:`angvel.drivers.dmd.video.DmdVideo` on the DMD."""
 
@@ -120,146 +105,21 @@ class ValidationRig(Protocol):
         """Release every device."""
 
 
-@dataclass(frozen=True)
-class DeviceChoice:
-    """One device of a rig: ``kind`` and its other keys (``options``)."""
-
-    kind: str
-    options: dict = field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class RigConfig:
-    """A validated rig file (see the module docstring)."""
-
-    name: str
-    clock: str
-    seed: int
-    imperfections: str
-    slm: DeviceChoice
-    dmd: DeviceChoice
-    display: DeviceChoice
-    daq: DeviceChoice
-
-    @property
-    def is_virtual(self) -> bool:
-        """True when the light is simulated (simulated DMD and bench DAQ)."""
-        return self.dmd.kind == "simulated"
-
-    @classmethod
-    def virtual(cls, imperfections: str = "default", seed: int = 0, clock: str = "free") -> "RigConfig":
-        """The all-simulated virtual bench."""
-        return rig_from_dict(
-            {
-                "rig": {"name": "virtual", "clock": clock, "seed": seed, "imperfections": imperfections},
-                "slm": {"kind": "simulated"},
-                "dmd": {"kind": "simulated"},
-                "display": {"kind": "simulated"},
-                "daq": {"kind": "bench"},
-            }
-        )
+def check_validation_rig(config: RigConfig) -> None:
+    """Raise RigConfigError, naming the missing section, if ``config`` lacks a device a
+    validation run drives (an SLM, a DMD, its video port)."""
+    where = f"rig file {config.source!r}" if config.source else f"rig {config.name!r}"
+    for table in ("dmd", "slm", "display"):
+        if getattr(config, table) is None:
+            raise RigConfigError(
+                f"{where} has no [{table}] section: a validation run needs an SLM, a DMD and its video port; "
+                "for the virtual bench add [dmd] kind = 'simulated' (docs/rigs/virtual-bench.toml), for a lab "
+                "rig see docs/rigs/paper-lab.toml"
+            )
 
 
-_TABLES = {"rig", "slm", "dmd", "display", "daq"}
-_RIG_KEYS = {"name", "clock", "seed", "imperfections"}
-_DEVICE_KEYS = {
-    "slm": {"kind", "model", "screen", "serial", "settle_s"},
-    "dmd": {"kind"},
-    "display": {"kind", "screen"},
-    "daq": {"kind", "range_v", "options"},
-}
-
-
-def _kind(d: dict, table: str, allowed: tuple[str, ...] | None) -> str:
-    if "kind" not in d:
-        raise RigConfigError(f"{table}.kind is required")
-    kind = d["kind"]
-    if not isinstance(kind, str) or (allowed is not None and kind not in allowed):
-        want = f"one of {allowed}" if allowed else "a string"
-        raise RigConfigError(f"{table}.kind must be {want}, got {kind!r}")
-    return kind
-
-
-def rig_from_dict(d: dict) -> RigConfig:
-    """Validate a rig table (as read from TOML). Raises RigConfigError naming the key."""
-    if not isinstance(d, dict):
-        raise RigConfigError(f"a rig configuration must be a table, got {type(d).__name__}")
-    for key in d:
-        if key not in _TABLES:
-            raise RigConfigError(f"unknown table {key!r} in the rig file; allowed: {sorted(_TABLES)}")
-    tables = {}
-    for name in sorted(_TABLES):
-        t = d.get(name, {} if name == "rig" else None)
-        if t is None:
-            raise RigConfigError(f"[{name}] is required in the rig file")
-        if not isinstance(t, dict):
-            raise RigConfigError(f"[{name}] must be a table, got {t!r}")
-        allowed = _RIG_KEYS if name == "rig" else _DEVICE_KEYS[name]
-        for key in t:
-            if key not in allowed:
-                raise RigConfigError(f"unknown key {name}.{key}; allowed: {sorted(allowed)}")
-        tables[name] = t
-    rig = tables["rig"]
-    name = rig.get("name", "rig")
-    if not isinstance(name, str) or not name:
-        raise RigConfigError(f"rig.name must be a non-empty string, got {name!r}")
-    clock = rig.get("clock", "free")
-    if clock not in CLOCKS:
-        raise RigConfigError(f"rig.clock must be one of {CLOCKS}, got {clock!r}")
-    seed = rig.get("seed", 0)
-    if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
-        raise RigConfigError(f"rig.seed must be an integer >= 0, got {seed!r}")
-    imperfections = rig.get("imperfections", "default")
-    if imperfections not in IMPERFECTIONS:
-        raise RigConfigError(f"rig.imperfections must be one of {IMPERFECTIONS}, got {imperfections!r}")
-    slm_kind = _kind(tables["slm"], "slm", SLM_KINDS)
-    dmd_kind = _kind(tables["dmd"], "dmd", DMD_KINDS)
-    display_kind = _kind(tables["display"], "display", DISPLAY_KINDS)
-    daq_kind = _kind(tables["daq"], "daq", None)
-    for table, kind in (("slm", slm_kind), ("display", display_kind)):
-        if kind == "qt" and "screen" not in tables[table]:
-            raise RigConfigError(f"{table}.screen (a name or an index) is required for {table}.kind = 'qt'")
-    if "range_v" in tables["daq"]:
-        r = tables["daq"]["range_v"]
-        if isinstance(r, bool) or not isinstance(r, (int, float)) or not math.isfinite(r) or r <= 0:
-            raise RigConfigError(f"daq.range_v must be a positive number of volts, got {r!r}")
-    if not isinstance(tables["daq"].get("options", {}), dict):
-        raise RigConfigError(f"daq.options must be a table, got {tables['daq']['options']!r}")
-    # what can work together
-    if dmd_kind == "simulated" and display_kind != "simulated":
-        raise RigConfigError(
-            "display.kind must be 'simulated' with dmd.kind = 'simulated' (the emulator's video port "
-            f"is in-process), got {display_kind!r}"
-        )
-    if dmd_kind == "lightcrafter" and display_kind != "qt":
-        raise RigConfigError("display.kind must be 'qt' with dmd.kind = 'lightcrafter' (frames reach it over HDMI)")
-    if dmd_kind == "simulated" and daq_kind != "bench":
-        raise RigConfigError(
-            f"daq.kind = {daq_kind!r} measures real light, but dmd.kind = 'simulated' makes none: "
-            "use daq.kind = 'bench' (the simulated detector) or a real DMD"
-        )
-    if dmd_kind == "lightcrafter" and daq_kind == "bench":
-        raise RigConfigError(
-            "daq.kind = 'bench' sees only simulated mirrors; with dmd.kind = 'lightcrafter' use a real DAQ"
-        )
-    if dmd_kind == "lightcrafter" and slm_kind == "simulated":
-        raise RigConfigError("slm.kind = 'simulated' makes no real light for dmd.kind = 'lightcrafter'; use 'qt' or 'external'")
-    def choice(table: str) -> DeviceChoice:
-        t = dict(tables[table])
-        return DeviceChoice(t.pop("kind"), t)
-
-    return RigConfig(name, clock, seed, imperfections, choice("slm"), choice("dmd"), choice("display"), choice("daq"))
-
-
-def load_rig(path: str | Path) -> RigConfig:
-    """Read and validate a rig TOML file. Raises RigConfigError (bad content, naming the key)
-    or OSError (unreadable)."""
-    p = Path(path)
-    try:
-        data = tomllib.loads(p.read_text())
-    except tomllib.TOMLDecodeError as exc:
-        raise RigConfigError(f"rig file {str(p)!r} is not valid TOML: {exc}") from exc
-    try:
-        return rig_from_dict(data)
-    except RigConfigError as exc:
-        raise RigConfigError(f"rig file {str(p)!r}: {exc}") from exc
+def validation_range_v(config: RigConfig) -> float:
+    """The DAQ input range a validation on ``config`` records with, ±V (module docstring)."""
+    if config.is_virtual and config.daq.driver != BENCH_DRIVER:
+        return BENCH_RANGE_V
+    return config.daq.range_v

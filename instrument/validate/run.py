@@ -28,7 +28,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 import numpy as np
 
@@ -42,11 +42,13 @@ from angvel.instrument.validate.xcorr import normalized_max_xcorr
 
 from angvel.instrument.optics.dmd_geometry import BeamOnDmd
 from angvel.instrument.optics.dmd_render import DiscTransit
-from angvel.drivers.dmd.video import DmdVideo, Playback, PlaybackMode, make_video
 from angvel.instrument.optics.carrier import BlazedCarrier
 from angvel.instrument.optics.fields import InputBeam
 from angvel.instrument.optics.hologram import Hologram, petal_hologram
 from angvel.instrument.optics.slm_models import SLMModel
+
+#: Builds a DMD's video of a rendered transit held at a frame rate (Hz) on a placement.
+VideoMaker = Callable[[DiscTransit, float, "BeamOnDmd | None"], Any]
 
 #: The paper's pass threshold on the mean correlation (Sec. 3.2).
 PAPER_THRESHOLD = 0.90
@@ -109,9 +111,6 @@ class ValidationSettings:
         """The averaging in force."""
         return self.averaging or FrameAveraging.for_frame_rate(self.frame_rate_hz)
 
-    def playback(self) -> Playback:
-        """HOLD playback at :attr:`frame_rate_hz` (each frame held a whole number of VSYNCs)."""
-        return Playback(mode=PlaybackMode.HOLD, hold_s=1.0 / self.frame_rate_hz)
 
 
 @dataclass(frozen=True, eq=False)
@@ -119,7 +118,7 @@ class PlannedRun:
     """A run ready to go: its point and checked video."""
 
     point: ValidationPoint
-    video: DmdVideo
+    video: Any
 
 
 @dataclass(frozen=True, eq=False)
@@ -183,9 +182,15 @@ def _placement(scene: Scene) -> BeamOnDmd:
 
 
 def plan_runs(
-    grid: ValidationGrid, scene: Scene, settings: ValidationSettings, placement: BeamOnDmd | None = None
+    grid: ValidationGrid, scene: Scene, settings: ValidationSettings, placement: BeamOnDmd | None = None,
+    *, make_video: VideoMaker,
 ) -> list[PlannedRun]:
     """Build and check every run's video before anything is sent.
+
+    make_video(transit, frame_rate_hz, placement): the DMD's own video format for a rendered
+    transit held at ``settings.frame_rate_hz`` (a rig's :meth:`ValidationRig.make_video`, or
+    :func:`angvel.drivers.dmd.video.hold_video` before a rig is open): the science here never
+    builds a device's pattern sequence itself.
 
     Raises ValidationInputError naming the run for a trajectory that leaves the DMD, a transit
     with too few samples (Ω too fast for the scene's fs), too many frames, or averaging that
@@ -195,7 +200,6 @@ def plan_runs(
         raise ValidationInputError(f"grid {grid.name!r} has no runs")
     try:
         settings.frame_averaging.check(settings.acquisition.rate_hz)
-        playback = settings.playback()
     except AngvelError as exc:
         raise ValidationInputError(f"cannot average frames: {exc}") from exc
     placement = placement or _placement(scene)
@@ -204,7 +208,7 @@ def plan_runs(
     for point in grid.points:
         transit = DiscTransit(point.trajectory(), radius, scene.fs, scene.grid)
         try:
-            video = make_video(transit, playback, placement)
+            video = make_video(transit, settings.frame_rate_hz, placement)
         except AngvelError as exc:
             raise ValidationInputError(
                 f"run D = {point.D:g} px, Ω = {point.omega:g} rad/s (R = {point.R:g} px, φ = {point.phi:g} rad): {exc}"
@@ -226,7 +230,7 @@ def run_validation(
     """
     settings = settings or ValidationSettings()
     start = time.perf_counter()
-    plan = plan_runs(grid, scene, settings)
+    plan = plan_runs(grid, scene, settings, make_video=rig.make_video)
     hologram = settings.hologram.make(scene, rig.panel)
     simulator = Simulator(scene.with_detector(noise_std=0.0))
     averaging = settings.frame_averaging

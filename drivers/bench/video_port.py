@@ -1,0 +1,65 @@
+"""The simulated video port: the HDMI link into the DLPC350 emulator, on the bench clock."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from angvel.drivers.bench.clock import BenchClock
+from angvel.drivers.dmd.emulator import MirrorState
+from angvel.drivers.dmd.video import DmdVideo
+
+
+@dataclass
+class _Playing:
+    video: DmdVideo
+    first_tick: int
+    ends: np.ndarray  # cumulative VSYNC counts per video frame
+    flips: list[float]
+    cached: tuple[int, np.ndarray] | None = None
+
+
+class SimulatedVideoPort:
+    """The HDMI link into the DLPC350 emulator: at every VSYNC the frame of the video being
+    played (or a dark frame) goes to ``device.feed_video_frame``, and the mirror states that
+    come back become light segments (start s, stop s, optical power W) for the detector;
+    ``power_map()`` gives the power on each mirror (W) at that moment."""
+
+    def __init__(self, device: Any, clock: BenchClock, power_map: Callable[[], np.ndarray | None]) -> None:
+        self.device = device
+        self.clock = clock
+        self._power_map = power_map
+        self._dark = np.zeros((1140, 912, 3), dtype=np.uint8)
+        self._playing: _Playing | None = None
+        self.segments: list[tuple[float, float, float]] = []
+        clock.set_tick_handler(self._on_vsync)
+
+    def play(self, video: DmdVideo, first_tick: int) -> _Playing:
+        """Show ``video`` from VSYNC ``first_tick`` on (its display schedule), then dark."""
+        holds = np.array([h for _, h in video.display_schedule()], dtype=np.int64)
+        self._playing = _Playing(video, first_tick, np.cumsum(holds), [])
+        return self._playing
+
+    def _frame_for(self, k: int) -> np.ndarray:
+        p = self._playing
+        if p is None or k < p.first_tick:
+            return self._dark
+        n = k - p.first_tick
+        i = int(np.searchsorted(p.ends, n, side="right"))
+        if i >= p.ends.size:
+            self._playing = None
+            return self._dark
+        if p.cached is None or p.cached[0] != i:
+            p.cached = (i, p.video.video_frame(i))
+            p.flips.append(self.clock.tick_time(k))
+        return p.cached[1]
+
+    def _on_vsync(self, k: int, t: float) -> None:
+        states: list[MirrorState] = self.device.feed_video_frame(self._frame_for(k))
+        power = self._power_map()
+        for s in states:
+            if power is not None and s.image.any():
+                start = t + s.entry * s.period_us * 1e-6
+                self.segments.append((start, start + s.exposure_us * 1e-6, float(power[s.image].sum())))

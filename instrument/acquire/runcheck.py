@@ -1,0 +1,206 @@
+"""Does this run look like the scene the model was trained for? A run-level check.
+
+Per-estimate flags judge one burst; a run whose noise, brightness or burst shapes all differ
+from the model's scene deserves one clear warning instead of a stream of flags nobody reads.
+:class:`RunCheck` keeps the last :attr:`RunCheck.window` accepted bursts' noise σ (the
+detector's, V), peak SNR, duration (10–90 % of the core's energy) and sample count, and whether
+their features were unlike the training set, and compares them with what the model card says
+the model was trained on:
+
+- the median noise σ with the envelope's noise range (``envelope.ranges.noise_std``), widened
+  by :data:`NOISE_TOLERANCE` on each side for the detector's estimate of σ (on the paper
+  scene's streams it reads 2.00 for σ = 2 and 6.01 for σ = 6; a one-point range, a model of one
+  noise level, needs the allowance);
+- the fraction of bursts whose peak SNR, duration or sample count lies outside the card's
+  ``feature_ranges`` (the 0.1–99.9 % quantiles of the training set: 0.2 % of a run of the
+  model's own scene falls outside);
+- the fraction flagged "features unlike the training set" (its threshold is a quantile of the
+  validation split; 0.5 % of the model's own bursts exceed it).
+
+A run is judged once :data:`MIN_BURSTS` bursts are in; a fraction above :data:`MAX_FRACTION`
+— a hundred times what the model's own scene gives — or a median noise outside the range makes
+the warning, which is issued once per run (:meth:`RunCheck.add` returns it the first time). The
+numbers are not tuned to any test scene: they follow from the card's quantiles.
+"""
+
+from __future__ import annotations
+
+import math
+from collections import deque
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+#: Bursts needed before a run is judged.
+MIN_BURSTS = 50
+#: Fraction of bursts outside a training range that makes a run unlike the model's scene.
+MAX_FRACTION = 0.2
+#: Relative allowance on the noise range for the detector's estimate of σ.
+NOISE_TOLERANCE = 0.25
+#: Bursts kept for the check (the latest).
+WINDOW = 500
+
+
+@dataclass(frozen=True)
+class ModelExpectation:
+    """What a model card says its bursts look like.
+
+    noise_std: (low, high) V, or None; peak_snr, duration, n_samples: (low, high) of the training
+    bursts (the card's ``feature_ranges``), or None; model: the model's name (for messages).
+    """
+
+    model: str
+    noise_std: tuple[float, float] | None
+    peak_snr: tuple[float, float] | None
+    duration: tuple[float, float] | None
+    n_samples: tuple[float, float] | None
+
+    @classmethod
+    def from_card(cls, card: dict) -> "ModelExpectation":
+        """The expectation of a model card (an older card without an envelope: its scene's
+        noise σ as a one-point range)."""
+        from angvel.instrument.regress.envelope import card_envelope
+
+        fr = card.get("feature_ranges", {})
+
+        def pair(v: object) -> tuple[float, float] | None:
+            if isinstance(v, (list, tuple)) and len(v) == 2:
+                return float(v[0]), float(v[1])
+            return None
+
+        try:
+            noise = pair(card_envelope(card)["ranges"].get("noise_std"))
+        except Exception:  # a card without a usable scene: the noise is not checked
+            noise = None
+        return cls(
+            model=str(card.get("name", "model")),
+            noise_std=noise,
+            peak_snr=pair(fr.get("peak_snr")),
+            duration=pair(fr.get("duration_10_90")),
+            n_samples=pair(fr.get("n_samples")),
+        )
+
+
+@dataclass(frozen=True)
+class BurstSummary:
+    """What the run check needs of one accepted burst: noise σ (V), peak SNR, duration (s),
+    samples in the burst, and whether its features were unlike the training set."""
+
+    noise_sigma: float
+    peak_snr: float
+    duration: float
+    n_samples: int
+    unlike: bool = False
+
+
+class RunCheck:
+    """Compares a run's bursts with a :class:`ModelExpectation` (module docstring).
+
+    window: bursts kept (the latest); min_bursts: bursts before the first verdict.
+    """
+
+    def __init__(self, expect: ModelExpectation, window: int = WINDOW, min_bursts: int = MIN_BURSTS) -> None:
+        self.expect = expect
+        self.min_bursts = int(min_bursts)
+        self._bursts: deque[BurstSummary] = deque(maxlen=int(window))
+        self.warning: str | None = None
+        self._seen = 0
+
+    def add(self, burst: BurstSummary) -> str | None:
+        """Add one accepted burst; returns the run's warning the first time there is one."""
+        self._bursts.append(burst)
+        self._seen += 1
+        if self.warning is not None or len(self._bursts) < self.min_bursts:
+            return None
+        problems = self.problems()
+        if problems:
+            self.warning = (
+                f"this run does not look like the scene model {self.expect.model!r} was trained for: "
+                + "; ".join(problems)
+                + ": its estimates are not to be trusted; train a model for this scene (angvel dataset + angvel train)"
+            )
+            return self.warning
+        return None
+
+    def problems(self) -> list[str]:
+        """Why the kept bursts do not look like the model's (empty when they do)."""
+        b = list(self._bursts)
+        if not b:
+            return []
+        out = []
+        e = self.expect
+        if e.noise_std is not None:
+            sigma = float(np.median([x.noise_sigma for x in b]))
+            lo, hi = e.noise_std
+            if sigma > hi * (1 + NOISE_TOLERANCE):
+                out.append(f"noise σ {sigma:.3g} V is {sigma / hi:.1f} × the top of the model's range {lo:.3g}–{hi:.3g} V")
+            elif sigma < lo / (1 + NOISE_TOLERANCE):
+                ratio = lo / sigma if sigma > 0 else math.inf
+                out.append(f"noise σ {sigma:.3g} V is {ratio:.1f} × below the model's range {lo:.3g}–{hi:.3g} V")
+        for label, rng, values in (
+            ("peak SNR", e.peak_snr, [x.peak_snr for x in b]),
+            ("burst duration", e.duration, [x.duration for x in b]),
+            ("samples per burst", e.n_samples, [float(x.n_samples) for x in b]),
+        ):
+            if rng is None:
+                continue
+            v = np.asarray(values)
+            frac = float(np.mean((v < rng[0]) | (v > rng[1])))
+            if frac > MAX_FRACTION:
+                out.append(f"{100 * frac:.0f} % of bursts have a {label} outside the model's training range "
+                           f"{rng[0]:.3g}–{rng[1]:.3g} (median {np.median(v):.3g})")
+        unlike = float(np.mean([x.unlike for x in b]))
+        if unlike > MAX_FRACTION:
+            out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
+        return out
+
+
+class RunJudge:
+    """The scene and run checks of one model over one run, applied to its estimates.
+
+    model: an :class:`~angvel.instrument.regress.runtime.OmegaModel`; scene: the run's declared
+    scene; feature_names: the schema's input names. :meth:`judge` adds to an estimate's flags
+    ``scene outside the model's envelope`` when the declared scene leaves the model's envelope,
+    and ``run unlike the model's scene`` once the :class:`RunCheck` has warned (every estimate
+    after the warning; :attr:`warned` says so for those before, which a caller still holding
+    them flags too). Raises ModelMismatchError when the scene's fixed parts differ.
+    """
+
+    def __init__(self, model: Any, scene: Any, feature_names: list[str]) -> None:
+        from angvel.instrument.regress.runtime import FLAG_ENVELOPE, FLAG_RUN, FLAG_UNLIKE
+
+        self.verdict = model.check_scene(scene)
+        self.check = RunCheck(ModelExpectation.from_card(model.card))
+        self._scene_flags: tuple[str, ...] = () if self.verdict.inside else (FLAG_ENVELOPE,)
+        self._run_flag = FLAG_RUN
+        self._unlike = FLAG_UNLIKE
+        self._i_snr = feature_names.index("peak_snr")
+        self._i_dur = feature_names.index("duration_10_90")
+
+    @property
+    def warned(self) -> bool:
+        """True once the run check has warned."""
+        return self.check.warning is not None
+
+    def judge(self, result: Any, estimate: Any) -> tuple[Any, str | None]:
+        """``estimate`` with the run's flags added, and the run warning if this burst raised it.
+        result: the burst's :class:`~angvel.instrument.signal.analysis.BurstResult`."""
+        from dataclasses import replace
+
+        b = result.burst
+        warning = self.check.add(BurstSummary(
+            noise_sigma=float(b.noise_sigma), peak_snr=float(result.features[self._i_snr]),
+            duration=float(result.features[self._i_dur]), n_samples=int(b.core_stop - b.core_start),
+            unlike=self._unlike in estimate.flags,
+        ))
+        extra = self._scene_flags + ((self._run_flag,) if self.warned else ())
+        extra = tuple(f for f in extra if f not in estimate.flags)
+        return (replace(estimate, flags=tuple(estimate.flags) + extra) if extra else estimate), warning
+
+    def scene_warning(self) -> str | None:
+        """One line when the declared scene is outside the model's envelope, else None."""
+        if self.verdict.inside:
+            return None
+        return ("the run's scene is outside the model's envelope (" + "; ".join(self.verdict.outside)
+                + "): every estimate is flagged")

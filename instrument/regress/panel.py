@@ -1,0 +1,266 @@
+"""Evaluating models against mismatch: a panel of scenes that differ from a model's own.
+
+A panel (TOML; built-in ``standard`` and ``beyond`` in ``instrument/regress/panels/``) names a
+base scene and, per ``[[scene]]``, the changes that make one panel scene: ``scale`` multiplies
+values and ``set`` assigns them, by dotted keys into the scene file's tables
+(``detector.noise_std``, ``nuisance.pedestal``, …). Each panel scene's held-out transits are
+simulated with a fresh seed, detected with the *model's* scene's detector tuning and
+parameterized in the model's schema and preset — as a live run with that model would analyse
+them — and cached by (scene hash, detector scene, seed, schema, preset, parameterizations,
+transits), so the next evaluation of the same panel reuses them.
+
+Per model and panel scene, over all estimates and over the unflagged ones: the Fig. 5 average
+per-bin relative spread (50–800 rad/s), the median |Ω̂ − Ω|/Ω, the bias |median (Ω̂ − Ω)/Ω|,
+the ±σ_Ω coverage, and the flagged fraction. A panel scene whose fixed parts (beam kind, l,
+grid, rate) differ from the model's is *refused* by the model, which is reported as such.
+"""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+import tomllib
+from dataclasses import dataclass
+from importlib import resources
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from angvel.instrument.errors import AngvelError, SceneError
+from angvel.instrument.regress.errors import ModelMismatchError
+from angvel.instrument.regress.evaluate import agg_pyplot, fig5_metrics
+from angvel.instrument.regress.runtime import OmegaModel
+from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict
+
+BUILTIN_PANELS = ("standard", "beyond")
+
+
+@dataclass(frozen=True)
+class PanelScene:
+    """One scene of a panel: its label and the scene."""
+
+    label: str
+    scene: Scene
+
+
+def _apply(d: dict, key: str, value: Any, how: str, where: str) -> None:
+    parts = key.split(".")
+    node = d
+    for p in parts[:-1]:
+        if not isinstance(node.get(p, {}), dict):
+            raise SceneError(f"{where}: {key!r} does not name a table entry")
+        node = node.setdefault(p, {})
+    leaf = parts[-1]
+    if how == "scale":
+        old = node.get(leaf)
+        if isinstance(old, bool) or not isinstance(old, (int, float)):
+            raise SceneError(f"{where}: cannot scale {key!r}: the base scene's value is {old!r}")
+        if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            raise SceneError(f"{where}: scale of {key!r} must be a finite number, got {value!r}")
+        node[leaf] = old * value
+    else:
+        node[leaf] = value
+
+
+def load_panel(name_or_path: str | Path) -> list[PanelScene]:
+    """The scenes of a panel: a built-in name (:data:`BUILTIN_PANELS`) or a TOML file.
+
+    Raises SceneError naming the panel entry for an unreadable file, an unknown key, a change
+    that does not apply, or a changed scene that does not validate.
+    """
+    if isinstance(name_or_path, str) and name_or_path in BUILTIN_PANELS:
+        text = (resources.files("angvel.instrument.regress") / "panels" / f"{name_or_path}.toml").read_text()
+        where, base_dir = f"panel {name_or_path!r}", None
+    else:
+        p = Path(name_or_path)
+        try:
+            text = p.read_text()
+        except OSError as exc:
+            raise SceneError(f"panel {str(p)!r} could not be read ({exc}); built-in panels: {', '.join(BUILTIN_PANELS)}") from exc
+        where, base_dir = f"panel {str(p)!r}", p.parent
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise SceneError(f"{where} is not valid TOML: {exc}") from exc
+    for key in data:
+        if key not in ("base", "scene"):
+            raise SceneError(f"{where}: unknown key {key!r}; allowed: base, scene")
+    base_spec = data.get("base", "paper")
+    if base_dir is not None and str(base_spec).endswith(".toml"):
+        base_spec = str(base_dir / base_spec)
+    base = load_scene(base_spec)
+    entries = data.get("scene", [])
+    if not isinstance(entries, list) or not entries:
+        raise SceneError(f"{where} has no [[scene]] entries")
+    out = []
+    for i, e in enumerate(entries):
+        label = e.get("name", f"scene {i}")
+        w = f"{where}, scene {label!r}"
+        for key in e:
+            if key not in ("name", "scale", "set"):
+                raise SceneError(f"{w}: unknown key {key!r}; allowed: name, scale, set")
+        d = copy.deepcopy(base.to_dict())
+        for how in ("scale", "set"):
+            for key, value in (e.get(how) or {}).items():
+                _apply(d, key, value, how, w)
+        d["name"] = f"{base.name} [{label}]"
+        try:
+            out.append(PanelScene(label, scene_from_dict(d, base_dir)))
+        except SceneError as exc:
+            raise SceneError(f"{w}: {exc}") from exc
+    return out
+
+
+def panel_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, flagged: np.ndarray, n_transits: int) -> dict:
+    """The panel's numbers for estimates ``pred`` ± ``sd`` of bursts with true |Ω| ``true``
+    (rad/s): ``all`` and ``unflagged`` (each: avg per-bin σ/Ω, median |error|/Ω, bias, coverage,
+    count), the flagged fraction and the fraction of transits estimated without a flag."""
+
+    def block(sel: np.ndarray) -> dict:
+        p, s, t = pred[sel], sd[sel], true[sel]
+        if p.size == 0:
+            return {"n": 0, "avg_rel_sigma": None, "median_abs_rel_error": None, "bias": None, "coverage": None}
+        rel = (p - t) / t
+        f5 = fig5_metrics(p, s, t)
+        avg = f5["average_relative_uncertainty_50_800"]
+        return {
+            "n": int(p.size),
+            "avg_rel_sigma": None if avg is None or not math.isfinite(avg) else float(avg),
+            "median_abs_rel_error": float(np.median(np.abs(rel))),
+            "bias": float(abs(np.median(rel))),
+            "coverage": float(np.mean(np.abs(p - t) <= s)),
+        }
+
+    ok = ~flagged
+    return {
+        "all": block(np.ones(pred.size, dtype=bool)),
+        "unflagged": block(ok),
+        "flagged_fraction": float(flagged.mean()) if flagged.size else 0.0,
+        "unflagged_fraction_of_transits": float(ok.sum() / max(n_transits, 1)),
+    }
+
+
+def evaluate_on_set(model: OmegaModel, ts) -> dict:
+    """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`."""
+    ids, first = np.unique(ts.burst, return_index=True)
+    sets = [ts.features[ts.burst == i] for i in ids]
+    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
+    pred = np.array([e.omega for e in est])
+    sd = np.array([e.omega_std for e in est])
+    flagged = np.array([bool(e.flags) for e in est], dtype=bool)
+    true = np.abs(ts.omega[first])
+    reasons: dict[str, int] = {}
+    for e in est:
+        for f in e.flags:
+            reasons[f] = reasons.get(f, 0) + 1
+    out = panel_metrics(pred, sd, true, flagged, ts.n_transits)
+    out["flag_counts"] = reasons
+    out["fit_acceptance"] = ts.acceptance
+    return out
+
+
+def evaluate_panel(
+    models: list[OmegaModel], panel: list[PanelScene], *, seed: int, n_bursts: int, cache_dir: Path,
+    scheduler: Any = None, workers: int | None = None, log: Callable[[str], None] = print,
+) -> dict:
+    """Every model on every panel scene (module docstring); returns the report (a plain dict:
+    ``rows``, one per model × scene, each with ``model``, ``scene``, ``scene_hash`` and either
+    the metrics or ``refused`` with the reason)."""
+    from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+    from angvel.instrument.signal.features import FeatureSchema
+    from angvel.instrument.sim.from_image import scene_toml
+
+    cache_dir.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for model in models:
+        train = model.card.get("dataset", {}).get("spec", {})
+        used = set(train.get("seeds") or [train.get("seed")])
+        if seed in used:
+            raise ModelMismatchError(f"--seed {seed} is a seed model {model.name!r} was trained on; use a fresh one")
+        schema = FeatureSchema.from_id(model.card["schema"])
+        own = scene_from_dict(model.card["scene"]["parameters"])
+        own_file = cache_dir / f"model-scene-{own.content_hash()[:12]}.toml"
+        own_file.write_text(scene_toml(own.to_dict()))
+        for ps in panel:
+            row: dict[str, Any] = {"model": model.name, "scene": ps.label, "scene_hash": ps.scene.content_hash()}
+            try:
+                verdict = model.check_scene(ps.scene)
+            except ModelMismatchError as exc:
+                row["refused"] = str(exc)
+                rows.append(row)
+                log(f"{model.name} on {ps.label}: refused ({exc})")
+                continue
+            row["inside_envelope"] = verdict.inside
+            row["outside"] = list(verdict.outside)
+            h = ps.scene.content_hash()[:12]
+            scene_file = cache_dir / f"scene-{h}.toml"
+            scene_file.write_text(scene_toml(ps.scene.to_dict()))
+            data = cache_dir / (f"heldout_{h}_det{own.content_hash()[:8]}_s{seed}_v{schema.version}_"
+                                f"{train.get('preset', 'balanced')}_r{train.get('n_reparam', 3)}_n{n_bursts}.h5")
+            spec = DatasetSpec(str(scene_file), n_bursts, seed, 250, train.get("preset", "balanced"),
+                               int(train.get("n_reparam", 3)), schema.version, detector_scene=str(own_file))
+            build_dataset(spec, data, workers=workers, scheduler=scheduler)
+            try:
+                row.update(evaluate_on_set(model, load_dataset(data)))
+            except AngvelError as exc:
+                row["refused"] = f"could not be evaluated: {exc}"
+            row["heldout"] = data.name
+            rows.append(row)
+            log(format_row(row))
+    return {"seed": seed, "n_bursts": n_bursts, "rows": rows}
+
+
+def _pct(v: float | None) -> str:
+    return "   –  " if v is None else f"{100 * v:5.1f}%"
+
+
+def format_row(r: dict) -> str:
+    """One line of the panel table."""
+    if "refused" in r:
+        return f"{r['model']:>12s} {r['scene']:>22s}  refused: {r['refused'][:90]}"
+    a, u = r["all"], r["unflagged"]
+    return (f"{r['model']:>12s} {r['scene']:>22s} {_pct(a['avg_rel_sigma'])} {_pct(a['median_abs_rel_error'])} "
+            f"{_pct(a['bias'])} {_pct(a['coverage'])} | {_pct(u['avg_rel_sigma'])} {_pct(u['median_abs_rel_error'])} "
+            f"{_pct(u['bias'])} {_pct(u['coverage'])} | {_pct(r['flagged_fraction'])}")
+
+
+def format_panel(report: dict) -> str:
+    """The panel table for the terminal: per model and scene, all estimates | unflagged | flagged."""
+    head = (f"{'model':>12s} {'scene':>22s} {'σ/Ω':>6s} {'|err|':>6s} {'bias':>6s} {'cover':>6s} | "
+            f"{'σ/Ω':>6s} {'|err|':>6s} {'bias':>6s} {'cover':>6s} | {'flagged':>7s}")
+    sub = f"{'':>12s} {'':>22s} {'all estimates':^27s} | {'unflagged estimates':^27s} |"
+    return "\n".join([sub, head] + [format_row(r) for r in report["rows"]])
+
+
+def write_panel(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
+    """``panel.json`` and, with matplotlib, ``panel.png`` (unflagged σ/Ω and coverage per scene)."""
+    out_dir.mkdir(parents=True, exist_ok=True)
+    pj = out_dir / "panel.json"
+    pj.write_text(json.dumps(report, indent=2) + "\n")
+    plt = agg_pyplot()
+    if plt is None:
+        return pj, None
+    models = list(dict.fromkeys(r["model"] for r in report["rows"]))
+    scenes = list(dict.fromkeys(r["scene"] for r in report["rows"]))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5), dpi=110)
+    width = 0.8 / max(len(models), 1)
+    for k, m in enumerate(models):
+        rows = {r["scene"]: r for r in report["rows"] if r["model"] == m}
+        xs = np.arange(len(scenes)) + (k - (len(models) - 1) / 2) * width
+        for ax, key in zip(axes, ("avg_rel_sigma", "coverage")):
+            vals = [rows.get(s, {}).get("unflagged", {}).get(key) for s in scenes]
+            ax.bar(xs, [100 * v if v is not None else 0 for v in vals], width, label=m)
+    axes[0].set_ylabel("unflagged avg per-bin σ/Ω, %")
+    axes[1].set_ylabel("unflagged ±σ_Ω coverage, %")
+    axes[1].axhspan(60, 76, color="0.9", zorder=0)
+    for ax in axes:
+        ax.set_xticks(np.arange(len(scenes)))
+        ax.set_xticklabels(scenes, rotation=60, ha="right", fontsize=7)
+        ax.legend(fontsize=7)
+    fig.tight_layout()
+    png = out_dir / "panel.png"
+    fig.savefig(png)
+    plt.close(fig)
+    return pj, png

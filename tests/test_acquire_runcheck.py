@@ -1,0 +1,87 @@
+"""The run-level check: a run that does not look like the model's scene is warned about once."""
+
+from __future__ import annotations
+
+import json
+from importlib import resources
+
+import numpy as np
+import pytest
+
+from angvel.instrument.acquire.runcheck import BurstSummary, ModelExpectation, RunCheck
+
+EXPECT = ModelExpectation(model="m", noise_std=(1.0, 8.0), peak_snr=(20.0, 500.0),
+                          duration=(2e-4, 1.5e-2), n_samples=(60, 2700))
+
+
+def bursts(n, rng, sigma=2.0, snr=(30, 400), dur=(1e-3, 1e-2), unlike=0.0):
+    for _ in range(n):
+        yield BurstSummary(
+            noise_sigma=sigma * rng.uniform(0.9, 1.1), peak_snr=rng.uniform(*snr),
+            duration=rng.uniform(*dur), n_samples=int(rng.integers(100, 2000)), unlike=rng.uniform() < unlike,
+        )
+
+
+def run(check, source):
+    warnings = [w for w in (check.add(b) for b in source) if w]
+    return warnings
+
+
+def test_a_run_like_the_models_scene_gives_no_warning():
+    check = RunCheck(EXPECT)
+    assert run(check, bursts(2000, np.random.default_rng(0))) == []
+    assert check.warning is None
+
+
+def test_too_much_noise_is_warned_about_once_with_the_factor():
+    check = RunCheck(EXPECT)
+    warnings = run(check, bursts(1000, np.random.default_rng(1), sigma=24.8))
+    assert len(warnings) == 1
+    assert "noise σ" in warnings[0] and "3.1 × the top of the model's range" in warnings[0]
+    assert "train a model for this scene" in warnings[0]
+
+
+def test_too_little_noise_is_named_too():
+    check = RunCheck(EXPECT)
+    (w,) = run(check, bursts(100, np.random.default_rng(2), sigma=0.25))
+    assert "below the model's range" in w
+
+
+@pytest.mark.parametrize(
+    "kw, words",
+    [
+        ({"snr": (3, 15)}, "peak SNR outside"),
+        ({"dur": (2e-2, 5e-2)}, "burst duration outside"),
+        ({"unlike": 0.6}, "features unlike"),
+    ],
+)
+def test_shapes_and_brightness_outside_the_training_ranges(kw, words):
+    (w,) = run(RunCheck(EXPECT), bursts(300, np.random.default_rng(3), **kw))
+    assert words in w
+
+
+def test_a_few_odd_bursts_are_not_a_run_problem():
+    rng = np.random.default_rng(4)
+    mixed = list(bursts(900, rng)) + list(bursts(100, rng, snr=(3, 15)))
+    rng.shuffle(mixed)
+    assert run(RunCheck(EXPECT), mixed) == []
+
+
+def test_no_verdict_before_enough_bursts():
+    check = RunCheck(EXPECT, min_bursts=50)
+    assert run(check, bursts(49, np.random.default_rng(5), sigma=50.0)) == []
+    assert check.add(next(bursts(1, np.random.default_rng(6), sigma=50.0))) is not None
+
+
+def test_the_window_is_bounded():
+    check = RunCheck(EXPECT, window=100)
+    run(check, bursts(5000, np.random.default_rng(7)))
+    assert len(check._bursts) == 100
+
+
+def test_expectation_from_the_bundled_card():
+    card = json.loads((resources.files("angvel.models") / "default.json").read_text())
+    e = ModelExpectation.from_card(card)
+    assert e.noise_std == (2.0, 2.0)  # the paper scene: one noise level
+    assert e.peak_snr == tuple(card["feature_ranges"]["peak_snr"])
+    assert e.model == card["name"]
