@@ -358,3 +358,21 @@ def test_rig_file_error_is_a_message_not_a_traceback(qtbot, tmp_path, capsys):
     err = capsys.readouterr().err
     assert "daq.rate_hz" in err and "Traceback" not in err
     assert not (tmp_path / "x.png").exists()
+
+
+@pytest.mark.slow
+def test_a_run_unlike_the_models_scene_is_warned_about_in_the_log(qtbot, open_window, tmp_path):
+    """σ = 6 on the DAQ, the paper-scene model in the window: the run-level warning reaches the
+    window's log, once, in words."""
+    text = PAPER_SCENE.read_text()
+    noisy = tmp_path / "noisy.toml"
+    noisy.write_text(text.replace("noise_std = 2.0", "noise_std = 6.0"))
+    base = virtual_bench(seed=4)
+    rig = replace(base, daq=replace(base.daq, options={**base.daq.options, "scene": str(noisy)}))
+    win = open_window(rig)
+    win.start()
+    wait_running(qtbot, win)
+    qtbot.waitUntil(lambda: "does not look like the scene" in win.log_panel.contents(), timeout=60_000)
+    log = win.log_panel.contents()
+    assert log.count("does not look like the scene") == 1
+    assert "noise σ" in log and "train a model for this scene" in log
