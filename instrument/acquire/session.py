@@ -340,17 +340,23 @@ class LiveSession:
         None. The device's endless flow keeps only its latest transits
         (:data:`~angvel.instrument.sim.stream.ENDLESS_TRUTH_KEPT`): follow a long run with
         :meth:`truth_since`."""
-        dev = self._sim_device
-        core = getattr(dev, "core", None)
+        found = self._sim_flow()
+        if found is None:
+            return None
+        flow, shift = found
+        return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in list(flow.truth)]
+
+    def _sim_flow(self) -> tuple[Any, int] | None:
+        """The simulated device's flow of this run's one device session and the session's
+        first sample in the flow's indices, or None (no simulated device, or several sessions)."""
+        core = getattr(self._sim_device, "core", None)
         if core is None:
             return None
         sessions = core.sessions
         if len(sessions) != 1:
             return None
         s = sessions[0]
-        flow = core.flows[s.flow]
-        shift = s.world_start
-        return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in list(flow.truth)]
+        return core.flows[s.flow], s.world_start
 
     def truth_since(self, k: int) -> tuple[list[TransitTruth], int] | None:
         """The simulated flow's transits from the ``k``-th one scheduled on (run sample
@@ -358,19 +364,14 @@ class LiveSession:
         :attr:`truth`). Lets a scorer follow the truth as it grows without copying all of it;
         transits the flow no longer keeps are skipped (call it more often than the flow
         schedules :data:`~angvel.instrument.sim.stream.ENDLESS_TRUTH_KEPT` / 2 transits)."""
-        dev = self._sim_device
-        core = getattr(dev, "core", None)
-        if core is None:
+        found = self._sim_flow()
+        if found is None:
             return None
-        sessions = core.sessions
-        if len(sessions) != 1:
-            return None
-        s = sessions[0]
-        kept = core.flows[s.flow].truth[:]  # one copy of the list (the device thread appends)
+        flow, shift = found
+        kept = flow.truth[:]  # one copy of the list (the device thread appends)
         if not kept or kept[-1].index < k:
             return [], k
         new = kept[max(0, k - kept[0].index):]  # `index` counts every transit scheduled
-        shift = s.world_start
         return [replace(t, start=t.start - shift, stop=t.stop - shift) for t in new], kept[-1].index + 1
 
     def recent_results(self) -> list[LiveResult]:

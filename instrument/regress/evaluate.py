@@ -20,6 +20,7 @@ per bin: count, mean and standard deviation of the predictions, mean σ_Ω and t
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -90,23 +91,48 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
     }
 
 
+@dataclass(frozen=True, eq=False)
+class BurstEstimates:
+    """A model's estimates of the bursts of a held-out set: ``ids`` (burst ids), ``first`` (row
+    of each burst's first parameterization), ``sets`` (each burst's rows), ``pred`` ± ``sd``
+    (rad/s), ``flagged``, ``true`` (|Ω|, rad/s) and ``reasons`` (count per flag)."""
+
+    ids: np.ndarray
+    first: np.ndarray
+    sets: list
+    pred: np.ndarray
+    sd: np.ndarray
+    flagged: np.ndarray
+    true: np.ndarray
+    reasons: dict
+
+
+def estimate_bursts(model: OmegaModel, ts: TrainingSet) -> BurstEstimates:
+    """Every burst of ``ts`` estimated by ``model`` from all its parameterizations."""
+    ids, first = np.unique(ts.burst, return_index=True)
+    sets = [ts.features[ts.burst == i] for i in ids]
+    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
+    reasons: dict[str, int] = {}
+    for e in est:
+        for f in e.flags:
+            reasons[f] = reasons.get(f, 0) + 1
+    return BurstEstimates(
+        ids=ids, first=first, sets=sets,
+        pred=np.array([e.omega for e in est]), sd=np.array([e.omega_std for e in est]),
+        flagged=np.array([bool(e.flags) for e in est], dtype=bool), true=np.abs(ts.omega[first]),
+        reasons=reasons,
+    )
+
+
 def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
     over every estimated burst, and under ``trusted`` the same over the estimates without a
     flag (what the instrument reports as trustworthy), with the fraction of transits they are;
     under ``single_parameterization`` both again from each burst's first parameterization
     alone (what a live run with one fit per burst gets)."""
-    ids, first = np.unique(ts.burst, return_index=True)
-    sets = [ts.features[ts.burst == i] for i in ids]
-    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
-    pred = np.array([e.omega for e in est])
-    sd = np.array([e.omega_std for e in est])
-    flagged = np.array([bool(e.flags) for e in est], dtype=bool)
-    true = np.abs(ts.omega[first])
-    reasons: dict[str, int] = {}
-    for e in est:
-        for f in e.flags:
-            reasons[f] = reasons.get(f, 0) + 1
+    b = estimate_bursts(model, ts)
+    ids, first, sets, pred, sd, flagged, true, reasons = (
+        b.ids, b.first, b.sets, b.pred, b.sd, b.flagged, b.true, b.reasons)
     ok = ~flagged
     trusted = fig5_metrics(pred[ok], sd[ok], true[ok])
     trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))

@@ -30,7 +30,7 @@ import numpy as np
 
 from angvel.instrument.errors import AngvelError, SceneError
 from angvel.instrument.regress.errors import ModelMismatchError
-from angvel.instrument.regress.evaluate import agg_pyplot, fig5_metrics
+from angvel.instrument.regress.evaluate import agg_pyplot, estimate_bursts, fig5_metrics
 from angvel.instrument.regress.runtime import OmegaModel
 from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict
 
@@ -144,19 +144,9 @@ def panel_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, flagged: n
 
 def evaluate_on_set(model: OmegaModel, ts) -> dict:
     """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`."""
-    ids, first = np.unique(ts.burst, return_index=True)
-    sets = [ts.features[ts.burst == i] for i in ids]
-    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
-    pred = np.array([e.omega for e in est])
-    sd = np.array([e.omega_std for e in est])
-    flagged = np.array([bool(e.flags) for e in est], dtype=bool)
-    true = np.abs(ts.omega[first])
-    reasons: dict[str, int] = {}
-    for e in est:
-        for f in e.flags:
-            reasons[f] = reasons.get(f, 0) + 1
-    out = panel_metrics(pred, sd, true, flagged, ts.n_transits)
-    out["flag_counts"] = reasons
+    b = estimate_bursts(model, ts)
+    out = panel_metrics(b.pred, b.sd, b.true, b.flagged, ts.n_transits)
+    out["flag_counts"] = b.reasons
     out["fit_acceptance"] = ts.acceptance
     return out
 
