@@ -238,7 +238,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             if model is not None:
                 rec.update(e.to_json() if e else {"omega": None, "omega_std": None, "R": None, "flags": []})
             held.append((rec, e))
-        if judge is None or judge.check._seen >= judge.check.min_bursts or final:
+        if judge is None or judge.check.seen >= judge.check.min_bursts or final:
             release(fh)
         summary.add(batch)
         batch.clear()

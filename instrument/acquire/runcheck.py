@@ -94,6 +94,17 @@ class BurstSummary:
     unlike: bool = False
 
 
+def burst_summary(result: Any, feature_names: list[str], unlike: bool) -> BurstSummary:
+    """The :class:`BurstSummary` of an accepted burst (a
+    :class:`~angvel.instrument.signal.analysis.BurstResult` with features)."""
+    b, f = result.burst, result.features
+    return BurstSummary(
+        noise_sigma=float(b.noise_sigma), peak_snr=float(f[feature_names.index("peak_snr")]),
+        duration=float(f[feature_names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
+        unlike=unlike,
+    )
+
+
 class RunCheck:
     """Compares a run's bursts with a :class:`ModelExpectation` (module docstring).
 
@@ -105,12 +116,12 @@ class RunCheck:
         self.min_bursts = int(min_bursts)
         self._bursts: deque[BurstSummary] = deque(maxlen=int(window))
         self.warning: str | None = None
-        self._seen = 0
+        self.seen = 0  # bursts added over the run
 
     def add(self, burst: BurstSummary) -> str | None:
         """Add one accepted burst; returns the run's warning the first time there is one."""
         self._bursts.append(burst)
-        self._seen += 1
+        self.seen += 1
         if self.warning is not None or len(self._bursts) < self.min_bursts:
             return None
         problems = self.problems()
@@ -175,8 +186,7 @@ class RunJudge:
         self._scene_flags: tuple[str, ...] = () if self.verdict.inside else (FLAG_ENVELOPE,)
         self._run_flag = FLAG_RUN
         self._unlike = FLAG_UNLIKE
-        self._i_snr = feature_names.index("peak_snr")
-        self._i_dur = feature_names.index("duration_10_90")
+        self._names = feature_names
 
     @property
     def warned(self) -> bool:
@@ -188,12 +198,7 @@ class RunJudge:
         result: the burst's :class:`~angvel.instrument.signal.analysis.BurstResult`."""
         from dataclasses import replace
 
-        b = result.burst
-        warning = self.check.add(BurstSummary(
-            noise_sigma=float(b.noise_sigma), peak_snr=float(result.features[self._i_snr]),
-            duration=float(result.features[self._i_dur]), n_samples=int(b.core_stop - b.core_start),
-            unlike=self._unlike in estimate.flags,
-        ))
+        warning = self.check.add(burst_summary(result, self._names, self._unlike in estimate.flags))
         extra = self._scene_flags + ((self._run_flag,) if self.warned else ())
         extra = tuple(f for f in extra if f not in estimate.flags)
         return (replace(estimate, flags=tuple(estimate.flags) + extra) if extra else estimate), warning

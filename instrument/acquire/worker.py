@@ -51,7 +51,7 @@ from angvel.instrument.acquire.results import (
     skipped,
 )
 from angvel.instrument.acquire.ring import RingBuffer, RingConsumer
-from angvel.instrument.acquire.runcheck import BurstSummary, RunCheck
+from angvel.instrument.acquire.runcheck import RunCheck, burst_summary
 from angvel.instrument.acquire.running import LogHistogram, RecentWindow
 from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
 from angvel.instrument.checks import integer, positive_float
@@ -535,14 +535,7 @@ class ProcessingWorker:
         the model's scene."""
         if not r.accepted or r.omega is None or r.analysis.features is None:
             return r
-        names = self._feature_names
-        f = r.analysis.features
-        b = r.burst
-        warning = check.add(BurstSummary(
-            noise_sigma=float(b.noise_sigma), peak_snr=float(f[names.index("peak_snr")]),
-            duration=float(f[names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
-            unlike=bool(r.flags & FLAG_BITS[FLAG_UNLIKE]),
-        ))
+        warning = check.add(burst_summary(r.analysis, self._feature_names, bool(r.flags & FLAG_BITS[FLAG_UNLIKE])))
         if warning is not None:
             self.stats.run_warning = warning
             log.warning("%s", warning)

@@ -32,7 +32,7 @@ from angvel.instrument.errors import AngvelError, SceneError
 from angvel.instrument.regress.errors import ModelMismatchError
 from angvel.instrument.regress.evaluate import agg_pyplot, estimate_bursts, fig5_metrics
 from angvel.instrument.regress.runtime import OmegaModel
-from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict
+from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict, scene_toml
 
 BUILTIN_PANELS = ("standard", "beyond")
 
@@ -160,7 +160,6 @@ def evaluate_panel(
     the metrics or ``refused`` with the reason)."""
     from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
     from angvel.instrument.signal.features import FeatureSchema
-    from angvel.instrument.sim.from_image import scene_toml
 
     cache_dir.mkdir(parents=True, exist_ok=True)
     rows = []

@@ -177,7 +177,7 @@ class OmegaModel:
         tr = self.card["training_ranges"]
         rc = float(self.card.get("critical_radius", np.inf))
         trust = float(self.card.get("trust_relative_sigma", np.inf))
-        d2 = self.feature_distance2(np.stack([r[0] for r in rows])) if self.density is not None else None
+        d2 = self.feature_distance2(np.stack([r[0] for r in rows]))
         for k, r in enumerate(use):
             m = r.shape[0]
             o, s, rad = om[pos : pos + m], sd[pos : pos + m], rr[pos : pos + m]
@@ -193,7 +193,7 @@ class OmegaModel:
             if not tr["omega"][0] <= omega <= tr["omega"][1]:
                 flags.append(FLAG_OMEGA_RANGE)
             first = rows[k][0]
-            if self.density is not None and d2 is not None and d2[k] > self.density.threshold:
+            if d2 is not None and self.density is not None and d2[k] > self.density.threshold:
                 flags.append(FLAG_UNLIKE)
             if not fr["duration_10_90"][0] <= first[i_dur] <= fr["duration_10_90"][1]:
                 flags.append(FLAG_DURATION)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 from scipy import ndimage
@@ -243,37 +242,6 @@ def centred_beam_image(report: BeamImageReport) -> np.ndarray:
     return np.maximum(out, 0.0)
 
 
-def _toml_value(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, (int, float)):
-        return repr(v)
-    if isinstance(v, str):
-        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
-    raise BeamImageError(f"cannot write {v!r} to a scene file")
-
-
-def scene_toml(d: dict, header: str = "") -> str:
-    """A scene dict (as :meth:`Scene.to_dict` makes) as TOML text: scalars first, then one
-    table per sub-dict. (Hand-written: the standard library reads TOML but does not write it,
-    and a scene is a flat two-level table.)"""
-    lines = [f"# {ln}" for ln in header.splitlines()]
-    for k, v in d.items():
-        if not isinstance(v, dict):
-            lines.append(f"{k} = {_toml_value(v)}")
-    for k, v in d.items():
-        if isinstance(v, dict):
-            lines.append("")
-            lines.append(f"[{k}]")
-            for kk, vv in v.items():
-                lines.append(f"{kk} = {_toml_value(vv)}")
-    return "\n".join(lines) + "\n"
-
-
 def scene_from_image(
     report: BeamImageReport, out: str | Path, *, template: str | Path = "paper", name: str | None = None,
 ) -> Path:
@@ -283,7 +251,7 @@ def scene_from_image(
     Raises BeamImageError listing the problems of an unusable image, or if the template's beam
     is not a petal beam whose l the image must match.
     """
-    from angvel.instrument.sim.scene import load_scene
+    from angvel.instrument.sim.scene import load_scene, scene_toml
 
     if not report.usable:
         raise BeamImageError("the beam image is not usable:\n  " + "\n  ".join(report.problems))

@@ -38,6 +38,7 @@ whole envelope; a stream (``angvel simulate stream``, the virtual bench) draws t
 
 from __future__ import annotations
 
+import abc
 import math
 from dataclasses import dataclass, fields
 from typing import Any
@@ -53,20 +54,20 @@ TAIL = 0.005
 
 
 @dataclass(frozen=True)
-class Distribution:
+class Distribution(abc.ABC):
     """A one-dimensional distribution of a nuisance parameter. Subclasses say which."""
 
+    @abc.abstractmethod
     def sample(self, rng: np.random.Generator, n: int | None = None) -> Any:
         """``n`` draws (an array), or one float when ``n`` is None."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def envelope(self) -> tuple[float, float]:
         """The central 99 % interval (low, high) in the parameter's unit."""
-        raise NotImplementedError
 
+    @abc.abstractmethod
     def describe(self) -> dict:
         """The distribution as the TOML table that makes it."""
-        raise NotImplementedError
 
     @property
     def is_fixed(self) -> bool:

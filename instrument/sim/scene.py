@@ -380,6 +380,38 @@ def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
                           constrain_R=constrain, critical_radius=float(rc))
 
 
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    if isinstance(v, dict):
+        return "{ " + ", ".join(f"{k} = {_toml_value(x)}" for k, x in v.items()) + " }"
+    raise SceneError(f"cannot write {v!r} to a scene file")
+
+
+def scene_toml(d: dict, header: str = "") -> str:
+    """A scene dict (as :meth:`Scene.to_dict` makes) as TOML text that :func:`load_scene`
+    reads back: scalars first, then one table per sub-dict. (Hand-written: the standard library
+    reads TOML but does not write it, and a scene is a flat two-level table.) Raises SceneError
+    for a value TOML cannot hold here."""
+    lines = [f"# {ln}" for ln in header.splitlines()]
+    for k, v in d.items():
+        if not isinstance(v, dict):
+            lines.append(f"{k} = {_toml_value(v)}")
+    for k, v in d.items():
+        if isinstance(v, dict):
+            lines.append("")
+            lines.append(f"[{k}]")
+            for kk, vv in v.items():
+                lines.append(f"{kk} = {_toml_value(vv)}")
+    return "\n".join(lines) + "\n"
+
+
 def builtin_scene_names() -> list[str]:
     """Names of the scenes shipped with angvel."""
     folder = resources.files("angvel.instrument.sim") / "scenes"
