@@ -1,7 +1,10 @@
-"""The window's responsiveness during a live run (issue: never blocked > 50 ms, ≥ 20 frames/s).
+"""The window's responsiveness during a live run, or while the validation wizard runs a grid
+(issue: never blocked > 50 ms, ≥ 20 frames/s).
 
     python benchmarks/bench_gui.py [--runs 3] [--seconds 8] [--flow-rate 500] [--preset fast]
                                    [--model default]
+    python benchmarks/bench_gui.py --wizard [--runs 3] [--d 1150:1305:2] [--omega 500:655:2]
+                                   [--frame-rate 60] [--stop-after N]
 
 Each run opens a fresh main window (offscreen) on the virtual bench with its DAQ replaced by
 the simulated serial DAQ in a child process (paper scene, paced 100 kS/s; a flow arrival rate
@@ -11,28 +14,48 @@ A 5 ms precise QTimer in the GUI thread records every gap between its ticks from
 command on. Prints one row per run and the worst over all runs. Not part of the test suite
 (timings on shared machines vary); ``tests/test_gui_main.py`` runs one such run with loose
 assertions.
+
+``--wizard``: each run opens a fresh validation wizard (offscreen, with an SLM screen of
+1024 × 768 and a video-port screen of 912 × 1140) on the Qt-SLM + video-display rig of simulated
+devices (:func:`angvel.gui.wizard.qt_rig.simulated_video_rig`: the SDE1024 as a Qt window, the
+video port as a Qt window driven frame by frame from the GUI thread's event loop, the
+LightCrafter driver on the DLPC350 emulator's pyusb backend, the paced bench DAQ), walks it to
+the run page over the grid ``--d`` × ``--omega`` (lo:hi:count, px and rad/s; R = 1200 px,
+φ = 0) at ``--frame-rate`` Hz, and measures the event-loop gaps with the same 5 ms timer from
+Start until the run has ended (every point, or ``--stop-after`` points and then Stop).
+``tests/test_gui_wizard_rigs.py`` runs one such grid with a loose bound.
 """
 
 from __future__ import annotations
 
 import argparse
+import json
 import os
+import time
 import sys
 import tempfile
 from dataclasses import replace
 from pathlib import Path
 
-os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from PySide6.QtCore import QSettings  # noqa: E402
-from PySide6.QtWidgets import QApplication  # noqa: E402
+#: The offscreen screens of ``--wizard``: a desktop, the SLM's (SDE1024) and the video port's.
+WIZARD_SCREENS = {"screens": [
+    {"name": "Desktop", "x": 0, "y": 0, "width": 1280, "height": 800, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
+    {"name": "SLM", "x": 1280, "y": 0, "width": 1024, "height": 768, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
+    {"name": "DMD", "x": 2304, "y": 0, "width": 912, "height": 1140, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
+]}
 
-from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
-from angvel.gui.main_window import MainWindow  # noqa: E402
-from angvel.gui.responsiveness import measure_run, wait_in_event_loop  # noqa: E402
-from angvel.instrument.acquire.rig import virtual_bench  # noqa: E402
-from angvel.instrument.sim.scene import FlowSettings, load_scene  # noqa: E402
+
+def _range(text: str) -> tuple[float, float, int]:
+    parts = text.split(":")
+    try:
+        if len(parts) == 1:
+            return float(parts[0]), float(parts[0]), 1
+        lo, hi, n = parts
+        return float(lo), float(hi), int(n)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not lo:hi:count or a number: {text!r}") from None
 
 
 def main() -> None:
@@ -42,7 +65,33 @@ def main() -> None:
     ap.add_argument("--flow-rate", type=float, default=500.0, help="arrival rate of the paper scene's flow, 1/s")
     ap.add_argument("--preset", default="fast", help="fitter preset (the default model's: fast)")
     ap.add_argument("--model", default="default")
+    ap.add_argument("--wizard", action="store_true",
+                    help="measure the wizard running a grid on the Qt-SLM + video-display rig of simulated devices")
+    ap.add_argument("--d", type=_range, default=(1150.0, 1305.0, 2), help="--wizard: D range lo:hi:count, px")
+    ap.add_argument("--omega", type=_range, default=(500.0, 655.0, 2), help="--wizard: Ω range lo:hi:count, rad/s")
+    ap.add_argument("--frame-rate", type=float, default=60.0, help="--wizard: DMD frames per second")
+    ap.add_argument("--stop-after", type=int, default=0, help="--wizard: press Stop after this many points (0: none)")
     args = ap.parse_args()
+    if args.wizard:
+        config = Path(tempfile.mkdtemp(prefix="angvel-bench-gui-")) / "screens.json"
+        config.write_text(json.dumps(WIZARD_SCREENS))
+        os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={config}"
+        bench_wizard(args)
+    else:
+        os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
+        bench_live(args)
+
+
+def bench_live(args: argparse.Namespace) -> None:
+    """The live run (module docstring): one row per run, the worst gap over all runs."""
+    from PySide6.QtCore import QSettings
+    from PySide6.QtWidgets import QApplication
+
+    from angvel.drivers.daq.sim.child import SimulatedDaqProcess
+    from angvel.gui.main_window import MainWindow
+    from angvel.gui.responsiveness import measure_run, wait_in_event_loop
+    from angvel.instrument.acquire.rig import virtual_bench
+    from angvel.instrument.sim.scene import FlowSettings, load_scene
 
     app = QApplication.instance() or QApplication([])
     base = load_scene("paper")
@@ -74,6 +123,78 @@ def main() -> None:
                   f"{m['lost_samples']:5d}  gc max {m['gc_max_ms']:5.1f} ms  largest at " + ", ".join(f"{s:.2f} s" for s, _ in m["worst"][:3]))
     print(f"\nlargest event-loop gap over {args.runs} runs, from the start command on: {worst:.1f} ms "
           f"(target: never over 50 ms)")
+    del app
+
+
+def bench_wizard(args: argparse.Namespace) -> None:
+    """The wizard's grid on the Qt-SLM + video-display rig (module docstring): one row per run."""
+    from PySide6.QtWidgets import QApplication
+
+    from angvel.gui.responsiveness import GapMeter
+    from angvel.gui.wizard import ValidationWizard
+    from angvel.gui.wizard.grid_fields import GridFields, RangeSpec
+    from angvel.gui.wizard.qt_rig import simulated_video_config, simulated_video_rig
+    from angvel.gui.wizard.screenshots import wait_for
+
+    app = QApplication.instance() or QApplication([])
+    fields = GridFields(1200.0, 0.0, RangeSpec(*args.d), RangeSpec(*args.omega), frame_rate_hz=args.frame_rate)
+    n_points = args.d[2] * args.omega[2]
+    print(f"cores: {os.cpu_count()}; wizard on the Qt-SLM + video-display rig of simulated devices (offscreen "
+          f"screens); grid {args.d[2]} D × {args.omega[2]} Ω = {n_points} points at {args.frame_rate:g} frames/s"
+          + (f", Stop after {args.stop_after}" if args.stop_after else "") + "; gaps from Start to the run's end\n")
+    head = (f"{'run':>3} {'points':>7} {'frames':>6} {'run s':>6} {'p50 ms':>6} {'p99 ms':>6} {'max ms':>6} "
+            f"{'>50 ms':>6} {'ticks':>6}")
+    print(head)
+    print("-" * len(head))
+    worst, stalls = 0.0, 0
+    with tempfile.TemporaryDirectory(prefix="angvel-bench-wizard-") as tmp:
+        for i in range(args.runs):
+            w = ValidationWizard(rig=simulated_video_config(), out_dir=Path(tmp) / f"out{i}",
+                                 rig_factory=lambda config, caller, seed=100 + i: simulated_video_rig(caller, seed=seed))
+            w.show()
+            try:
+                setup, grid, preview, run = w.setup_page, w.grid_page, w.preview_page, w.run_page
+                setup.connect_devices()
+                wait_for(lambda: setup.isComplete() or setup.message.is_error, [setup.completeChanged],
+                         "connect the rig")
+                if not setup.isComplete():
+                    raise SystemExit(f"the rig did not connect: {setup.message.text()}")
+                w.next()
+                grid.set_fields(fields)
+                wait_for(lambda: not grid.checking, [grid.completeChanged], "check the grid")
+                if not grid.isComplete():
+                    raise SystemExit(f"the grid was refused: {grid.message.text()}")
+                w.next()
+                wait_for(lambda: preview.preview is not None or preview.message.is_error,
+                         [preview.preview_ready, preview.preview_failed], "render the preview")
+                w.next()
+                port = w.state.rig.port
+                frames0 = port.frames_shown
+                meter = GapMeter()
+                meter.start()
+                t0 = time.monotonic()
+                run.start()
+                if args.stop_after:
+                    wait_for(lambda: run.progress.value() >= args.stop_after or not run.running,
+                             [w.state.device.signals.progress, run.run_finished], "run the first points", 600.0)
+                    run.cancel()
+                wait_for(lambda: not run.running, [run.run_finished], "finish the grid", 1800.0)
+                t1 = time.monotonic()
+                meter.stop()
+            finally:
+                w.shutdown()
+                wait_for(lambda: not w.state.device.alive and not w.state.compute.alive,
+                         [w.state.device.signals.stopped, w.state.compute.signals.stopped], "close the rig", 60.0)
+                w.hide()
+                w.deleteLater()
+            outcome = w.state.outcome
+            g = meter.summary(since=t0)
+            worst, stalls = max(worst, g["max_ms"]), stalls + g["stalls"]
+            print(f"{i + 1:>3} {len(outcome.runs):>3} / {outcome.n_planned:<1} {port.frames_shown - frames0:6d} "
+                  f"{t1 - t0:6.1f} {g['p50_ms']:6.1f} {g['p99_ms']:6.1f} {g['max_ms']:6.1f} {g['stalls']:6d} "
+                  f"{g['ticks']:6d}" + ("" if not outcome.error else f"  failed: {outcome.error}"))
+    print(f"\nlargest event-loop gap over {args.runs} runs while the wizard ran its grid: {worst:.1f} ms; "
+          f"{stalls} ticks over 50 ms (target: never over 50 ms)")
     del app
 
 

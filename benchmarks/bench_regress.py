@@ -65,8 +65,9 @@ def main() -> None:
             ok = np.array([not e.flags for e in est])
             total = t_detect + t_fit + t_pred
             m = fig5_metrics(pred[ok], sd[ok], true[ok])
+            avg = m["average_relative_uncertainty_50_800"]  # None when no bin holds two bursts
             print(f"{pname:9s} {mname:10s} {len(bursts) / total:9.0f} {len(acc) / len(bursts):9.3f} {1 - ok.mean():8.3f} "
-                  f"{100 * m['average_relative_uncertainty_50_800']:9.1f}% {str(m['limit_of_linearity_rad_s']):>10s} "
+                  f"{'none' if avg is None else f'{100 * avg:.1f}%':>10s} {str(m['limit_of_linearity_rad_s']):>10s} "
                   f"{100 * m['median_relative_error']:12.1f}%")
 
 

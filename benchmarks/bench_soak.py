@@ -327,6 +327,7 @@ def _wait_run(sampler: Sampler, seconds: float, ended) -> None:
 def run_in_process(args: argparse.Namespace, rig_path: Path, folder: Path, daq_pid: int | None) -> tuple[Sampler, dict | None]:
     """``run_daemon`` in a thread of this process; with ``--tracemalloc`` it traces the
     allocations over the window."""
+    from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.daemon import run_daemon
     from angvel.instrument.acquire.rig import load_rig
 
@@ -335,11 +336,12 @@ def run_in_process(args: argparse.Namespace, rig_path: Path, folder: Path, daq_p
     codes: list[int] = []
     log_stream = open(folder / "daemon.log", "w")
     rig = load_rig(rig_path)
+    devices = build_rig(rig)  # closed by the daemon's session when it stops
     if args.tracemalloc:
         tracemalloc.start(args.trace_frames)
     th = threading.Thread(
-        target=lambda: codes.append(run_daemon(rig, record_dir=folder / "rec", status_file=status,
-                                               log_stream=log_stream, stop_event=stop)),
+        target=lambda: codes.append(run_daemon(rig, driver=devices.daq, record_dir=folder / "rec",
+                                               status_file=status, log_stream=log_stream, stop_event=stop)),
         name="soak-daemon",
     )
     th.start()

@@ -15,7 +15,7 @@ from angvel.instrument.errors import AngvelError
 GUI_EPILOG = """\
 examples:
   angvel gui                                   the virtual bench (simulated SLM, DMD and DAQ)
-  angvel gui --rig rig.toml                    a real rig (its [slm]/[dmd]/[display] for the wizard)
+  angvel gui --rig rig.toml                    a rig file: its DAQ, SLM and DMD; the SLM panel and the wizard on it
   angvel gui --screenshot main.png --after 8   run 8 s on the bench, save the window, exit
   angvel gui --wizard-screenshots docs/screenshots   save every page of the validation wizard, exit
 Keyboard: F5 start, Shift+F5 stop, Ctrl+R record, Ctrl+W validation wizard, Ctrl+Q quit.

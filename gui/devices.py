@@ -9,6 +9,9 @@ the SLM's optics), so they are only ever called from the device thread
 becomes ``state = "failed"`` with the message as ``error``, so the panel shows it.
 
 The DAQ is not here: the acquisition engine owns it (:mod:`angvel.gui.engine`).
+:func:`rig_device_handles` makes the SLM and DMD rows a rig file describes (``[slm]``,
+``[dmd]``, ``[display]``); a Qt SLM is a window on the GUI thread, so its handle's device is a
+:class:`~angvel.gui.gui_thread.GuiThreadSlm` (its calls still come from the device thread).
 """
 
 from __future__ import annotations
@@ -53,11 +56,13 @@ DEVICE_ERRORS: tuple[type[BaseException], ...] = (AngvelError, OSError, RuntimeE
 
 class DeviceHandle(abc.ABC):
     """One device of the panel. ``name``: its label; ``factory``: makes the (closed) device
-    object, or raises. Not thread-safe: use it from one thread."""
+    object, or raises (None: the rig has no such device; ``absent`` says why). Not
+    thread-safe: use it from one thread."""
 
-    def __init__(self, name: str, factory: Callable[[], Any] | None) -> None:
+    def __init__(self, name: str, factory: Callable[[], Any] | None, absent: str = "not part of this rig") -> None:
         self.name = name
         self.factory = factory
+        self.absent = absent
         self.device: Any = None
         self.error = ""
         #: The driver's diagnostics as last read by :meth:`_state` (cleared on disconnect).
@@ -121,7 +126,7 @@ class DeviceHandle(abc.ABC):
     def info(self) -> DeviceInfo:
         """The current snapshot (reads the device's state; errors become ``failed``)."""
         if self.factory is None:
-            return DeviceInfo(self.name, ABSENT, "", "", "not part of this rig")
+            return DeviceInfo(self.name, ABSENT, "", "", self.absent)
         if self.device is None:
             return DeviceInfo(self.name, DISCONNECTED, "", self.error)  # the last error stays shown
         try:
@@ -149,8 +154,8 @@ class DeviceHandle(abc.ABC):
 class SlmHandle(DeviceHandle):
     """An SLM (:class:`angvel.drivers.slm.base.SpatialLightModulator`)."""
 
-    def __init__(self, factory: Callable[[], Any] | None, name: str = "SLM") -> None:
-        super().__init__(name, factory)
+    def __init__(self, factory: Callable[[], Any] | None, name: str = "SLM", absent: str = "not part of this rig") -> None:
+        super().__init__(name, factory, absent)
         self._ident = ""
 
     def _open(self, device: Any) -> None:
@@ -176,11 +181,13 @@ class DmdHandle(DeviceHandle):
     """A DMD (:class:`angvel.drivers.dmd.base.DmdDevice`, e.g. the LightCrafter 4500), through the
     base interface only: identity, playback status and the driver's diagnostics. The health
     poll reads the status (and the diagnostics) from the device, so an unplugged device shows
-    as failed."""
+    as failed. ``video_port``: where its video frames come from, shown in the detail line."""
 
-    def __init__(self, factory: Callable[[], Any] | None, name: str = "DMD") -> None:
-        super().__init__(name, factory)
+    def __init__(self, factory: Callable[[], Any] | None, name: str = "DMD", absent: str = "not part of this rig",
+                 video_port: str = "") -> None:
+        super().__init__(name, factory, absent)
         self._ident = ""
+        self.video_port = video_port
 
     def _open(self, device: Any) -> None:
         device.open()
@@ -205,16 +212,18 @@ class DmdHandle(DeviceHandle):
         self.diagnostics = tuple(device.diagnostics().items())
         c = device.constraints
         play = st.state.value + ("" if st.healthy else ", device fault")
-        return (RUNNING if st.running else CONNECTED), f"{c.columns}×{c.rows} mirrors; {play}"
+        port = f"; video port {self.video_port}" if self.video_port else ""
+        return (RUNNING if st.running else CONNECTED), f"{c.columns}×{c.rows} mirrors; {play}{port}"
 
 
-def virtual_slm_factory() -> Callable[[], Any]:
-    """A factory of the virtual bench's SLM (the simulated SDE1024 behind its optics)."""
+def virtual_slm_factory(imperfections: str = "default") -> Callable[[], Any]:
+    """A factory of the virtual bench's SLM (the simulated SDE1024 behind its optics, with the
+    bench's ``imperfections``, "default" or "none")."""
 
     def make() -> Any:
         from angvel.drivers.bench import BenchImperfections, BenchOptics, make_simulated_slm
 
-        return make_simulated_slm(BenchOptics(), BenchImperfections.default())
+        return make_simulated_slm(BenchOptics(), BenchImperfections.named(imperfections))
 
     return make
 
@@ -233,3 +242,50 @@ def virtual_dmd_factory(backend: Any | None = None) -> tuple[Callable[[], Any], 
         return LightCrafter4500(backend=be)
 
     return make, be
+
+
+def rig_device_handles(config: Any, *, virtual: bool, caller: Any) -> tuple[SlmHandle, DmdHandle, Any]:
+    """The SLM and DMD rows of the lab window for the rig description ``config`` (a
+    :class:`~angvel.instrument.acquire.rig.RigConfig`); returns (slm, dmd, backend), backend the
+    emulated DMD's USB backend (its fault hooks) or None.
+
+    ``[slm]``: ``simulated`` — the virtual bench's simulated SDE1024 (with ``rig.imperfections``);
+    ``qt`` — the panel as a full-screen window on ``slm.screen``, on the GUI thread through
+    ``caller`` (a :class:`~angvel.gui.gui_thread.GuiThreadCaller`); ``external`` — absent (angvel
+    does not drive it). ``[dmd]``: ``simulated`` — the LightCrafter 4500 driver on the DLPC350
+    emulator's pyusb backend; ``lightcrafter`` — the rig's LightCrafter 4500 over USB as
+    :func:`angvel.drivers.compose.build_rig` makes it, with ``[display]``'s screen in its detail.
+    A rig without a section has that row absent, except on the built-in virtual bench
+    (``virtual``), whose rows are the simulated devices. Each device is made when its row
+    connects, in the device thread.
+    """
+    slm_s, dmd_s, display = config.slm, config.dmd, config.display
+    imperfections = getattr(config, "imperfections", "default")
+    if slm_s is None:
+        slm = SlmHandle(virtual_slm_factory(imperfections) if virtual else None)
+    elif slm_s.kind == "simulated":
+        slm = SlmHandle(virtual_slm_factory(imperfections))
+    elif slm_s.kind == "qt":
+        def make_qt_slm() -> Any:
+            from angvel.gui.gui_thread import gui_thread_slm
+
+            return gui_thread_slm(config, caller)
+
+        slm = SlmHandle(make_qt_slm)
+    else:
+        slm = SlmHandle(None, absent=f"{slm_s.kind} SLM: not driven by angvel")
+    backend = None
+    if dmd_s is None and not virtual:
+        dmd = DmdHandle(None)
+    elif dmd_s is None or dmd_s.kind == "simulated":
+        factory, backend = virtual_dmd_factory()
+        dmd = DmdHandle(factory)
+    else:
+        def make_lightcrafter() -> Any:
+            from angvel.drivers.compose import build_rig
+
+            return build_rig(config).dmd
+
+        screen = f"on screen {display.screen!r}" if display is not None and display.screen is not None else ""
+        dmd = DmdHandle(make_lightcrafter, video_port=screen)
+    return slm, dmd, backend

@@ -30,7 +30,8 @@ from PySide6.QtCore import QObject, QTimer, Signal, Slot
 from angvel.gui.decimate import TraceBins, TraceDecimator
 from angvel.gui.devices import CONNECTED, DISCONNECTED, FAILED, DeviceInfo
 from angvel.instrument.acquire.results import LiveResult, LostSamples
-from angvel.instrument.acquire.rig import RigConfig, build_driver
+from angvel.drivers.compose import build_rig
+from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
 from angvel.instrument.acquire.state import FINAL_STATES, RunState
 from angvel.instrument.acquire.worker import start_fit_pool, wait_fit_pool
@@ -198,7 +199,7 @@ class EngineWorker(QObject):
         self.daqInfo.emit(DeviceInfo("DAQ", "connecting", "", "", f"driver {self.rig.daq.driver}"))
         drv = None
         try:
-            drv = build_driver(self.rig)
+            drv = build_rig(self.rig).daq
             ident = drv.open()
             self._probe = drv
             self._probe_error = ""
@@ -256,7 +257,7 @@ class EngineWorker(QObject):
             record = recording_settings_for(rig, path=spec.record_path) if spec.record_path is not None else None
             if spec.record_path is not None:
                 spec.record_path.parent.mkdir(parents=True, exist_ok=True)
-            session = LiveSession(rig, record=record, executor=self._ready_pool())
+            session = LiveSession(rig, driver=build_rig(rig).daq, record=record, executor=self._ready_pool())
             sub = session.subscribe("gui", capacity=512, policy="latest")
             t0 = time.monotonic()
             session.start()

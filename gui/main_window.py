@@ -6,7 +6,16 @@ runs in a process of its own (:class:`angvel.gui.engine_process.EngineProcess`: 
 otherwise hold the GIL against the GUI thread's painting), the SLM/DMD in a QThread
 (:class:`angvel.gui.device_worker.DeviceManager`); the window sends them commands and receives
 snapshots as Qt signals in the GUI thread, so it never waits on a device, a fit or the HDF5
-file.
+file. The SLM and DMD rows are the rig's (``[slm]``, ``[dmd]``, ``[display]``;
+:func:`angvel.gui.devices.rig_device_handles`); a Qt SLM is a window, so its calls are handed
+from the device thread to the GUI thread (:mod:`angvel.gui.gui_thread`). The SLM panel
+(:class:`angvel.gui.panels.slm.SlmPanel`) designs or loads the hologram, shows it on the SLM and
+reads it back.
+
+The validation wizard (Ctrl+W) runs on the window's rig when it has an SLM, a DMD and a video
+port. On a rig with real devices (a Qt SLM, a LightCrafter) the window first disconnects its
+own SLM and DMD rows, so that no device is opened twice, and opens the wizard once they are
+closed.
 
 Drawing is driven by time, not by data: incoming batches only append to the panels' bounded
 buffers; a display QTimer (``render_hz``, default 25 Hz) redraws what changed: the trace on
@@ -32,14 +41,16 @@ from PySide6.QtGui import QAction, QCloseEvent, QKeySequence
 from PySide6.QtWidgets import QDockWidget, QLabel, QMainWindow, QSplitter, QVBoxLayout, QWidget
 
 from angvel.gui.device_worker import DeviceManager
-from angvel.gui.devices import DeviceHandle, DeviceInfo, DmdHandle, SlmHandle, virtual_dmd_factory, virtual_slm_factory
+from angvel.gui.devices import ABSENT, DISCONNECTED, FAILED, DeviceHandle, DeviceInfo, rig_device_handles
 from angvel.gui.engine import FrameBatch, RunSpec
 from angvel.gui.engine_process import EngineProcess
+from angvel.gui.gui_thread import GuiThreadCaller
 from angvel.gui.panels.bursts import BurstPanel
 from angvel.gui.panels.controls import ControlsPanel
 from angvel.gui.panels.devices import DevicePanel
 from angvel.gui.panels.log import BufferedLogHandler, LogPanel
 from angvel.gui.panels.omega import OmegaPanel
+from angvel.gui.panels.slm import SlmPanel
 from angvel.gui.panels.stats import StatsPanel
 from angvel.gui.panels.trace import TracePanel
 from angvel.gui.settings import GuiSettings, default_data_dir, default_settings
@@ -58,18 +69,20 @@ class MainWindow(QMainWindow):
 
     rig: what the engine runs (the virtual bench or a loaded rig file); settings: the
     QSettings store (default: the user's; tests pass one in a temp dir); slm / dmd: device
-    handles (default: the virtual bench's simulated SLM and emulated LightCrafter when
-    ``virtual``, else absent — an acquisition rig file configures only the DAQ);
+    handles (default: the rig's ``[slm]`` and ``[dmd]``, :func:`~angvel.gui.devices.rig_device_handles`;
+    without those sections absent, or the virtual bench's simulated SLM and emulated
+    LightCrafter when ``virtual``);
     render_hz: display refreshes per second; poll_hz: engine polls per second;
     restore_geometry: restore the last window size and dock layout from the settings.
 
     Signals (emitted in the GUI thread): ``runStateChanged(str)``, ``runStopped(dict)``,
-    ``startFailed(str)``.
+    ``startFailed(str)``, ``wizardOpened(object)`` (the validation wizard, once open).
     """
 
     runStateChanged = Signal(str)
     runStopped = Signal(object)
     startFailed = Signal(str)
+    wizardOpened = Signal(object)
 
     def __init__(
         self,
@@ -112,20 +125,20 @@ class MainWindow(QMainWindow):
                 lg.setLevel(logging.INFO)
 
         # -- devices
-        if slm is None:
-            slm = SlmHandle(virtual_slm_factory() if virtual else None)
-        if dmd is None:
-            if virtual:
-                factory, self.dmd_backend = virtual_dmd_factory()
-                dmd = DmdHandle(factory)
-            else:
-                dmd = DmdHandle(None)
+        self.caller = GuiThreadCaller(self)  # a Qt SLM's window calls, asked for by the device thread
+        self._wizard_pending = False
+        if slm is None or dmd is None:
+            rig_slm, rig_dmd, backend = rig_device_handles(rig, virtual=virtual, caller=self.caller)
+            slm = slm if slm is not None else rig_slm
+            if dmd is None:
+                dmd, self.dmd_backend = rig_dmd, backend
         self.devices = DeviceManager({"SLM": slm, "DMD": dmd})
         self.engine = EngineProcess(rig, poll_hz=poll_hz)
 
         # -- panels
         data_dir = Path(self.settings.text("record/dir", str(default_data_dir())))
         self.device_panel = DevicePanel()
+        self.slm_panel = SlmPanel(self.devices, rig)
         self.controls = ControlsPanel(data_dir)
         self.trace = TracePanel(seconds=self.settings.number("trace/seconds", 4.0))
         self.bursts = BurstPanel()
@@ -188,6 +201,7 @@ class MainWindow(QMainWindow):
         for title, widget, area in (("Devices", self.device_panel, Qt.DockWidgetArea.LeftDockWidgetArea),
                                     ("Acquisition", self.controls, Qt.DockWidgetArea.LeftDockWidgetArea),
                                     ("Statistics", self.stats, Qt.DockWidgetArea.LeftDockWidgetArea),
+                                    ("SLM", self.slm_panel, Qt.DockWidgetArea.LeftDockWidgetArea),
                                     ("Log", self.log_panel, Qt.DockWidgetArea.BottomDockWidgetArea)):
             d = QDockWidget(title, self)
             d.setObjectName(f"dock-{title}")
@@ -195,6 +209,9 @@ class MainWindow(QMainWindow):
             d.setFeatures(QDockWidget.DockWidgetFeature.DockWidgetMovable | QDockWidget.DockWidgetFeature.DockWidgetFloatable)
             self.addDockWidget(area, d)
             self.docks[title] = d
+        # the SLM panel is for setting up: a tab behind the statistics
+        self.tabifyDockWidget(self.docks["Statistics"], self.docks["SLM"])
+        self.docks["Statistics"].raise_()
         self.resizeDocks([self.docks["Devices"]], [560], Qt.Orientation.Horizontal)
         self.resizeDocks([self.docks["Log"]], [150], Qt.Orientation.Vertical)
 
@@ -324,17 +341,48 @@ class MainWindow(QMainWindow):
         else:
             self.devices.disconnect_device(name)
 
+    def _real_rows(self) -> list[str]:
+        """The SLM/DMD rows whose devices are real (a Qt SLM, a LightCrafter) and open."""
+        kinds = {"SLM": (self.rig.slm, "qt"), "DMD": (self.rig.dmd, "lightcrafter")}
+        held = []
+        for name, (section, real) in kinds.items():
+            info = self.device_panel.infos.get(name)
+            if section is None or section.kind != real or info is None or info.state in (ABSENT, DISCONNECTED):
+                continue
+            if info.state != FAILED or info.identity:  # a failed device stays open until disconnected
+                held.append(name)
+        return held
+
     def open_wizard(self) -> Any:
-        """Ctrl+W: open the DMD validation wizard (non-modal). Returns it, or None."""
+        """Ctrl+W: open the DMD validation wizard (non-modal) on the window's rig when it has
+        the validation devices. Returns it; or None when it is not available, or when the
+        window's own real SLM/DMD must be disconnected first (the wizard then opens once they
+        are: :attr:`wizardOpened`)."""
         try:
-            from angvel.gui.wizard import ValidationWizard
+            from angvel.gui.wizard import ValidationWizard  # noqa: F401 (is it there?)
         except ImportError as exc:
             self.show_error(f"the validation wizard is not available: {exc}")
             return None
+        held = self._real_rows()
+        if held:
+            if not self._wizard_pending:
+                self._wizard_pending = True
+                log.info("handing the %s to the validation wizard: disconnecting %s here first",
+                         " and ".join(held), "it" if len(held) == 1 else "them")
+                for name in held:
+                    self.devices.disconnect_device(name)
+            return None
+        return self._make_wizard()
+
+    def _make_wizard(self) -> Any:
+        from angvel.gui.wizard import ValidationWizard
+
+        self._wizard_pending = False
         # the window's rig file is the wizard's too, when it has the validation devices
         wiz = ValidationWizard(self, rig=self.rig if self.rig.can_validate else None)
         wiz.setAttribute(Qt.WidgetAttribute.WA_DeleteOnClose)
         wiz.show()
+        self.wizardOpened.emit(wiz)
         return wiz
 
     def show_error(self, text: str) -> None:
@@ -390,6 +438,8 @@ class MainWindow(QMainWindow):
 
     def _on_device_info(self, info: DeviceInfo) -> None:
         self.device_panel.set_info(info)
+        if self._wizard_pending and not self._closing and not self._real_rows():
+            self._make_wizard()
 
     # -- display ---------------------------------------------------------------------------------
 
@@ -436,6 +486,7 @@ class MainWindow(QMainWindow):
         self._threads_left -= 1
         if self._threads_left <= 0 and self._closing:
             self._close_ok = True
+            self.caller.close()
             self.render_timer.stop()
             self.log_panel.render()
             self.stats.render()

@@ -186,11 +186,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     from angvel.instrument.regress.runtime import resolve_model
 
     model = resolve_model(args.model)
+    ident = model.identity if model is not None else {}  # every record names the model and its hash
     version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
     schema = FeatureSchema(slots=scene.fit_slots, version=version)
     judge = None
     if model is not None:
-        from angvel.instrument.acquire.runcheck import RunJudge
+        from angvel.instrument.regress.runcheck import RunJudge
 
         judge = RunJudge(model, scene.with_fs(fs), schema.names)  # fixed parts (probe, rate) must match
         if model.card["schema"] != schema.id:
@@ -230,6 +231,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
         for r in batch:
             rec = r.to_json(fs)
             rec["schema"] = schema.id
+            rec["model"], rec["model_sha256"] = ident.get("name"), ident.get("sha256")
             e = estimates.get(id(r))
             if judge is not None and e is not None:
                 e, warning = judge.judge(r, e)

@@ -16,6 +16,14 @@ class ParameterError(AngvelError, ValueError):
     """A parameter is out of its allowed range, of the wrong type, or not finite."""
 
 
+class RigConfigError(ParameterError):
+    """A rig file or table is malformed, or names devices that cannot be built or work
+    together; the message names the key (``daq.driver``, ``daq.options``, ``[dmd]``, ...) and
+    the offending value. Here, beside the root, because the rig loader
+    (:mod:`angvel.instrument.acquire.rig`) and the rig composition (:mod:`angvel.drivers.compose`)
+    both raise it."""
+
+
 class SceneError(AngvelError, ValueError):
     """A scene file or scene dictionary is malformed (unknown key, bad value, bad type)."""
 

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from angvel.drivers.compose import build_rig
 from angvel.drivers.daq.sim.core import FaultPlan
 from angvel.instrument.acquire.bus import FullPolicy
 from angvel.instrument.acquire.measure import ResultDigest, RunTally, score_against_truth, student_t_interval
@@ -71,6 +72,11 @@ def bench(seed: int, preset: str = "fast", model: str = "none", **options) -> Ri
     return replace(rig, daq=replace(rig.daq, options={**rig.daq.options, **options}))
 
 
+def live_session(rig: RigConfig, **options) -> LiveSession:
+    """A session of ``rig`` on the DAQ the rig composition makes for it."""
+    return LiveSession(rig, driver=build_rig(rig).daq, **options)
+
+
 def run(session: LiveSession, sub_capacity: int = 1 << 14) -> list[LiveResult]:
     """Start, run to max_samples, stop; the results published, in order."""
     sub = session.subscribe("test", sub_capacity, FullPolicy.BLOCK)
@@ -90,7 +96,7 @@ def device_stream(seed: int, n: int) -> np.ndarray:
 def test_live_results_equal_the_recording_and_its_offline_reanalysis(tmp_path, pool, paper_detector_settings):
     path = tmp_path / "run.h5"
     n = 600_000
-    session = LiveSession(
+    session = live_session(
         bench(8), record=RecordingSettings(path=path, flush_interval_s=0.3), executor=pool,
         detector=paper_detector_settings, max_samples=n, throttle_hz=400_000.0,
         processing=ProcessingSettings(max_queued_bursts=1024, max_pending=2048),
@@ -135,7 +141,7 @@ def test_live_results_equal_the_recording_and_its_offline_reanalysis(tmp_path, p
 def test_overload_marks_bursts_skipped_with_counts_and_keeps_the_raw_data(tmp_path, pool, paper_detector_settings):
     path = tmp_path / "overload.h5"
     n = 500_000
-    session = LiveSession(
+    session = live_session(
         bench(9, preset="accurate"), record=RecordingSettings(path=path), executor=pool,
         detector=paper_detector_settings, max_samples=n,
         processing=ProcessingSettings(max_queued_bursts=1, max_pending=1024),
@@ -159,7 +165,7 @@ def test_overload_marks_bursts_skipped_with_counts_and_keeps_the_raw_data(tmp_pa
 def test_daq_gaps_are_recorded_exactly(tmp_path, pool, paper_detector_settings):
     path = tmp_path / "gaps.h5"
     frame = 1024
-    session = LiveSession(
+    session = live_session(
         bench(10, faults=FaultPlan(drop=frozenset({20, 33}))), record=RecordingSettings(path=path),
         executor=pool, detector=paper_detector_settings, max_samples=300_000, throttle_hz=400_000.0,
     )
@@ -205,7 +211,7 @@ class LinearPredictor:
 def test_the_predictor_is_batched_and_omega_is_recorded(tmp_path, pool, paper_detector_settings):
     path = tmp_path / "omega.h5"
     predictor = LinearPredictor()
-    session = LiveSession(
+    session = live_session(
         bench(11), record=RecordingSettings(path=path), executor=pool, detector=paper_detector_settings,
         predictor=predictor, max_samples=400_000, processing=ProcessingSettings(max_queued_bursts=1024),
     )
@@ -233,7 +239,7 @@ class BrokenPredictor:
 
 
 def test_a_failing_predictor_does_not_stop_the_run(pool, paper_detector_settings):
-    session = LiveSession(
+    session = live_session(
         bench(12), executor=pool, detector=paper_detector_settings, predictor=BrokenPredictor(),
         max_samples=200_000, throttle_hz=400_000.0,
     )
@@ -248,7 +254,7 @@ def test_when_the_recorder_stops_processing_goes_on(tmp_path, pool, paper_detect
     """The free-space reserve trips (set above what any disk has): the recorder stops cleanly
     with its error in the status; the run goes on to the end."""
     path = tmp_path / "reserve.h5"
-    session = LiveSession(
+    session = live_session(
         bench(13), record=RecordingSettings(path=path, flush_interval_s=0.2, min_free_bytes=1 << 62),
         executor=pool, detector=paper_detector_settings, max_samples=300_000, throttle_hz=300_000.0,
     )
@@ -264,7 +270,7 @@ def test_when_the_recorder_stops_processing_goes_on(tmp_path, pool, paper_detect
 
 
 def test_the_run_survives_a_daq_disconnect(pool, paper_detector_settings):
-    session = LiveSession(
+    session = live_session(
         bench(14, faults=FaultPlan(disconnect_after=30, reconnect_after_s=0.2)), executor=pool,
         detector=paper_detector_settings, max_samples=200_000, throttle_hz=400_000.0,
     )
@@ -275,7 +281,7 @@ def test_the_run_survives_a_daq_disconnect(pool, paper_detector_settings):
 
 
 def test_a_stop_publishes_every_burst_even_with_fits_pending(pool, paper_detector_settings):
-    session = LiveSession(
+    session = live_session(
         bench(15, preset="accurate"), executor=pool, detector=paper_detector_settings,
         processing=ProcessingSettings(max_queued_bursts=512, max_pending=1024),
     )
@@ -296,7 +302,7 @@ def test_a_stop_publishes_every_burst_even_with_fits_pending(pool, paper_detecto
 
 def test_recordings_rotate_by_age_into_contiguous_parts(tmp_path, pool, paper_detector_settings):
     n = 500_000
-    session = LiveSession(
+    session = live_session(
         bench(16), record=RecordingSettings(directory=tmp_path, prefix="rot", rotate_s=0.3, flush_interval_s=0.1),
         executor=pool, detector=paper_detector_settings, max_samples=n, throttle_hz=400_000.0,
     )

@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from angvel.drivers.compose import build_rig
 from angvel.instrument.acquire.bus import FullPolicy
 from angvel.instrument.acquire.errors import RigConfigError, SessionError
 from angvel.instrument.acquire.measure import ResultDigest, score_against_truth
@@ -101,7 +102,7 @@ def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, p
     n = 600_000
     rig = virtual_bench(seed=21, paced=False, frame_samples=1024, preset="fast", model="default")
     session = LiveSession(
-        rig, record=RecordingSettings(path=path), executor=pool, detector=paper_detector_settings,
+        rig, driver=build_rig(rig).daq, record=RecordingSettings(path=path), executor=pool, detector=paper_detector_settings,
         max_samples=n, throttle_hz=400_000.0, processing=ProcessingSettings(max_queued_bursts=1024, max_pending=2048),
     )
     live = run(session)
@@ -142,14 +143,14 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     # another probe (l = 3) is refused before the run starts
     other.write_text(text.replace("l = 4", "l = 3"))
     rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
-    session = LiveSession(rig, executor=pool, max_samples=50_000)
+    session = LiveSession(rig, driver=build_rig(rig).daq, executor=pool, max_samples=50_000)
     with pytest.raises(SessionError, match="the model wants angvel.features.v2/8, but scene .* has 6 Gaussian slots"):
         session.start()
     assert session.stop(5.0)
     # another noise level runs, but outside the model's envelope: every estimate is flagged
     other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
     rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
-    session = LiveSession(rig, executor=pool, max_samples=200_000)
+    session = LiveSession(rig, driver=build_rig(rig).daq, executor=pool, max_samples=200_000)
     sub = session.subscribe("test", capacity=4096)
     session.start()
     session.wait(60.0)
@@ -157,7 +158,7 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     estimated = [r for r in sub.drain() if r.omega is not None]
     assert estimated and all("scene outside the model's envelope" in flag_names(r.flags) for r in estimated)
     rig = virtual_bench(seed=1, paced=False, preset="balanced", model="default")
-    session = LiveSession(rig, executor=pool, max_samples=50_000)
+    session = LiveSession(rig, driver=build_rig(rig).daq, executor=pool, max_samples=50_000)
     with pytest.raises(SessionError, match="trained on features of fitter preset 'fast'; preset 'balanced'"):
         session.start()
     assert session.stop(5.0)

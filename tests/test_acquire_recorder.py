@@ -133,13 +133,14 @@ def test_not_a_recording_is_refused(tmp_path):
 WRITER = r"""
 import sys
 from pathlib import Path
+from angvel.drivers.compose import build_rig
 from angvel.instrument.acquire.recorder import RecordingSettings
 from angvel.instrument.acquire.rig import virtual_bench
 from angvel.instrument.acquire.session import LiveSession
 
 path, seed = Path(sys.argv[1]), int(sys.argv[2])
 rig = virtual_bench(seed=seed, paced=False, frame_samples=1024, model="none")
-s = LiveSession(rig, record=RecordingSettings(path=path, flush_interval_s=0.25), throttle_hz=300_000.0)
+s = LiveSession(rig, driver=build_rig(rig).daq, record=RecordingSettings(path=path, flush_interval_s=0.25), throttle_hz=300_000.0)
 s.start()
 last = 0
 while True:
@@ -212,6 +213,7 @@ def test_a_recording_survives_sigkill_bit_for_bit_up_to_the_last_flush(tmp_path)
 LIMITED = r"""
 import sys
 from pathlib import Path
+from angvel.drivers.compose import build_rig
 from angvel.instrument.acquire.measure import run_measure
 from angvel.instrument.acquire.recorder import RecordingSettings
 from angvel.instrument.acquire.rig import virtual_bench
@@ -219,7 +221,7 @@ from angvel.instrument.acquire.session import LiveSession
 
 path = Path(sys.argv[1])
 rig = virtual_bench(seed=4, paced=False, frame_samples=1024, model="none")
-session = LiveSession(rig, record=RecordingSettings(path=path, flush_interval_s=0.2, min_free_bytes=0),
+session = LiveSession(rig, driver=build_rig(rig).daq, record=RecordingSettings(path=path, flush_interval_s=0.2, min_free_bytes=0),
                       throttle_hz=500_000.0)
 summary = run_measure(rig, 4.0, session=session)
 sys.exit(summary.exit_status)

@@ -12,7 +12,8 @@ from angvel.drivers.daq.sim.core import FaultPlan
 from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
 from angvel.instrument.acquire.commands import main as commands_main
 from angvel.instrument.acquire.errors import RigConfigError
-from angvel.instrument.acquire.rig import build_driver, load_rig, rig_from_dict, virtual_bench
+from angvel.drivers.compose import build_rig
+from angvel.instrument.acquire.rig import load_rig, rig_from_dict, virtual_bench
 from angvel.instrument.errors import AngvelError
 
 VALID = """
@@ -77,7 +78,7 @@ def test_a_valid_rig_file_loads_completely(tmp_path):
     r = rig.recording
     assert r.directory == str(tmp_path / "rec")  # relative to the rig file
     assert (r.flush_interval_s, r.rotate_mb, r.rotate_minutes, r.min_free_mb, r.fsync) == (0.5, 512.0, 30.0, 10.0, False)
-    driver = build_driver(rig)
+    driver = build_rig(rig).daq
     assert isinstance(driver, SimSerialDaqDriver)
     assert rig.to_dict()["daq"]["options"]["faults"]["drop"] == [3, 9]
 
@@ -87,7 +88,7 @@ def test_an_empty_file_is_the_virtual_bench(tmp_path):
     assert rig.daq.driver == "sim-serial" and rig.analysis.scene == "paper" and rig.analysis.model == "default" and rig.analysis.preset == "fast"
     vb = virtual_bench(seed=3)
     assert vb.simulated and vb.daq.options["seed"] == 3 and vb.daq.options["paced"] is True
-    assert isinstance(build_driver(vb), SimSerialDaqDriver)
+    assert isinstance(build_rig(vb).daq, SimSerialDaqDriver)
 
 
 @pytest.mark.parametrize(

@@ -8,17 +8,18 @@ from importlib import resources
 import numpy as np
 import pytest
 
-from angvel.instrument.acquire.runcheck import BurstSummary, ModelExpectation, RunCheck
+from angvel.instrument.regress.runcheck import BurstSummary, ModelExpectation, RunCheck
 
 EXPECT = ModelExpectation(model="m", noise_std=(1.0, 8.0), peak_snr=(20.0, 500.0),
                           duration=(2e-4, 1.5e-2), n_samples=(60, 2700))
 
 
-def bursts(n, rng, sigma=2.0, snr=(30, 400), dur=(1e-3, 1e-2), unlike=0.0):
+def bursts(n, rng, sigma=2.0, snr=(30, 400), dur=(1e-3, 1e-2), unlike=0.0, uncertain=0.0):
     for _ in range(n):
         yield BurstSummary(
             noise_sigma=sigma * rng.uniform(0.9, 1.1), peak_snr=rng.uniform(*snr),
             duration=rng.uniform(*dur), n_samples=int(rng.integers(100, 2000)), unlike=rng.uniform() < unlike,
+            uncertain=bool(uncertain) and rng.uniform() < uncertain,  # no draw at 0: the other streams stay
         )
 
 
@@ -85,3 +86,31 @@ def test_expectation_from_the_bundled_card():
     assert e.noise_std == (2.0, 2.0)  # the paper scene: one noise level
     assert e.peak_snr == tuple(card["feature_ranges"]["peak_snr"])
     assert e.model == card["name"]
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_the_models_own_rate_of_uncertain_estimates_gives_no_warning(seed):
+    """1 − trust_quantile of a model's own bursts are above its trust limit: at that rate a run
+    is not warned about, looking after every one of 2000 bursts (the bound is 6 standard
+    deviations above the rate, so that repeated looks do not add up to a false alarm)."""
+    from dataclasses import replace
+
+    check = RunCheck(replace(EXPECT, uncertain_rate=0.1))
+    assert run(check, bursts(2000, np.random.default_rng(seed), uncertain=0.1)) == []
+
+
+@pytest.mark.parametrize("rate, n, warned", [(0.45, 60, True), (0.76, 60, True), (0.25, 1000, True), (0.13, 1000, False)])
+def test_a_run_of_mostly_uncertain_estimates_is_warned_about(rate, n, warned):
+    from dataclasses import replace
+
+    check = RunCheck(replace(EXPECT, uncertain_rate=0.1))
+    warnings = run(check, bursts(n, np.random.default_rng(3), uncertain=rate))
+    assert bool(warnings) == warned
+    if warned:
+        assert "less certain than the model's trust limit (on its own scene 10 %)" in warnings[0]
+
+
+def test_the_uncertain_rate_comes_from_the_cards_trust_quantile():
+    card = {"name": "m", "trust_quantile": 0.9, "feature_ranges": {}}
+    assert ModelExpectation.from_card(card).uncertain_rate == pytest.approx(0.1)
+    assert ModelExpectation.from_card({"name": "m", "feature_ranges": {}}).uncertain_rate is None

@@ -14,11 +14,10 @@ from angvel.drivers.bench import (
     DMD_LATENCY_VSYNCS,
     BenchImperfections,
     BenchOptics,
-    OneOverFDrift,
-    Photodetector,
     VirtualBench,
 )
 from angvel.drivers.daq.errors import DaqConfigError
+from angvel.drivers.daq.sim.photodetector import DetectorNoise, OneOverFDrift, Photodetector
 from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
 from angvel.instrument.optics.dmd_render import DiscTransit
 from angvel.instrument.optics.fields import InputBeam, gaussian_area_deviation
@@ -128,7 +127,8 @@ def test_default_imperfections_are_the_papers_7_percent_beam():
 def test_default_rin_gives_the_papers_snr_after_its_smoothing():
     """Paper Sec. 3.1: SNR 42 after the 5th-order 50 Hz Butterworth at fs = 100 kHz."""
     imp = BenchImperfections.default()
-    det = Photodetector(BenchOptics(), imp, np.random.default_rng(5))
+    assert imp.detector_noise == DetectorNoise.named("default")  # the bench's detector is the documented one
+    det = Photodetector(imp.detector_noise, np.random.default_rng(5), gain_v_per_w=BenchOptics().gain_v_per_w)
     fs = 100e3
     t = np.arange(int(2 * fs)) / fs
     v = det.volts(np.full(t.size, 50e-6), t, fs) - BenchOptics().dark_v

@@ -118,13 +118,11 @@ def test_the_paper_grid_end_to_end_gives_the_numbers_of_instrument_validate(qtbo
     assert "PASS" in w.results_page.verdict.text() and f"{result.mean:.4f}" in w.results_page.verdict.text()
 
     # the same grid through angvel.instrument.validate directly, on a fresh bench with the same seed
-    from angvel.drivers.bench import build_rig
+    from angvel.drivers.compose import build_rig
 
-    rig = build_rig(RigConfig.virtual(seed=0))
-    try:
-        direct = run_validation(rig, ValidationGrid.paper(), paper_scene, validation_settings(60.0, 100_000.0))
-    finally:
-        rig.close()
+    with build_rig(RigConfig.virtual(seed=0)) as rig:
+        direct = run_validation(rig.open_validation(), ValidationGrid.paper(), paper_scene,
+                                validation_settings(60.0, 100_000.0))
     assert np.array_equal(outcome.correlations, direct.correlations)
     assert shown == direct.mean and result.std == direct.std
     assert direct.mean >= 0.90 and result.passed

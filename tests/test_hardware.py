@@ -4,9 +4,9 @@ here is skipped (the ``hardware_rig`` fixture of conftest.py).
 
 What is read from the rig file (docs/devices.md):
 
-* ``[daq]``: through the rig loader (``load_rig`` + ``build_driver`` of
-  :mod:`angvel.instrument.acquire.rig`) — the driver, its options, rate, range and channel; the
-  DAQ lifecycle checks of tests/test_daq_conformance.py run on it.
+* ``[daq]``: through the rig loader (``load_rig`` of :mod:`angvel.instrument.acquire.rig`) and the
+  rig composition (``build_rig`` of :mod:`angvel.drivers.compose`) — the driver, its options,
+  rate, range and channel; the DAQ lifecycle checks of tests/test_daq_conformance.py run on it.
 * ``[dmd]``: ``kind = "lightcrafter"`` (the LightCrafter 4500 over USB) or ``"simulated"`` (the
   same driver on the simulated DLPC350): open, identity, status, close.
 * ``[slm]``: ``kind = "qt"`` with ``model`` and ``screen`` (and optional ``serial``,
@@ -29,7 +29,8 @@ import numpy as np
 import pytest
 from daq_conformance_checks import check_lifecycle
 
-from angvel.instrument.acquire.rig import RigConfig, build_driver, load_rig, rig_from_dict
+from angvel.drivers.compose import build_rig
+from angvel.instrument.acquire.rig import RigConfig, load_rig, rig_from_dict
 
 #: The sections every version of the rig loader knows.
 ACQUIRE_SECTIONS = {"rig", "daq", "analysis", "processing", "recording"}
@@ -74,7 +75,7 @@ def test_daq_conformance(hardware_rig: Path) -> None:
     rig, data = _rig(hardware_rig)
     if "daq" not in data:
         pytest.skip(f"the rig file {hardware_rig.name} has no [daq] table")
-    daq = build_driver(rig)
+    daq = build_rig(rig).daq
     try:
         check_lifecycle(daq, rig.daq.rate_hz, rig.daq.range_v, rig.daq.channel)
     finally:

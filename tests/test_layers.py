@@ -61,28 +61,15 @@ DRIVERS_MAY_IMPORT = tuple(
 #: one, (module, function), so that a new lazy import elsewhere is seen.
 REGISTRY_LOOKUPS = frozenset({("angvel.drivers.daq", "driver_registry")})
 
-#: Violations on today's tree in modules being reworked elsewhere (issue 13, one rig
-#: composition). Each entry must still be reported: removing the violation forces removing
-#: the entry. Format: (module or package of modules, imported module, rule).
-KNOWN_VIOLATIONS = frozenset(
-    {
-        # The bench builds a validation RigConfig; the rig types belong with the rig
-        # composition in drivers (or the bench should take plain parameters).
-        ("angvel.drivers.bench", "angvel.instrument.validate.rig", "drivers-instrument"),
-    }
-)
+#: Violations tolerated on today's tree while the code that has them is reworked elsewhere.
+#: Each entry must still be reported: removing the violation forces removing the entry.
+#: Format: (module or package of modules, imported module, rule). Empty: every rule holds.
+KNOWN_VIOLATIONS: frozenset[tuple[str, str, str]] = frozenset()
 
-#: Cycles of the sub-package graph on today's tree, as the set of sub-packages in each; every
-#: one must still be found exactly (fixing or changing a cycle forces updating its entry).
-KNOWN_CYCLES = frozenset(
-    {
-        # drivers.bench → instrument.validate.rig (the violation above) → instrument.acquire.rig
-        # → drivers.daq, and drivers.daq's registry lookup → drivers.bench.daq → drivers.daq.
-        frozenset(
-            f"angvel.{p}" for p in ("drivers.bench", "drivers.daq", "instrument.acquire", "instrument.validate")
-        ),
-    }
-)
+#: Cycles of the sub-package graph tolerated on today's tree, as the set of sub-packages in
+#: each; every one must still be found exactly (fixing or changing a cycle forces updating its
+#: entry). Empty: the graph has no cycle.
+KNOWN_CYCLES: frozenset[frozenset[str]] = frozenset()
 
 
 @dataclass(frozen=True)

@@ -13,8 +13,12 @@ from angvel.instrument.regress.runtime import resolve_model
 
 
 def test_the_standard_panel_changes_what_it_says(paper_scene):
-    panel = {p.label: p.scene for p in load_panel("standard")}
-    assert len(panel) == 12
+    scenes = load_panel("standard")
+    panel = {p.label: p.scene for p in scenes}
+    assert len(panel) == 13
+    cut = {p.label: p.flank_cut for p in scenes}
+    assert cut["flanks < 2% → noise"] == 0.02 and all(v is None for k, v in cut.items() if k.startswith("n"))
+    assert panel["flanks < 2% → noise"].content_hash() == paper_scene.content_hash()
     assert panel["nominal"].content_hash() == paper_scene.content_hash()
     assert panel["noise x3"].detector.noise_std == pytest.approx(3 * paper_scene.detector.noise_std)
     assert panel["radius -10%"].particle.radius == pytest.approx(18.0)
@@ -35,6 +39,8 @@ def test_the_standard_panel_changes_what_it_says(paper_scene):
         ('[[scene]]\nname = "a"\nscale = { "beam.kind" = 2.0 }\n', "cannot scale 'beam.kind'"),
         ('[[scene]]\nname = "a"\nset = { "detector.noise_std" = -1.0 }\n', "scene 'a'"),
         ('[[scene]]\nname = "a"\nnoise = 2\n', "unknown key 'noise'"),
+        ('[[scene]]\nname = "a"\nflank_cut = 1.0\n', "flank_cut must be a fraction"),
+        ('[[scene]]\nname = "a"\nflank_cut = true\n', "flank_cut must be a fraction"),
     ],
 )
 def test_bad_panels_name_the_entry(tmp_path, text, match):

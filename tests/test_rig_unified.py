@@ -1,21 +1,18 @@
-"""One rig file for every device: the example rigs in docs/rigs load; the virtual bench's file
-drives ``angvel measure --rig``, ``angvel daemon --rig`` and ``angvel validate --rig``; the
-validation composition and the live path build their DAQ the same way."""
+"""One rig file for every device: the example rigs in docs/rigs load and compose
+(:func:`angvel.drivers.compose.build_rig`) without opening a device; a bench DAQ on the virtual
+bench is that bench's; one frame-timing function for the virtual and the hardware rig. (That
+one file drives ``angvel measure``, ``daemon`` and ``validate`` is tests/test_one_rig.py.)"""
 
 from __future__ import annotations
 
-import argparse
-import json
-import signal
-import subprocess
-import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from angvel.drivers.bench import BenchDaq, BenchOptics, build_daq, build_rig
+from angvel.drivers.bench import BenchOptics
+from angvel.drivers.compose import build_rig
+from angvel.drivers.daq.sim.bench import BenchDaq
 from angvel.drivers.bench.timing import DMD_LATENCY_VSYNCS, frame_timing
 from angvel.drivers.dmd.video import Playback, PlaybackMode, make_video
 from angvel.instrument.acquire.errors import RigConfigError
@@ -27,10 +24,9 @@ from angvel.instrument.validate.rig import validation_range_v
 
 ROOT = Path(__file__).resolve().parents[1]
 RIGS = ROOT / "docs" / "rigs"
-DEADLINE_S = 90.0  # generous: a loaded 2-core machine
 
 
-def test_the_paper_lab_rig_loads():
+def test_the_paper_lab_rig_loads_and_composes_without_opening_a_device():
     rig = load_rig(RIGS / "paper-lab.toml")
     assert rig.can_validate and not rig.is_virtual
     assert (rig.daq.driver, rig.daq.range_v, rig.daq.options) == ("nidaqmx", 5.0, {"device": "Dev1", "terminal": "DIFF"})
@@ -38,14 +34,41 @@ def test_the_paper_lab_rig_loads():
     assert (rig.dmd.kind, rig.display.kind, rig.display.screen) == ("lightcrafter", "qt", "HDMI-2")
     assert rig.recording.directory == str(RIGS / "recordings")  # relative to the file
     assert validation_range_v(rig) == 5.0
+    from angvel.drivers.daq import DaqState
+    from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
+    from angvel.drivers.dmd.base import DmdState
+    from angvel.drivers.dmd.lightcrafter import LightCrafter4500
+    from angvel.drivers.dmd.qt_video import QtVideoPort
+    from angvel.drivers.slm.qt_slm import QtSLM
+
+    # every device the file names, made and closed: no NI runtime, USB device or screen needed
+    with build_rig(rig) as devices:
+        assert isinstance(devices.daq, NiDaqmxDriver) and devices.daq.state is DaqState.CLOSED
+        assert isinstance(devices.slm, QtSLM) and not devices.slm.is_open
+        assert devices.slm.constraints.name == "SDE1024"
+        assert isinstance(devices.dmd, LightCrafter4500) and devices.dmd.state is DmdState.CLOSED
+        assert isinstance(devices.display, QtVideoPort)
 
 
-def test_the_serial_daq_rig_loads_for_the_live_path_only():
+def test_the_serial_daq_rig_composes_for_the_live_path_only():
     rig = load_rig(RIGS / "serial-daq.toml")
     assert rig.daq.driver == "serial" and rig.daq.options["url"].startswith("/dev/serial/by-id/")
     assert (rig.slm, rig.dmd, rig.display) == (None, None, None) and not rig.can_validate
-    with pytest.raises(RigConfigError, match=r"no \[dmd\] section"):
-        build_rig(rig)  # refused before any device is touched
+    from angvel.drivers.daq.serial_driver import SerialDaqDriver
+
+    with build_rig(rig) as devices:
+        assert isinstance(devices.daq, SerialDaqDriver)  # made, not opened: the port need not exist
+        assert (devices.slm, devices.dmd, devices.display) == (None, None, None)
+        with pytest.raises(RigConfigError, match=r"serial-daq.toml' has no \[dmd\] section"):
+            devices.open_validation()  # refused before any device is touched
+
+
+def test_daq_options_the_driver_refuses_name_the_key():
+    """The loader checks option names against the driver; the driver's own check of a value
+    reaches the caller of build_rig as a RigConfigError naming daq.options."""
+    rig = rig_from_dict({"daq": {"driver": "bench", "options": {"imperfections": "some"}}}, source="r.toml")
+    with pytest.raises(RigConfigError, match=r"r.toml: daq.options: .*imperfections must be one of"):
+        build_rig(rig)
 
 
 def test_the_virtual_bench_rig_is_the_built_in_virtual_bench():
@@ -76,22 +99,48 @@ def test_an_inline_scene_table_is_the_scene(tmp_path):
 
 
 def test_the_bench_daq_of_a_virtual_rig_is_the_rigs_bench():
+    """daq.driver = "bench" on the virtual bench: the live path's DAQ samples the very bench the
+    validation drives (its seed, imperfections and clock are the rig's)."""
     rig = rig_from_dict({"rig": {"seed": 3, "imperfections": "none", "clock": "free"}, "dmd": {"kind": "simulated"},
-                         "daq": {"driver": "bench", "range_v": 1.0}})
-    daq = build_daq(rig)
-    assert isinstance(daq, BenchDaq)
-    daq.open()
-    try:
-        assert daq.bench.imperfections.rin_per_rthz == 0.0 and not daq.bench.clock.paced
+                         "daq": {"driver": "bench", "range_v": 1.0, "options": {"block_samples": 1000}}})
+    with build_rig(rig) as devices:
+        daq = devices.daq
+        assert isinstance(daq, BenchDaq)
+        bench = devices.open_validation()
+        assert daq.signal is bench and daq is not bench.daq  # a second DAQ on the same photodetector
+        assert bench.imperfections.rin_per_rthz == 0.0 and not bench.clock.paced
+        assert (devices.slm, devices.dmd, devices.display) == (bench.slm, bench.dmd, bench.port)
+        assert daq.open().port == "virtual bench"
         daq.configure(100_000.0, 1.0, 0)
         daq.start()
         block = daq.read()
         daq.stop()
-    finally:
         daq.close()
-    # nothing shown on its bench: the dark level, to one LSB (no noise without imperfections)
+        assert block.samples.size == 1000  # the rig's daq.options reach the bench's DAQ
+    # nothing shown on the bench: the dark level, to one LSB (no noise without imperfections)
     dark = BenchOptics().dark_v
     assert np.all(np.abs(block.samples - dark) <= 1.0 / 32768)
+
+
+def test_the_registrys_bench_daq_samples_a_dark_detector_of_its_own():
+    """Made by the registry (no bench), the bench DAQ records the bench detector's dark level
+    and its noise: ``imperfections = "none"`` to one LSB, the default noise visibly."""
+    from angvel.drivers.daq import create_driver
+
+    def dark_block(imperfections: str) -> np.ndarray:
+        daq = create_driver("bench", seed=1, imperfections=imperfections)
+        try:
+            assert daq.open().port == "dark detector"
+            daq.configure(100_000.0, 1.0, 0)
+            daq.start()
+            return daq.read().samples
+        finally:
+            daq.close()
+
+    quiet, noisy = dark_block("none"), dark_block("default")
+    dark = BenchOptics().dark_v
+    assert np.all(np.abs(quiet - dark) <= 1.0 / 32768)
+    assert 10 / 32768 < noisy.std() < 1e-3 and abs(noisy.mean() - dark) < 2e-3
 
 
 def _vsync24_video():
@@ -116,71 +165,3 @@ def test_one_frame_timing_for_scheduled_and_measured_flips():
     # measured flips a few µs late (host clock jitter) give the frame times that much later
     jitter = frame_timing(video, sent + 3e-6 / vsync, vsync)
     assert np.allclose(jitter.start_s - t.start_s, 3e-6)
-
-
-# --- one file, three commands ------------------------------------------------------------------
-
-
-@pytest.fixture
-def bench_file(tmp_path) -> Path:
-    """docs/rigs/virtual-bench.toml, free-running and without a model (quick to start)."""
-    text = (RIGS / "virtual-bench.toml").read_text()
-    text = text.replace("paced = true ", "paced = false").replace('model = "default"', 'model = "none"')
-    path = tmp_path / "virtual-bench.toml"
-    path.write_text(text)
-    rig = load_rig(path)
-    assert rig.daq.options["paced"] is False and rig.analysis.model == "none"
-    return path
-
-
-def test_one_rig_file_drives_measure(bench_file, tmp_path):
-    proc = subprocess.run(
-        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(bench_file),
-         "--duration", "1"],
-        cwd=tmp_path, capture_output=True, text=True, timeout=DEADLINE_S,
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    assert "on virtual bench (sim-serial)" in proc.stdout
-
-
-def test_one_rig_file_drives_the_daemon(bench_file, tmp_path):
-    status = tmp_path / "status.json"
-    proc = subprocess.Popen(
-        [sys.executable, "-m", "angvel.instrument.acquire.commands", "daemon", "--rig", str(bench_file),
-         "--status-file", str(status)],
-        cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
-    try:
-        deadline = time.monotonic() + DEADLINE_S
-        st = None
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            try:
-                st = json.loads(status.read_text())
-            except FileNotFoundError:
-                st = None
-            if st is not None and st["state"] == "running" and st["daq"]["samples"] > 0:
-                break
-            time.sleep(0.1)
-        assert st is not None and st["daq"]["driver"] == "sim-serial", st
-    finally:
-        proc.send_signal(signal.SIGTERM)
-        _, err = proc.communicate(timeout=DEADLINE_S)
-    assert proc.returncode == 0, err
-    assert json.loads(status.read_text())["state"] == "stopped"
-
-
-def test_one_rig_file_drives_validate(bench_file, tmp_path, caplog):
-    from angvel.instrument.validate.commands import add_subcommands
-
-    parser = argparse.ArgumentParser(prog="angvel")
-    add_subcommands(parser.add_subparsers(dest="command", required=True))
-    out = tmp_path / "val"
-    args = parser.parse_args(["validate", "--rig", str(bench_file), "--grid", "R=1200,phi=0,D=1250:1280:2,omega=300",
-                              "--quiet", "--out", str(out)])
-    with caplog.at_level("INFO", logger="angvel.drivers.bench.factory"):
-        status = args.func(args)
-    report = json.loads((out / "report.json").read_text())
-    assert status == 0 and report["n_runs"] == 2 and report["passed"]
-    assert report["rig"]["rig"] == "virtual bench" and report["rig"]["imperfections"]["slm_bit_depth"] == 8
-    assert any("records the bench's photodetector" in r.getMessage() for r in caplog.records)

@@ -127,15 +127,42 @@ def test_peak_snr_of_2_gives_a_result_or_a_reason(paper_scene):
             assert np.all(np.isfinite(feature_vector(fit, SCHEMA)))
 
 
-def test_clipped_burst(paper_scene):
+def test_clipped_burst(paper_scene, paper_detector_settings):
+    """A burst that a ±range ADC clips at half its peak: the fitter copes with the flat top
+    (finite amplitudes), but the burst is never parameterized as if the flat top were the
+    particle's — the detector, told the ADC's range, rejects it as saturated, and analyzing it
+    keeps that reason. The same transit through a range it stays inside is accepted."""
+    from dataclasses import replace
+
+    from angvel.instrument.signal.detector import REASON_SATURATED
+
     (_, tr), = _paper_bursts(paper_scene, 1, seed=10, noise=0.0)
-    det = DetectorModel(noise_std=2.0, adc_bits=12, adc_range=(0.0, 0.5 * tr.peak))
-    state = det.new_state(1e5)
-    y = det.apply(tr.power, 1e5, np.random.default_rng(0), state)
-    assert state.clipped > 10
-    fit = fit_burst(y, 1e5, 0.0, 2.0, 8, BAL)
-    assert fit.accepted or fit.reason
+    pad = np.zeros(3000)
+    power = np.concatenate([pad, tr.power, pad])
+
+    def through_adc(top: float) -> tuple[np.ndarray, int]:
+        adc = DetectorModel(noise_std=2.0, adc_bits=12, adc_range=(-top, top))
+        state = adc.new_state(1e5)
+        return adc.apply(power, 1e5, np.random.default_rng(0), state), state.clipped
+
+    def on_transit(bursts: list) -> list:  # (the detector's start-up may also pick a noise blip)
+        return [b for b in bursts if b.core_stop > pad.size and b.core_start < pad.size + tr.n_samples]
+
+    top = 0.5 * tr.peak
+    y, clipped = through_adc(top)
+    assert clipped > 10 and np.max(y) == pytest.approx(top)
+    fit = fit_burst(y[pad.size:pad.size + tr.n_samples], 1e5, 0.0, 2.0, 8, BAL)
     assert np.all(np.isfinite(fit.amplitude))
+    bursts = on_transit(detect_bursts(y, replace(paper_detector_settings, saturation_v=top)))
+    assert [b.reason for b in bursts] == [REASON_SATURATED]
+    res = analyze_burst(bursts[0], 1e5, SCHEMA, BAL)
+    assert not res.accepted and res.reason == REASON_SATURATED and res.features is None
+    # through a range four times wider nothing clips and the same transit is accepted
+    wide, clipped = through_adc(4 * top)
+    assert clipped == 0
+    bursts = on_transit(detect_bursts(wide, replace(paper_detector_settings, saturation_v=4 * top)))
+    assert [b.reason for b in bursts] == [""]
+    assert analyze_burst(bursts[0], 1e5, SCHEMA, BAL).accepted
 
 
 @pytest.mark.parametrize(

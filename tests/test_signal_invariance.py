@@ -61,6 +61,7 @@ SIGMAS = (0.5, 1.0, 2.0, 4.0, 6.0, 10.0)
 DRAWS = 30
 V2_SIGMAS = (2.0, 6.0, 10.0)
 V3 = FeatureSchema(8, 3)
+V4 = FeatureSchema(8, 4)
 #: Inputs that depend on the noise by definition (the brief's exceptions).
 NOISE_DEFINED = ("peak_snr", "r2", "max_error", "n_gaussians_first")
 #: v3 inputs computed from the samples over the burst's own core (not from the Gaussians).
@@ -163,15 +164,40 @@ def test_v3_gaussian_slots_do_not_move_with_the_noise(noise_study):
     assert not bad, f"slots whose mean moves by ≥ 1 std(σ = 2): {bad}"
 
 
+def test_every_v4_input_but_the_noise_defined_ones_stays_put(noise_study):
+    """Issue 11's criterion for the schema a model uses: from σ = 0.5 to 10 the mean of every
+    input except peak SNR and the fit-quality inputs moves by less than its spread at σ = 2
+    (v4 = v3 without the Gaussian slots, so its rows are the v3 rows' columns)."""
+    cols = [V3.names.index(n) for n in V4.names]
+    study = {s: (f3[:, cols], f2) for s, (f3, f2) in noise_study.items()}
+    checked = tuple(n for n in V4.names if n not in NOISE_DEFINED)
+    assert len(checked) == len(V4) - len(NOISE_DEFINED)
+    bad = {n: v for n, sh in _shifts(study, 0, V4.names, checked).items()
+           if (v := [(s, round(x, 2)) for s, x in sh if not abs(x) < 1.0])}
+    assert not bad, f"v4 inputs whose mean moves by ≥ 1 std(σ = 2): {bad}"
+
+
+@pytest.mark.parametrize("sigma", [0.0, 2.0, 10.0])
+def test_v4_is_v3_without_the_gaussian_slots(sigma, clean, paper_detector_settings):
+    x = clean + sigma * np.random.default_rng(9).standard_normal(clean.size)
+    _, f3 = _features(x, paper_detector_settings, V3, get_preset("fast"))
+    _, f4 = _features(x, paper_detector_settings, V4, get_preset("fast"))
+    assert f3 is not None and f4 is not None
+    assert len(f4) == len(V4) == 39 and not V4.has_slots and V4.fixed_k
+    assert not any(n.split("_")[0] in ("amplitude", "centre", "width") for n in V4.names)
+    np.testing.assert_array_equal(f4, f3[[V3.names.index(n) for n in V4.names]])
+
+
+@pytest.mark.parametrize("schema", [V3, V4], ids=["v3", "v4"])
 @pytest.mark.parametrize("preset", ["fast", "balanced"])
 @pytest.mark.parametrize("sigma", [0.0, 2.0])
-def test_v3_features_do_not_depend_on_gain_or_dc_offset(preset, sigma, clean, paper_detector_settings):
+def test_v3_features_do_not_depend_on_gain_or_dc_offset(schema, preset, sigma, clean, paper_detector_settings):
     """One fixed trace (noise-free, or one fixed noise draw) times a gain plus an offset."""
     x = clean + sigma * np.random.default_rng(5).standard_normal(clean.size)
     ref = None
     for gain in (1.0, 0.1, 10.0):
         for offset in (0.0, -5.0, 1000.0):
-            fit, f = _features(offset + gain * x, paper_detector_settings, V3, get_preset(preset))
+            fit, f = _features(offset + gain * x, paper_detector_settings, schema, get_preset(preset))
             assert f is not None, fit.reason
             if ref is None:
                 ref = f
@@ -197,8 +223,11 @@ def test_schema_v3_names_units_and_id():
     assert V3.fixed_k and not FeatureSchema(8, 2).fixed_k
     assert V3.names[-1] == "log_core_duration" and "centre_offset_1" in V3.names
     assert len(FeatureSchema(1, 3)) == 3 + 6 + SHAPE_POINTS + 1
-    with pytest.raises(ParameterError, match="version"):
-        FeatureSchema(8, 4)
+    assert V4.id == "angvel.features.v4/8" and FeatureSchema.from_id(V4.id) == V4
+    assert len(FeatureSchema(1, 4)) == 6 + SHAPE_POINTS + 1
+    for bad in (0, 5):
+        with pytest.raises(ParameterError, match="version"):
+            FeatureSchema(8, bad)
 
 
 def test_v3_core_on_a_known_pulse():

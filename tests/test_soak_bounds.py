@@ -240,12 +240,14 @@ def test_endless_flow_keeps_only_its_latest_truth(monkeypatch: pytest.MonkeyPatc
 def test_session_truth_since_follows_a_bounded_flow() -> None:
     from types import SimpleNamespace
 
+    from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.rig import virtual_bench
     from angvel.instrument.acquire.session import LiveSession
 
     flow = SimpleNamespace(truth=[])
     core = SimpleNamespace(sessions=[SimpleNamespace(flow=0, world_start=100)], flows=[flow])
-    session = LiveSession(virtual_bench())
+    rig = virtual_bench()
+    session = LiveSession(rig, driver=build_rig(rig).daq)  # never started: the DAQ stays closed
     session._sim_device = SimpleNamespace(core=core)
     seen: list[TransitTruth] = []
     k = 0

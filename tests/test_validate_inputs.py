@@ -222,12 +222,12 @@ def _parser():
 
 
 def test_cli_validate_refuses_an_empty_grid_before_building_the_rig(tmp_path, monkeypatch):
-    import angvel.drivers.bench
+    import angvel.drivers.compose
 
     def no_rig(*a, **k):
         raise AssertionError("a rig was built")
 
-    monkeypatch.setattr(angvel.drivers.bench, "build_rig", no_rig)
+    monkeypatch.setattr(angvel.drivers.compose, "build_rig", no_rig)
     args = _parser().parse_args(["validate", "--grid", "D=1150:1305:10,omega=655:223:7", "--out", str(tmp_path)])
     with pytest.raises(GridError, match="empty"):
         args.func(args)

@@ -27,23 +27,24 @@ SDE1024's 8-bit levels; the detector has white RIN of 3.34e-3/√Hz (SNR 42 afte
 drift (both 1/f-ish from 1.6 mHz to 16 Hz). :meth:`BenchImperfections.none` removes all of
 them (a Gaussian beam, a 16-bit panel, a noiseless detector).
 
-:func:`build_rig` makes a validation rig (this bench, or real devices) and :func:`build_daq` the
-live path's DAQ from the one rig file, :class:`angvel.instrument.acquire.rig.RigConfig`.
+The bench is one of the rigs :func:`angvel.drivers.compose.build_rig` composes from a rig file
+(:class:`angvel.instrument.acquire.rig.RigConfig`); :class:`HardwareRig` is the other.
 
-Modules: :mod:`~angvel.drivers.bench.imperfections` (imperfections, optics, the beam on the
-mirrors), :mod:`~angvel.drivers.bench.clock`, :mod:`~angvel.drivers.bench.noise` (1/f drift,
-photodetector), :mod:`~angvel.drivers.bench.video_port`, :mod:`~angvel.drivers.bench.daq` (the
-bench DAQ), :mod:`~angvel.drivers.bench.virtual`, :mod:`~angvel.drivers.bench.hardware`,
-:mod:`~angvel.drivers.bench.timing` (frame times), :mod:`~angvel.drivers.bench.factory`
-(:func:`build_rig`).
+Modules: :mod:`~angvel.drivers.bench.base` (what a validation rig is: :class:`ValidationRig`,
+:class:`AcquisitionSettings`, :class:`Recording`), :mod:`~angvel.drivers.bench.imperfections`
+(imperfections, optics, the beam on the mirrors), :mod:`~angvel.drivers.bench.clock`,
+:mod:`~angvel.drivers.bench.video_port`, :mod:`~angvel.drivers.bench.virtual`,
+:mod:`~angvel.drivers.bench.hardware`, :mod:`~angvel.drivers.bench.timing` (frame times). The
+photodetector and the bench DAQ that samples it are simulated DAQ parts
+(:mod:`angvel.drivers.daq.sim.photodetector`, :mod:`angvel.drivers.daq.sim.bench`), so that the
+DAQ registry lists the bench DAQ without importing the bench; :class:`BenchDaq` is named here too.
 """
 
 from __future__ import annotations
 
+from angvel.drivers.bench.base import AcquisitionSettings, Recording, ValidationRig
 from angvel.drivers.bench.clock import BenchClock
-from angvel.drivers.bench.daq import BenchDaq
 from angvel.drivers.bench.errors import BenchError
-from angvel.drivers.bench.factory import build_daq, build_rig
 from angvel.drivers.bench.hardware import HardwareRig
 from angvel.drivers.bench.imperfections import (
     BenchImperfections,
@@ -52,27 +53,26 @@ from angvel.drivers.bench.imperfections import (
     mirror_power_map,
     panel_model,
 )
-from angvel.drivers.bench.noise import OneOverFDrift, Photodetector
 from angvel.drivers.bench.timing import DMD_LATENCY_VSYNCS, MIRROR_PITCH_UM, VSYNC_HZ
 from angvel.drivers.bench.video_port import SimulatedVideoPort
 from angvel.drivers.bench.virtual import VirtualBench
+from angvel.drivers.daq.sim.bench import BenchDaq
 
 __all__ = [
     "DMD_LATENCY_VSYNCS",
     "MIRROR_PITCH_UM",
     "VSYNC_HZ",
+    "AcquisitionSettings",
     "BenchClock",
     "BenchDaq",
     "BenchError",
     "BenchImperfections",
     "BenchOptics",
     "HardwareRig",
-    "OneOverFDrift",
-    "Photodetector",
+    "Recording",
     "SimulatedVideoPort",
+    "ValidationRig",
     "VirtualBench",
-    "build_daq",
-    "build_rig",
     "make_simulated_slm",
     "mirror_power_map",
     "panel_model",

@@ -7,6 +7,7 @@ import time
 from typing import Any
 
 import numpy as np
+from angvel.drivers.bench.base import AcquisitionSettings, Recording
 from angvel.drivers.bench.errors import BenchError
 from angvel.drivers.bench.timing import frame_timing
 from angvel.drivers.daq.base import DaqDriver
@@ -15,7 +16,6 @@ from angvel.instrument.optics.dmd_geometry import BeamOnDmd
 from angvel.instrument.optics.dmd_render import DiscTransit
 from angvel.instrument.optics.hologram import Hologram
 from angvel.instrument.optics.slm_models import SLMModel, slm_model
-from angvel.instrument.validate.rig import AcquisitionSettings, Recording
 
 
 class HardwareRig:

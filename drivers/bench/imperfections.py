@@ -9,6 +9,7 @@ import math
 from dataclasses import dataclass, replace
 
 import numpy as np
+from angvel.drivers.daq.sim.photodetector import DARK_V, DetectorNoise
 from angvel.drivers.slm.simulated import SimulatedSLM
 from angvel.instrument.checks import nonnegative_float, positive_float
 from angvel.instrument.errors import ParameterError
@@ -21,10 +22,6 @@ from angvel.instrument.sim.grid import Grid
 from scipy import ndimage
 
 
-#: The named imperfection sets (:meth:`BenchImperfections.named`).
-IMPERFECTIONS = ("default", "none")
-
-
 @dataclass(frozen=True)
 class BenchImperfections:
     """What makes the virtual bench differ from the ideal (module docstring).
@@ -34,17 +31,19 @@ class BenchImperfections:
     levels of the panel (8 = SDE1024; 16 ≈ continuous phase); rin_per_rthz: white relative
     intensity noise, 1/√Hz (one-sided); noise_v_per_rthz: white detector noise, V/√Hz;
     power_drift_rms: 1/f-ish relative laser-power drift, rms; offset_drift_rms_v: 1/f-ish
-    drift of the dark level, V rms. Raises ParameterError for negative values.
+    drift of the dark level, V rms (the last four are the photodetector's
+    :class:`~angvel.drivers.daq.sim.photodetector.DetectorNoise`, :attr:`detector_noise`).
+    Raises ParameterError for negative values.
     """
 
     input_ellipticity: float = 1.15
     input_halo_fraction: float = 0.128
     input_halo_waist_ratio: float = 3.0
     slm_bit_depth: int = 8
-    rin_per_rthz: float = 3.34e-3
-    noise_v_per_rthz: float = 2e-6
-    power_drift_rms: float = 5e-3
-    offset_drift_rms_v: float = 2e-4
+    rin_per_rthz: float = DetectorNoise.rin_per_rthz
+    noise_v_per_rthz: float = DetectorNoise.noise_v_per_rthz
+    power_drift_rms: float = DetectorNoise.power_drift_rms
+    offset_drift_rms_v: float = DetectorNoise.offset_drift_rms_v
 
     def __post_init__(self) -> None:
         positive_float("input_ellipticity", self.input_ellipticity)
@@ -73,6 +72,11 @@ class BenchImperfections:
         if name == "none":
             return cls.none()
         raise ParameterError(f"imperfections must be 'default' or 'none', got {name!r}")
+
+    @property
+    def detector_noise(self) -> DetectorNoise:
+        """The photodetector's noise levels of these imperfections."""
+        return DetectorNoise(self.rin_per_rthz, self.noise_v_per_rthz, self.power_drift_rms, self.offset_drift_rms_v)
 
     def input_beam(self, waist_um: float) -> InputBeam:
         """The laser beam on the SLM for a nominal waist ``waist_um`` (µm)."""
@@ -107,7 +111,7 @@ class BenchOptics:
     laser_power_w: float = 5e-3
     responsivity_a_per_w: float = 0.42
     load_ohm: float = 2e5
-    dark_v: float = 5e-3
+    dark_v: float = DARK_V
 
     @property
     def magnification(self) -> float:

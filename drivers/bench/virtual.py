@@ -7,8 +7,8 @@ import time
 from typing import Any
 
 import numpy as np
+from angvel.drivers.bench.base import AcquisitionSettings, Recording
 from angvel.drivers.bench.clock import BenchClock
-from angvel.drivers.bench.daq import BenchDaq
 from angvel.drivers.bench.errors import BenchError
 from angvel.drivers.bench.imperfections import (
     BenchImperfections,
@@ -16,9 +16,10 @@ from angvel.drivers.bench.imperfections import (
     make_simulated_slm,
     mirror_power_map,
 )
-from angvel.drivers.bench.noise import Photodetector
 from angvel.drivers.bench.timing import frame_timing
 from angvel.drivers.bench.video_port import SimulatedVideoPort
+from angvel.drivers.daq.sim.bench import BenchDaq
+from angvel.drivers.daq.sim.photodetector import Photodetector
 from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
 from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 from angvel.drivers.dmd.video import DmdVideo, hold_video
@@ -27,7 +28,6 @@ from angvel.instrument.errors import ParameterError
 from angvel.instrument.optics.dmd_geometry import BeamOnDmd
 from angvel.instrument.optics.hologram import Hologram
 from angvel.instrument.optics.slm_models import SLMModel
-from angvel.instrument.validate.rig import AcquisitionSettings, Recording
 
 
 class VirtualBench:
@@ -63,7 +63,8 @@ class VirtualBench:
         self.backend = SimulatedDlpc350Backend(clock=self.clock)
         self.dmd = LightCrafter4500(backend=self.backend, clock=self.clock)
         self.port = SimulatedVideoPort(self.backend.device, self.clock, lambda: self.mirror_power_w)
-        self.detector = Photodetector(self.optics, self.imperfections, rng)
+        self.detector = Photodetector(self.imperfections.detector_noise, rng,
+                                      gain_v_per_w=self.optics.gain_v_per_w, dark_v=self.optics.dark_v)
         self.daq = BenchDaq.on_bench(self)
         self.mirror_power_w: np.ndarray | None = None
         self.slm.open()

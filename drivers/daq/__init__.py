@@ -6,9 +6,10 @@ simulated devices, picked by a short name from a rig configuration.
 
 Names: "serial" (our protocol over pyserial), "usb-bulk" (the same frames over a vendor-class
 USB bulk endpoint, pyusb), "nidaqmx" (NI-DAQmx, optional extra ``ni``), "sim-serial" (the
-serial driver with its own simulated device on a pty), "bench" (the virtual bench's
-photodetector, :class:`angvel.drivers.bench.BenchDaq`: made here it has a bench of its own with
-nothing shown, so it records the detector's dark level and noise).
+serial driver with its own simulated device on a pty), "bench" (the bench DAQ,
+:class:`angvel.drivers.daq.sim.bench.BenchDaq`: made here it samples a dark photodetector of its
+own, so it records the detector's dark level and noise; the rig composition,
+:func:`angvel.drivers.compose.build_rig`, makes the one that samples a virtual bench's mirrors).
 """
 
 from __future__ import annotations
@@ -37,9 +38,9 @@ __all__ = [
 def driver_registry() -> Mapping[str, type[DaqDriver]]:
     """Short name → driver class, built from the classes' ``name`` attributes (read-only).
     The drivers are imported here, when asked for, never on import of this package."""
-    from angvel.drivers.bench.daq import BenchDaq
     from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
     from angvel.drivers.daq.serial_driver import SerialDaqDriver
+    from angvel.drivers.daq.sim.bench import BenchDaq
     from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
     from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
 

@@ -1,7 +1,8 @@
-"""Connecting the wizard's rig (on its device thread): the virtual bench is built, a rig the
-wizard cannot drive is probed device by device; each device's identity or error is a line of
-the setup page. Only :func:`angvel.drivers.bench.build_rig` (the validation rig),
-:func:`angvel.drivers.bench.build_daq` (a probed DAQ) and the drivers' own open/close are used.
+"""Connecting the wizard's rig (on its device thread): the rig is built, its devices' identities
+become the lines of the setup page; a rig that cannot be built has its devices probed one by one
+so that an absent one is named. Only :func:`angvel.drivers.compose.build_rig` (the validation
+rig, a probed DMD or DAQ), the drivers' own open/close and, for
+rigs with Qt windows, :func:`angvel.gui.wizard.qt_rig.compose_qt_rig` are used.
 """
 
 from __future__ import annotations
@@ -11,6 +12,8 @@ from typing import Any, Callable
 
 from angvel.instrument.errors import AngvelError
 from angvel.instrument.validate.rig import RigConfig, check_validation_rig
+
+from angvel.gui.wizard.qt_rig import compose_qt_rig, has_qt_devices
 
 
 @dataclass(frozen=True)
@@ -43,21 +46,23 @@ class Connection:
         return self.rig is not None and not self.message
 
 
-def rig_runnable(config: RigConfig) -> str:
+def rig_runnable(config: RigConfig, gui_thread: bool = False) -> str:
     """Why ``config`` cannot be run from a worker thread ("" if it can).
 
     A ``qt`` SLM or video port is a Qt window: it must be created and painted on the GUI
     thread, and :class:`angvel.drivers.bench.HardwareRig` plays the video by blocking its caller
-    for the whole video. Running it from the wizard would either touch widgets from a worker
-    thread or freeze the window, so the wizard refuses with this message instead.
+    for the whole video. With ``gui_thread`` (a :class:`~angvel.gui.gui_thread.GuiThreadCaller`
+    is at hand) the wizard puts those windows on the GUI thread and plays the video from its
+    event loop (:mod:`angvel.gui.wizard.qt_rig`); without one such a rig is refused with this
+    message.
     """
     qt = [t for t, d in (("slm", config.slm), ("display", config.display)) if d is not None and d.kind == "qt"]
-    if not qt:
+    if not qt or gui_thread:
         return ""
     return (
         f"{' and '.join(f'{t}.kind = qt' for t in qt)}: these devices are Qt windows that play on the "
-        "thread that calls them and block it for the whole video; the wizard keeps the window "
-        "responsive and cannot run them yet. Use `angvel validate --rig RIG.toml` for this rig."
+        "thread that calls them and block it for the whole video; without the GUI thread's caller "
+        "they cannot run here. Use `angvel validate --rig RIG.toml` for this rig."
     )
 
 
@@ -69,13 +74,35 @@ def _bench_devices(bench: Any) -> tuple[DeviceLine, ...]:
     panel = bench.panel
     dmd = bench.dmd
     c = dmd.constraints
+    screen = "" if bench.real_slm is None else f"; shown on {bench.real_slm!r} too"
     return (
         DeviceLine("SLM", f"{slm.vendor} {slm.model} s/n {slm.serial} ({slm.driver}; "
-                          f"{panel.width} × {panel.height} px, {panel.bit_depth}-bit)"),
+                          f"{panel.width} × {panel.height} px, {panel.bit_depth}-bit){screen}"),
         DeviceLine("DMD", f"LightCrafter 4500 on the simulated DLPC350, {dmd.transport.description}; "
                           f"{c.columns} × {c.rows} mirrors, {c.video_rate_hz:g} Hz video port; {dmd.state.value}"),
         DeviceLine("DAQ", f"{bench.daq.identity}"),
     )
+
+
+def _rig_devices(rig: Any) -> tuple[DeviceLine, ...]:
+    """Identities of a hardware rig's devices (read from the open devices)."""
+    slm = rig.slm
+    if slm is None:
+        slm_line = DeviceLine("SLM", "external SLM (not driven by angvel)")
+    else:
+        slm_line = _probe("SLM", lambda: _slm_text(slm.identity(), slm.constraints, repr(slm)))
+    dmd = rig.dmd
+
+    def dmd_text() -> str:
+        c = dmd.constraints
+        return f"{dmd.identity()}; {c.columns} × {c.rows} mirrors; {rig.port!r}; {dmd.state.value}"
+
+    return (slm_line, _probe("DMD", dmd_text), _probe("DAQ", lambda: str(rig.daq.identity)))
+
+
+def _slm_text(ident: Any, panel: Any, where: str) -> str:
+    return (f"{ident.vendor} {ident.model} s/n {ident.serial or '—'} ({ident.driver}; "
+            f"{panel.width} × {panel.height} px, {panel.bit_depth}-bit); {where}")
 
 
 def _probe(role: str, open_and_describe: Callable[[], str]) -> DeviceLine:
@@ -89,11 +116,10 @@ def _probe(role: str, open_and_describe: Callable[[], str]) -> DeviceLine:
 
 def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
     """Open and close each real device once to show who answers."""
-    from angvel.drivers.bench import build_daq
-    from angvel.drivers.dmd.lightcrafter import LightCrafter4500
+    from angvel.drivers.compose import build_rig
 
     def dmd() -> str:
-        dev = LightCrafter4500()
+        dev = build_rig(config).dmd
         dev.open()
         try:
             return f"{dev.identity()}; {dev.state.value}"
@@ -101,7 +127,7 @@ def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
             dev.close()
 
     def daq() -> str:
-        drv = build_daq(config)
+        drv = build_rig(config).daq
         drv.open()
         try:
             return str(drv.identity)
@@ -118,25 +144,44 @@ def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
     return (slm_line, _probe("DMD", dmd), _probe("DAQ", daq))
 
 
-def connect_rig(config: RigConfig) -> Connection:
+#: Makes the open validation rig of a configuration with the GUI thread's caller (worker thread).
+RigFactory = Callable[[RigConfig, Any], Any]
+
+
+def connect_rig(config: RigConfig, caller: Any = None, factory: RigFactory | None = None) -> Connection:
     """Build the rig of ``config`` and describe its devices (worker thread).
 
-    The virtual bench is built (:func:`angvel.drivers.bench.build_rig`); a rig that the wizard cannot
-    run (:func:`rig_runnable`) has its devices probed one by one so an absent one is named.
+    ``factory(config, caller)`` makes the rig when given (a composition a rig file cannot
+    describe yet, e.g. :func:`angvel.gui.wizard.qt_rig.simulated_video_rig`); otherwise a rig with
+    Qt windows is composed by :func:`angvel.gui.wizard.qt_rig.compose_qt_rig` with ``caller`` (a
+    :class:`~angvel.gui.gui_thread.GuiThreadCaller`), and any other by
+    :func:`angvel.drivers.compose.build_rig`. A rig that cannot be built or run
+    (:func:`rig_runnable`) has its devices probed one by one so an absent one is named.
     Never raises for a missing device: the errors are in the returned lines.
     """
-    from angvel.drivers.bench import build_rig
+    from angvel.drivers.compose import build_rig
 
     try:
         check_validation_rig(config)
     except AngvelError as exc:
         return Connection(None, (), str(exc))
-    why = rig_runnable(config)
+    if factory is not None or (caller is not None and has_qt_devices(config)):
+        try:
+            rig = factory(config, caller) if factory is not None else compose_qt_rig(config, caller)
+        except Exception as exc:  # a driver's own failure too: shown, never raised
+            text = str(exc) if isinstance(exc, AngvelError) else f"{type(exc).__name__}: {exc}"
+            devices = _probe_hardware(config) if not config.is_virtual else ()
+            return Connection(None, devices, f"the rig could not be built: {text}")
+        from angvel.drivers.bench import VirtualBench
+
+        lines = _bench_devices(rig) if isinstance(rig, VirtualBench) else _rig_devices(rig)
+        return Connection(rig, lines)
+    why = rig_runnable(config, caller is not None)
     if why:
         devices = _probe_hardware(config) if not config.is_virtual else ()
         return Connection(None, devices, why)
     try:
-        rig = build_rig(config)
+        rig = build_rig(config).open_validation()
     except AngvelError as exc:
         return Connection(None, (), f"the rig could not be built: {exc}")
     return Connection(rig, _bench_devices(rig))

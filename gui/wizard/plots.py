@@ -41,8 +41,17 @@ class BurstPlot(pg.PlotWidget):
         self.setYRange(-0.05, 1.05, padding=0)
         self._n = 0
 
-    def show_bursts(self, measured: np.ndarray | None, simulated: np.ndarray | None, title: str = "") -> None:
-        """Draw both bursts, each normalised to its maximum, against frame number."""
+    def set_frames(self, n: int) -> None:
+        """Fix the frame axis at 0 … ``n`` − 1 (e.g. the longest burst of a grid): later bursts
+        up to that long are drawn without moving the axis."""
+        if n > 0 and n != self._n:
+            self._n = n
+            self.setXRange(0, n - 1, padding=0.01)
+
+    def show_bursts(self, measured: np.ndarray | None, simulated: np.ndarray | None, title: str = "",
+                    keep_range: bool = False) -> None:
+        """Draw both bursts, each normalised to its maximum, against frame number; the frame
+        axis follows the burst's length unless ``keep_range`` (then it only grows)."""
         n = 0
         for curve, values in ((self.measured, measured), (self.simulated, simulated)):
             if values is None:
@@ -51,9 +60,8 @@ class BurstPlot(pg.PlotWidget):
                 v = normalized(values)
                 curve.setData(np.arange(v.size), v)
                 n = max(n, v.size)
-        if n and n != self._n:
-            self._n = n
-            self.setXRange(0, n - 1, padding=0.01)
+        if n and (n > self._n or (n != self._n and not keep_range)):
+            self.set_frames(n)
         if title:
             self.setTitle(title, color="k")
 

@@ -4,10 +4,16 @@ pass/fail of the mean against the threshold (paper: 0.90), and saving the report
 The numbers are those of :class:`angvel.instrument.validate.run.ValidationResult`; the report is
 :func:`angvel.instrument.validate.report.write_report` (``report.json`` and ``figure.png``) plus the
 per-run bursts (``bursts.npz``), written on the compute thread into the chosen directory.
+
+A grid that was stopped (or failed) part-way has no verdict, but its runs can be saved with
+"Save partial report": ``report.json`` of the runs made (:func:`partial_report_dict`: it says
+``"partial": true`` and how many of how many points were run, lists the points not run, and has
+no pass/fail) and their ``bursts.npz``; no ``figure.png``, whose map needs every point.
 """
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 
 import numpy as np
@@ -26,10 +32,11 @@ from PySide6.QtWidgets import (
     QWizardPage,
 )
 
-from angvel.instrument.validate.report import write_report
-from angvel.instrument.validate.run import ValidationResult
+from angvel.instrument.validate.report import report_dict, write_report
+from angvel.instrument.validate.run import RunResult, ValidationResult
 
 from angvel.gui.wizard.jobs import JobResult
+from angvel.gui.wizard.runner import RunOutcome
 from angvel.gui.wizard.state import WizardState
 from angvel.gui.wizard.widgets import MessageLabel
 
@@ -40,17 +47,60 @@ def save_results(result: ValidationResult, out_dir: Path) -> tuple[Path, ...]:
     """Write report.json and figure.png (angvel.instrument.validate.report) and bursts.npz (every
     run's D px, Ω rad/s, correlation and measured / simulated bursts) into ``out_dir``."""
     report, figure = write_report(result, out_dir)
-    bursts = Path(out_dir) / "bursts.npz"
+    return (report, figure, write_bursts(result.runs, Path(out_dir) / "bursts.npz"))
+
+
+def write_bursts(runs: tuple[RunResult, ...], path: Path) -> Path:
+    """Write every run's D px, Ω rad/s, correlation and measured / simulated bursts to the
+    ``.npz`` file ``path``; returns it."""
     arrays: dict[str, np.ndarray] = {
-        "D_px": np.array([r.point.D for r in result.runs]),
-        "omega_rad_s": np.array([r.point.omega for r in result.runs]),
-        "correlation": result.correlations,
+        "D_px": np.array([r.point.D for r in runs]),
+        "omega_rad_s": np.array([r.point.omega for r in runs]),
+        "correlation": np.array([r.correlation for r in runs]),
     }
-    for k, r in enumerate(result.runs):
+    for k, r in enumerate(runs):
         arrays[f"measured_{k:03d}"] = r.measured
         arrays[f"simulated_{k:03d}"] = r.simulated
-    np.savez_compressed(bursts, **arrays)
-    return (report, figure, bursts)
+    np.savez_compressed(path, **arrays)
+    return path
+
+
+def partial_report_dict(outcome: RunOutcome) -> dict:
+    """report.json of a grid stopped or failed part-way: :func:`~angvel.instrument.validate.report.report_dict`
+    of the runs made, marked ``partial`` with ``n_runs_done`` of ``n_runs_planned``, why it
+    stopped, the points not run, no verdict (``passed`` null) and no figure. Raises
+    ValueError for an outcome without runs or a complete one."""
+    result = outcome.partial
+    if result is None or outcome.complete:
+        raise ValueError("a partial report needs a grid stopped part-way with at least one run made")
+    done, planned = len(result.runs), outcome.n_planned
+    why = "stopped by the user" if outcome.cancelled else f"failed: {outcome.error}"
+    full = report_dict(result)
+    full.update(
+        passed=None,
+        verdict=f"INCOMPLETE: {done} of {planned} points run ({why}); mean of the runs made "
+        f"{result.mean:.4f} ± {result.std:.4f}; no verdict",
+        figure={"file": None, "note": "figure.png maps every point of the grid: not written for a partial grid"},
+    )
+    return {
+        "partial": True,
+        "n_runs_done": done,
+        "n_runs_planned": planned,
+        "stopped": why,
+        "points_not_run": [p.describe() for p in result.grid.points[done:]],
+        **full,
+    }
+
+
+def save_partial_results(outcome: RunOutcome, out_dir: Path) -> tuple[Path, ...]:
+    """Write :func:`partial_report_dict` as report.json and the runs made as bursts.npz into
+    ``out_dir`` (created); returns both paths."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    report = out / "report.json"
+    report.write_text(json.dumps(partial_report_dict(outcome), indent=2) + "\n")
+    assert outcome.partial is not None  # checked by partial_report_dict
+    return (report, write_bursts(outcome.partial.runs, out / "bursts.npz"))
 
 
 class ResultsPage(QWizardPage):
@@ -76,12 +126,16 @@ class ResultsPage(QWizardPage):
         self.out_dir.setToolTip("the directory of the raw data; report.json, figure.png and bursts.npz go there")
         self.browse = QPushButton("Browse…")
         self.save_button = QPushButton("Save report")
+        self.save_partial_button = QPushButton("Save partial report")
+        self.save_partial_button.setToolTip("report.json (marked partial) and bursts.npz of the runs made")
+        self.save_partial_button.setEnabled(False)
         self.message = MessageLabel()
         row = QHBoxLayout()
         row.addWidget(QLabel("Save into"))
         row.addWidget(self.out_dir, 1)
         row.addWidget(self.browse)
         row.addWidget(self.save_button)
+        row.addWidget(self.save_partial_button)
         layout = QVBoxLayout(self)
         layout.addWidget(self.verdict)
         layout.addWidget(self.table, 1)
@@ -90,6 +144,7 @@ class ResultsPage(QWizardPage):
 
         self.browse.clicked.connect(self._browse)
         self.save_button.clicked.connect(self.save)
+        self.save_partial_button.clicked.connect(self.save_partial)
         state.compute.signals.done.connect(self._job_done)
         state.outcome_changed.connect(self.initializePage)
 
@@ -98,6 +153,7 @@ class ResultsPage(QWizardPage):
         outcome = self.state.outcome
         self.table.setRowCount(0)
         self.message.clear()
+        self.save_partial_button.setEnabled(False)
         if outcome is None or not outcome.runs:
             self.verdict.setText("No runs were made." if outcome is not None else "")
             self.save_button.setEnabled(False)
@@ -132,7 +188,9 @@ class ResultsPage(QWizardPage):
                 f"{len(corr)} of {outcome.n_planned} runs — no verdict. Runs made: {stats}."
             )
             self.save_button.setEnabled(False)
-            self.message.info("the report needs every run of the grid (its figure maps the whole grid): run it again to save one")
+            self.save_partial_button.setEnabled(outcome.partial is not None)
+            self.message.info("the full report needs every point of the grid (its figure maps the whole grid); "
+                              "Save partial report writes report.json, marked partial, and bursts.npz of the runs made")
 
     @property
     def mean(self) -> float | None:
@@ -154,6 +212,20 @@ class ResultsPage(QWizardPage):
         self.message.info(f"writing into {out}…")
         self.state.compute.submit("save", lambda report: save_results(result, out))
 
+    def save_partial(self) -> None:
+        """Write the report of the runs made of a stopped or failed grid (compute thread)."""
+        outcome = self.state.outcome
+        if outcome is None or outcome.complete or outcome.partial is None:
+            return
+        text = self.out_dir.text().strip()
+        if not text:
+            self.message.error("choose a directory to save into")
+            return
+        out = Path(text).expanduser()
+        self.save_partial_button.setEnabled(False)
+        self.message.info(f"writing the partial report into {out}…")
+        self.state.compute.submit("save", lambda report: save_partial_results(outcome, out))
+
     def _browse(self) -> None:
         d = QFileDialog.getExistingDirectory(self, "Directory of the raw data", self.out_dir.text())
         if d:
@@ -162,7 +234,9 @@ class ResultsPage(QWizardPage):
     def _job_done(self, result: JobResult) -> None:
         if result.tag != "save":
             return
-        self.save_button.setEnabled(self.state.outcome is not None and self.state.outcome.complete)
+        outcome = self.state.outcome
+        self.save_button.setEnabled(outcome is not None and outcome.complete)
+        self.save_partial_button.setEnabled(outcome is not None and not outcome.complete and outcome.partial is not None)
         if result.ok:
             self.state.saved = tuple(result.value)
             paths = result.value

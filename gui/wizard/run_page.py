@@ -12,10 +12,11 @@ from __future__ import annotations
 import numpy as np
 import pyqtgraph as pg
 from PySide6.QtCore import Signal
-from PySide6.QtWidgets import QHBoxLayout, QLabel, QProgressBar, QPushButton, QVBoxLayout, QWizard, QWizardPage
+from PySide6.QtWidgets import QHBoxLayout, QProgressBar, QPushButton, QVBoxLayout, QWizard, QWizardPage
 
 from angvel.instrument.validate.run import RunResult
 
+from angvel.gui.panels.elided import ElidedLabel
 from angvel.gui.wizard.jobs import JobResult
 from angvel.gui.wizard.plots import BurstPlot
 from angvel.gui.wizard.runner import CancelToken, RunOutcome, run_cancellable
@@ -38,12 +39,14 @@ class RunPage(QWizardPage):
         self._runs: list[RunResult] = []
 
         self.start_button = QPushButton("Start")
-        self.stop_button = QPushButton("Stop after this run")
+        self.stop_button = QPushButton("Stop")
+        self.stop_button.setToolTip("end the grid after the point being recorded; the points made can be saved")
         self.stop_button.setEnabled(False)
         self.progress = QProgressBar()
         self.progress.setFormat("%v / %m runs")
-        self.status = QLabel("not started")
-        self.status.setWordWrap(True)
+        # two lines of fixed height: a new status never re-lays out the page (a repaint of the
+        # plots is most of what the GUI thread does during a run)
+        self.status = ElidedLabel("not started", lines=2, wrap=True)
         self.plot = BurstPlot("latest run")
         self.corr_plot = pg.PlotWidget(background="w")
         self.corr_plot.setTitle("normalised max cross-correlation (Eq. 2) per run", color="k")
@@ -118,7 +121,8 @@ class RunPage(QWizardPage):
         self.corr_plot.setXRange(0.5, len(grid) + 0.5)
         self.corr_plot.setYRange(0.8, 1.0)
         self._corr_low = 0.8
-        self.plot.show_bursts(None, None, "latest run")
+        self.plot.show_bursts(None, None)
+        self.plot.set_frames(max(check.frames))  # one frame axis for the whole grid
         self.status.setText("showing the hologram and uploading the first video…")
         self.message.clear()
         self._set_running(True)
@@ -131,7 +135,7 @@ class RunPage(QWizardPage):
         if self._token is not None and not self._token.cancelled:
             self._token.cancel()
             self.stop_button.setEnabled(False)
-            self.status.setText(self.status.text() + " — stopping after this run…")
+            self.status.setText(self.status.text() + " — stopping after this point…")
 
     # -- results ----------------------------------------------------------------------------------
 
@@ -152,9 +156,10 @@ class RunPage(QWizardPage):
         p = run.point
         self.status.setText(f"run {i + 1} of {n}: D = {p.D:g} px, Ω = {p.omega:g} rad/s, {run.n_frames} frames, "
                             f"R_xy = {run.correlation:.4f}"
-                            + (" — stopping after this run…" if self._token is not None and self._token.cancelled else ""))
-        self.plot.show_bursts(run.measured, run.simulated,
-                              f"run {i + 1}: D = {p.D:g} px, Ω = {p.omega:g} rad/s, R_xy = {run.correlation:.4f}")
+                            + (" — stopping after this point…" if self._token is not None and self._token.cancelled else ""))
+        # the title stays (the status line above says which run): a new title re-lays out the
+        # plot's axes, which doubles the cost of its repaint
+        self.plot.show_bursts(run.measured, run.simulated, keep_range=True)
         corr = np.array([r.correlation for r in self._runs])
         self.corr_points.setData(np.arange(1, corr.size + 1), corr)
         low = min(0.8, float(corr.min()) - 0.01)
@@ -175,7 +180,8 @@ class RunPage(QWizardPage):
         if outcome.complete:
             self.message.ok(f"{len(outcome.runs)} runs done in {outcome.result.elapsed_s:.1f} s")
         elif outcome.cancelled:
-            self.message.info(f"stopped after {len(outcome.runs)} of {outcome.n_planned} runs")
+            self.message.info(f"stopped after {len(outcome.runs)} of {outcome.n_planned} runs; "
+                              "Next: save a partial report of them")
         else:
             self.message.error(f"the run failed after {len(outcome.runs)} of {outcome.n_planned} runs: {outcome.error}")
         self.state.set_outcome(outcome)

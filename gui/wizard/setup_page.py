@@ -67,6 +67,11 @@ class SetupPage(QWizardPage):
             if state.config.is_virtual else "hardware rig"
         if not virtual:
             rig_text += f", from the rig configuration {state.config.name!r}"
+        screens = [f"{what} on screen {d.screen!r}" for what, d in (("SLM", state.config.slm),
+                                                                    ("video port", state.config.display))
+                   if d is not None and d.kind == "qt"]
+        if screens:
+            rig_text += f"; {' and '.join(screens)} (Qt windows, driven from the GUI thread)"
         form.addRow("Rig", QLabel(rig_text))
         form.addRow("Bench imperfections", self.imperfections)
         form.addRow("Bench noise seed", self.seed)

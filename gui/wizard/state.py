@@ -16,8 +16,9 @@ from angvel.instrument.sim.scene import Scene
 from angvel.instrument.validate.rig import RigConfig, validation_range_v
 from angvel.instrument.validate.run import VIRTUAL_FRAME_RATE_HZ, ValidationSettings
 
+from angvel.gui.gui_thread import GuiThreadCaller
 from angvel.gui.wizard.jobs import JobThread
-from angvel.gui.wizard.devices import Connection, connect_rig
+from angvel.gui.wizard.devices import Connection, RigFactory, connect_rig
 from angvel.gui.wizard.grid_fields import RIG_FRAME_RATE_HZ, GridCheck, GridFields, validation_settings
 from angvel.gui.wizard.preview import SimulatorCache
 from angvel.gui.wizard.runner import RunOutcome
@@ -26,8 +27,10 @@ from angvel.gui.wizard.runner import RunOutcome
 class WizardState(QObject):
     """Shared state of one wizard.
 
-    config: the rig (the virtual bench if None); the device thread is the only one that
-    calls the rig, the compute thread does everything else that may take a while.
+    config: the rig (the virtual bench if None); rig_factory: makes the rig instead of the
+    rig file's composition (:func:`~angvel.gui.wizard.devices.connect_rig`). The device thread
+    is the only one that calls the rig — its Qt windows through :attr:`caller`, on the GUI
+    thread —, the compute thread does everything else that may take a while.
     """
 
     scene_changed = Signal()
@@ -35,9 +38,13 @@ class WizardState(QObject):
     grid_changed = Signal()
     outcome_changed = Signal()
 
-    def __init__(self, config: RigConfig | None, parent: QObject | None = None) -> None:
+    def __init__(self, config: RigConfig | None, parent: QObject | None = None,
+                 rig_factory: RigFactory | None = None) -> None:
         super().__init__(parent)
         self.given_config = config
+        self.rig_factory = rig_factory
+        #: Runs the Qt devices' calls on the GUI thread for the device thread.
+        self.caller = GuiThreadCaller(self)
         self.config: RigConfig = config if config is not None else RigConfig.virtual()
         self.scene: Scene | None = None
         self.hologram_l: int | None = None
@@ -72,7 +79,7 @@ class WizardState(QObject):
         """Job of the device thread: connect ``config`` (:func:`connect_rig`), after closing
         a rig still open."""
         self._close_open_rig()
-        conn = connect_rig(config)
+        conn = connect_rig(config, self.caller, self.rig_factory)
         self._open_rig = conn.rig
         return conn
 
@@ -99,8 +106,11 @@ class WizardState(QObject):
 
     def shutdown(self, timeout_s: float = 5.0) -> bool:
         """Close the rig and end both threads, waiting up to ``timeout_s`` (s) each. Call
-        only when no run is in progress (a run ends first; see the wizard's close)."""
+        only when no run is in progress (a run ends first; see the wizard's close). A rig with
+        Qt windows is closed through the GUI thread: on the GUI thread, wait with
+        ``timeout_s = 0`` and let the event loop run until the threads' ``stopped`` signals."""
         self.close_devices()
         a = self.device.stop(timeout_s)
         b = self.compute.stop(timeout_s)
         return a and b
+

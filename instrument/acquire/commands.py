@@ -67,6 +67,8 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file; 'none' stops after the fit "
                         "(default: the rig's, else 'default')")
     m.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
+    m.add_argument("--json", type=Path, default=None, metavar="FILE",
+                   help="also write the summary as JSON to FILE (with the model's name and SHA-256)")
     m.set_defaults(func=cmd_measure)
 
     d = subparsers.add_parser(
@@ -113,19 +115,30 @@ def _rig(args: argparse.Namespace):
 
 
 def cmd_measure(args: argparse.Namespace) -> int:
-    """``angvel measure``: returns 0, or 1 if the DAQ, processing or recording failed."""
+    """``angvel measure``: the rig's DAQ from :func:`angvel.drivers.compose.build_rig`; returns
+    0, or 1 if the DAQ, processing or recording failed."""
+    from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.measure import run_measure
 
-    summary = run_measure(_rig(args), args.duration, record=args.record)
+    config = _rig(args)
+    with build_rig(config) as rig:
+        summary = run_measure(config, args.duration, driver=rig.daq, record=args.record)
+    if getattr(args, "json", None) is not None:
+        import json
+
+        args.json.write_text(json.dumps(summary.to_json(), indent=2) + "\n")
     return summary.exit_status
 
 
 def cmd_daemon(args: argparse.Namespace) -> int:
-    """``angvel daemon``: returns 0 after a clean stop, 1 after a fatal error."""
+    """``angvel daemon``: the rig's DAQ from :func:`angvel.drivers.compose.build_rig`; returns 0
+    after a clean stop, 1 after a fatal error."""
+    from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.daemon import run_daemon, with_overrides
 
-    rig = with_overrides(_rig(args), rotate_mb=args.rotate_mb, rotate_minutes=args.rotate_minutes)
-    return run_daemon(rig, record_dir=args.record_dir, status_file=args.status_file)
+    config = with_overrides(_rig(args), rotate_mb=args.rotate_mb, rotate_minutes=args.rotate_minutes)
+    with build_rig(config) as rig:
+        return run_daemon(config, driver=rig.daq, record_dir=args.record_dir, status_file=args.status_file)
 
 
 def cmd_analyze_recording(args: argparse.Namespace) -> int:
@@ -183,11 +196,13 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
         omegas: list[float] = []
         flagged = 0
         schema_id = FeatureSchema.from_id(predictor.schema_id).id if predictor is not None else cfg["schema"]["id"]
+        ident = predictor.identity if predictor is not None else {}
         with open(out, "w") as fh:
             for r in analyze_recording(rec, preset, args.scene, seed=args.seed, predictor=predictor,
                                        progress=bar.update if bar else None):
                 rec_json = r.to_json(rec.fs)
                 rec_json["schema"] = schema_id
+                rec_json["model"], rec_json["model_sha256"] = ident.get("name"), ident.get("sha256")
                 fh.write(json.dumps(rec_json) + "\n")
                 n += 1
                 if r.accepted:

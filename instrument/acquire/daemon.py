@@ -33,6 +33,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from typing import Any, TextIO
 
+from angvel.drivers.daq.base import DaqDriver
 from angvel.instrument.acquire.repair import repair_directory
 from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
@@ -82,6 +83,7 @@ def write_status_atomically(path: Path, status: dict) -> None:
 def run_daemon(
     rig: RigConfig,
     *,
+    driver: DaqDriver,
     record_dir: Path | None = None,
     status_file: Path | None = None,
     log_stream: TextIO | None = None,
@@ -93,6 +95,8 @@ def run_daemon(
     called from the main thread). Returns the exit status: 0 after a clean stop, 1 after a
     fatal error or a stop that overran its deadline.
 
+    driver: the rig's DAQ driver, closed (``angvel daemon`` makes it with
+    :func:`angvel.drivers.compose.build_rig`); the session opens and closes it.
     record_dir: record here (default: the rig's ``recording.directory``; neither: no
     recording); status_file: where to write the status every ``status_interval_s`` seconds;
     log_stream: where JSON log lines go (default stderr).
@@ -109,7 +113,7 @@ def run_daemon(
         for sig in (os_signal.SIGTERM, os_signal.SIGINT):
             previous[sig] = os_signal.signal(sig, lambda signum, _frame: _on_signal(signum, stop))
     try:
-        return _serve(rig, record_dir, status_file, stop, status_interval_s, log_interval_s)
+        return _serve(rig, driver, record_dir, status_file, stop, status_interval_s, log_interval_s)
     finally:
         for sig, h in previous.items():
             os_signal.signal(sig, h)
@@ -126,6 +130,7 @@ def _on_signal(signum: int, stop: threading.Event) -> None:
 
 def _serve(
     rig: RigConfig,
+    driver: DaqDriver,
     record_dir: Path | None,
     status_file: Path | None,
     stop: threading.Event,
@@ -140,7 +145,7 @@ def _serve(
         record = recording_settings_for(rig, directory=directory)
     else:
         log.warning("no recording directory (--record-dir or [recording] directory): results are not recorded")
-    session = LiveSession(rig, record=record)
+    session = LiveSession(rig, driver=driver, record=record)
     status_path = Path(status_file) if status_file is not None else None
 
     def publish_status(extra: dict | None = None) -> None:

@@ -3,12 +3,24 @@
 A consumer that falls behind the ring buffer is *not* an error: it gets an explicit
 :class:`~angvel.instrument.acquire.ring.SampleRange` of what it lost. These exceptions are for
 requests that cannot be carried out (a bad rig file, a call in the wrong state) and for
-failures that stop a component (the disk is full, the DAQ is gone).
+failures that stop a component (the disk is full, the DAQ is gone). :class:`RigConfigError`
+(a bad rig file) is defined with the base errors, :mod:`angvel.instrument.errors`, since the
+rig composition in :mod:`angvel.drivers` raises it too; it is named here for the live path.
 """
 
 from __future__ import annotations
 
-from angvel.instrument.errors import AngvelError, ParameterError
+from angvel.instrument.errors import AngvelError, RigConfigError
+
+__all__ = [
+    "AcquireError",
+    "RecorderError",
+    "RecordingFormatError",
+    "RecordingInUseError",
+    "RigConfigError",
+    "SessionError",
+    "StateError",
+]
 
 
 class AcquireError(AngvelError):
@@ -17,11 +29,6 @@ class AcquireError(AngvelError):
 
 class StateError(AcquireError):
     """A call that the component's current state does not allow (e.g. ``start`` twice)."""
-
-
-class RigConfigError(AcquireError, ParameterError):
-    """A rig configuration file or table is malformed; the message names the key
-    (``daq.driver``, ``recording.flush_interval_s``, ...) and the offending value."""
 
 
 class RecorderError(AcquireError):

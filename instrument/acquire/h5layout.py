@@ -172,7 +172,9 @@ class RunMetadata:
     scene_name, scene_hash, scene: the scene (its parameters as a dict); preset: the fitter
     preset (as a dict); model: regressor name ("none"); detector: detector settings (dict);
     schema: feature schema (dict); daq: driver name, identity, rate, range, channel; rig: the
-    rig configuration (dict); processing: worker settings; versions: software versions.
+    rig configuration (dict); processing: worker settings; versions: software versions;
+    model_identity: the model's ``{"name", "sha256"}`` (its card's name and the SHA-256 of its
+    .onnx file; None without a model).
     """
 
     run_id: str
@@ -189,6 +191,7 @@ class RunMetadata:
     rig: dict = field(default_factory=dict)
     processing: dict = field(default_factory=dict)
     versions: dict = field(default_factory=dict)
+    model_identity: dict | None = None
 
     @property
     def start_utc(self) -> str:

@@ -29,12 +29,14 @@ from typing import TextIO
 import numpy as np
 from scipy import stats
 
+from angvel.drivers.daq.base import DaqDriver
 from angvel.instrument.acquire.bus import FullPolicy
 from angvel.instrument.acquire.results import LiveResult
 from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.running import LogHistogram, RunningMoments
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
 from angvel.instrument.acquire.worker import MAX_REASONS, REASON_OTHER
+from angvel.instrument.errors import ParameterError
 from angvel.instrument.sim.stream import TransitTruth
 
 #: Confidence level of the intervals in the summary.
@@ -395,6 +397,48 @@ class MeasureSummary:
     stopped_in_time: bool
     recent_true_omega: list[float | None] = field(default_factory=list)
     run_warning: str | None = None
+    model_identity: dict | None = None
+
+    def to_json(self) -> dict:
+        """The summary as a JSON-ready dict (``angvel measure --json``): the counts, rates and
+        latency, ``model`` and ``model_sha256`` (the model's card name and the SHA-256 of its
+        .onnx file; null without a model), the Ω statistics over the unflagged estimates, the
+        truth score on a simulated flow, the recording, errors and the exit status. A value
+        that does not exist (no estimate, a CI of one value) is null, never NaN."""
+
+        def num(v: float | None) -> float | None:
+            return float(v) if v is not None and math.isfinite(v) else None
+
+        ident = self.model_identity or {}
+        o = self.omega
+        out: dict = {
+            "duration_s": self.duration_s, "samples": self.samples, "fs_hz": self.fs,
+            "bursts": self.bursts, "accepted": self.accepted, "acceptance": self.acceptance,
+            "rejected": self.rejected, "skipped_overload": self.skipped_overload,
+            "skipped_stopped": self.skipped_stopped, "reasons": dict(self.reasons),
+            "overruns": self.overruns, "lost_samples": self.lost_samples,
+            "latency_p50_s": num(self.latency_p50_s), "latency_p99_s": num(self.latency_p99_s),
+            "model": ident.get("name"), "model_sha256": ident.get("sha256"),
+            "omega": None if o is None else {
+                "n": o.n, "mean": num(o.mean), "std": num(o.std), "ci_low": num(o.low),
+                "ci_high": num(o.high), "confidence": o.confidence,
+            },
+            "flagged": self.flagged, "truth": None, "recording": self.recording,
+            "failure": self.failure, "recorder_error": self.recorder_error,
+            "stopped_in_time": self.stopped_in_time, "run_warning": self.run_warning,
+            "exit_status": self.exit_status,
+        }
+        t = self.truth
+        if t is not None:
+            te = t.error
+            out["truth"] = {
+                "transits": t.transits, "detected": t.detected, "missed": t.missed, "split": t.split,
+                "merged": t.merged, "spurious": t.spurious, "unflagged_matches": te.n,
+                "bias": num(te.error.mean) if te.n else None, "rms": num(te.error.rms) if te.n else None,
+                "median_relative_error": num(te.relative.quantile(0.5)),
+                "within_sigma": te.within / te.n if te.n and te.std_finite else None,
+            }
+        return out
 
     @property
     def acceptance(self) -> float:
@@ -438,6 +482,7 @@ def run_measure(
     rig: RigConfig,
     duration_s: float,
     *,
+    driver: DaqDriver | None = None,
     record: Path | None = None,
     out: TextIO = sys.stdout,
     err: TextIO = sys.stderr,
@@ -448,12 +493,17 @@ def run_measure(
     """Run ``rig`` for ``duration_s`` seconds (wall clock; Ctrl-C / SIGTERM end it early),
     print the live line to ``err`` and the summary to ``out``; returns the summary.
 
-    record: write the run to this HDF5 file (must not exist). session: a prepared session to
-    run instead of building one (tests). Raises the session's start errors (AngvelError).
+    driver: the rig's DAQ driver, closed (``angvel measure`` makes it with
+    :func:`angvel.drivers.compose.build_rig`); record: write the run to this HDF5 file (must not
+    exist); session: a prepared session to run instead (tests; then ``driver`` and ``record``
+    are the session's). Raises ParameterError when neither ``driver`` nor ``session`` is given,
+    and the session's start errors (AngvelError).
     """
     if session is None:
+        if driver is None:
+            raise ParameterError("run_measure needs the rig's DAQ driver (driver=) or a prepared session (session=)")
         rec_settings = recording_settings_for(rig, path=Path(record)) if record is not None else None
-        session = LiveSession(rig, record=rec_settings)
+        session = LiveSession(rig, driver=driver, record=rec_settings)
     stop_asked = threading.Event()
     previous: dict = {}
     if handle_signals and threading.current_thread() is threading.main_thread():
@@ -558,6 +608,7 @@ def summarize(
         stopped_in_time=stopped_in_time,
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
+        model_identity=session.model_identity,
     )
 
 
@@ -606,6 +657,8 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
         f"rejected {s.rejected}, skipped (overload) {s.skipped_overload}, skipped (stopped) {s.skipped_stopped}"
     )
     lines.append(f"not accepted: {rej}")
+    if s.model_identity:
+        lines.append(f"model {s.model_identity['name']} (sha256 {s.model_identity['sha256']})")
     if s.latency_p50_s is not None:
         lines.append(
             f"latency, burst end to result: p50 {1e3 * s.latency_p50_s:.0f} ms, p99 {1e3 * (s.latency_p99_s or 0):.0f} ms"

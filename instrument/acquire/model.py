@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument.acquire.results import flag_bits
-from angvel.instrument.acquire.runcheck import ModelExpectation, RunCheck
+from angvel.instrument.regress.runcheck import ModelExpectation, RunCheck
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.envelope import EnvelopeVerdict
 from angvel.instrument.regress.runtime import FLAG_ENVELOPE, BUNDLED, OmegaModel, bundled_model_path, resolve_model
@@ -79,7 +79,7 @@ class ModelPredictor:
         self.model = model
         self.schema_id: str = str(model.card["schema"])
         self._scene_flags = 0  # bits every estimate carries (the run's scene outside the envelope)
-        #: The run-level check of this run (:mod:`angvel.instrument.acquire.runcheck`); the
+        #: The run-level check of this run (:mod:`angvel.instrument.regress.runcheck`); the
         #: live worker feeds it every estimated burst and flags the rest of a run it warns about.
         self.run_check = RunCheck(ModelExpectation.from_card(model.card))
 
@@ -87,6 +87,11 @@ class ModelPredictor:
     def name(self) -> str:
         """The model's name (from its card)."""
         return self.model.name
+
+    @property
+    def identity(self) -> dict[str, str]:
+        """The model's name and the SHA-256 of its .onnx file (:attr:`OmegaModel.identity`)."""
+        return self.model.identity
 
     @property
     def trained_preset(self) -> str | None:

@@ -3,8 +3,9 @@ the DMD and its video port, the scene, fitter preset and Ω model, processing an
 validated completely when it is loaded. The live path (``angvel measure``, ``angvel daemon``,
 the lab window) uses ``[daq]``, ``[analysis]``, ``[processing]`` and ``[recording]``; the
 validation (``angvel validate``, the wizard) uses ``[slm]``, ``[dmd]``, ``[display]`` and the
-DAQ. :func:`angvel.drivers.bench.build_rig` composes the devices; this module is data only
-(the DAQ registry is looked up when a file is loaded, never on import).
+DAQ. Every one of them gets its devices from :func:`angvel.drivers.compose.build_rig`, in the
+command-line layer; this module is data only and builds no device (the DAQ registry is
+looked up when a file is loaded, to check the driver's name and options, never on import).
 
 Every error names the key (``daq.driver``, ``slm.kind``, ``daq.options.url``) and the
 offending value; unknown sections and keys are errors, not silently ignored
@@ -52,7 +53,9 @@ needs a simulated DAQ (``sim-serial`` or ``bench``) and the emulator's in-proces
 (``display.kind = "simulated"``, the default with it); a real DMD needs a real DAQ, real light
 (``slm.kind`` "qt" or "external") and a screen as its video port (``display.kind = "qt"``).
 ``rig.clock``, ``rig.seed`` and ``rig.imperfections`` set up the virtual bench and are allowed
-only with ``dmd.kind = "simulated"``.
+only with ``dmd.kind = "simulated"``. There, ``daq.driver = "bench"`` is a DAQ on the bench's
+own photodetector — one bench: what its SLM shows and its DMD plays is what that DAQ samples —
+so its seed, imperfections and clock are the rig's, never ``daq.options``.
 
 Validation rig files of the old format (``[daq] kind = "bench"``, ``options = {...}``) still
 load: ``daq.kind`` is read as ``daq.driver`` (with one warning line saying to rename it).
@@ -68,9 +71,8 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from angvel.instrument.acquire.errors import RigConfigError
 from angvel.instrument.acquire.model import check_model_spec
-from angvel.instrument.errors import AngvelError
+from angvel.instrument.errors import AngvelError, RigConfigError
 from angvel.instrument.signal.presets import PRESETS
 
 if TYPE_CHECKING:
@@ -235,14 +237,17 @@ class RigConfig:
         """True when the rig has what a validation run drives: an SLM, a DMD and its video port."""
         return self.slm is not None and self.dmd is not None and self.display is not None
 
-    def daq_options(self) -> dict:
-        """The keyword options the ``[daq]`` driver is made with: ``daq.options``, and for the
-        bench DAQ of a virtual-bench rig the rig's ``seed``, ``imperfections`` and ``clock``
-        (one bench, one set of settings)."""
-        options = dict(self.daq.options)
-        if self.daq.driver == BENCH_DRIVER and self.is_virtual:
-            options.update(seed=self.seed, imperfections=self.imperfections, paced=self.clock == "paced")
-        return options
+    def require_validation(self) -> None:
+        """Raise RigConfigError, naming the missing section, if the rig lacks a device a
+        validation run drives (an SLM, a DMD, its video port)."""
+        where = f"rig file {self.source!r}" if self.source else f"rig {self.name!r}"
+        for table in ("dmd", "slm", "display"):
+            if getattr(self, table) is None:
+                raise RigConfigError(
+                    f"{where} has no [{table}] section: a validation run needs an SLM, a DMD and its video port; "
+                    "for the virtual bench add [dmd] kind = 'simulated' (docs/rigs/virtual-bench.toml), for a lab "
+                    "rig see docs/rigs/paper-lab.toml"
+                )
 
     @classmethod
     def virtual(cls, imperfections: str = "default", seed: int = 0, clock: str = "free") -> RigConfig:
@@ -625,16 +630,3 @@ def _recording(t: _Table, base_dir: Path | None) -> RecordingSection:
     fsync = t.get("fsync", bool, True)
     t.done()
     return RecordingSection(directory, flush, rotate_mb, rotate_min, free, fsync)
-
-
-def build_driver(rig: RigConfig) -> DaqDriver:
-    """A new, closed driver for the rig's ``[daq]`` section from the DAQ registry, with
-    :meth:`RigConfig.daq_options`. Raises RigConfigError naming ``daq.options`` if the driver
-    refuses its options."""
-    from angvel.drivers.daq import create_driver
-    from angvel.drivers.daq.errors import DaqError
-
-    try:
-        return create_driver(rig.daq.driver, **rig.daq_options())
-    except DaqError as exc:
-        raise RigConfigError(f"{rig.source or 'rig'}: daq.options: {exc}") from exc

@@ -28,7 +28,7 @@ from angvel.instrument.acquire.model import load_predictor
 from angvel.instrument.acquire.recorder import Recorder, RecordingSettings
 from angvel.instrument.acquire.h5layout import RunMetadata, detector_settings_to_dict, software_versions
 from angvel.instrument.acquire.results import LiveResult, OmegaPredictor
-from angvel.instrument.acquire.rig import RigConfig, build_driver
+from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.ring import RingBuffer
 from angvel.instrument.acquire.source import DaqSettings, DaqSource, ReconnectPolicy
 from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
@@ -64,8 +64,10 @@ def recording_settings_for(rig: RigConfig, *, path: Path | None = None, director
 class LiveSession:
     """One live run (see the module docstring). A context manager: leaving it stops the run.
 
-    rig: what to run; record: recording settings (None: no recording); driver: use this DAQ
-    driver instead of building the rig's (tests, benchmarks); predictor: Ω regressor
+    rig: what to run; driver: the rig's DAQ driver, closed (the session opens, runs and
+    closes it; the command-line layer makes it from the rig file with
+    :func:`angvel.drivers.compose.build_rig`, tests and benchmarks may give any other);
+    record: recording settings (None: no recording); predictor: Ω regressor
     (default: the rig's model); executor: a fit pool to share (else the worker makes one);
     detector: detector settings to use (else derived from the scene for the DAQ's rate —
     ~0.5 s); max_samples: end the run after this many samples; throttle_hz: pace a
@@ -76,8 +78,8 @@ class LiveSession:
         self,
         rig: RigConfig,
         *,
+        driver: DaqDriver,
         record: RecordingSettings | None = None,
-        driver: DaqDriver | None = None,
         predictor: OmegaPredictor | None = None,
         executor: cf.Executor | None = None,
         detector: DetectorSettings | None = None,
@@ -130,8 +132,9 @@ class LiveSession:
 
     def start(self, timeout_s: float = 60.0) -> None:
         """Open the DAQ, start the fit pool, the recorder and the worker, then start acquiring.
-        Raises SessionError (DAQ or fit pool), RecorderError (file), RigConfigError, and leaves
-        nothing running when it raises."""
+        Raises SessionError (DAQ or fit pool, a model the scene does not fit), RecorderError
+        (file), SceneError or ParameterError (scene, model), and leaves nothing running when it
+        raises."""
         self.sm.move(RunState.STARTING)
         try:
             self._start(timeout_s)
@@ -165,8 +168,7 @@ class LiveSession:
                 f"model {a.model!r} was trained on features of fitter preset {trained!r}; preset "
                 f"{preset.name!r} gives features it has never seen (use preset {trained!r} or another model)"
             )
-        driver = self._driver if self._driver is not None else build_driver(rig)
-        self._driver = driver
+        driver = self._driver
         d = rig.daq
         ring = RingBuffer(max(1 << 16, int(rig.processing.ring_seconds * d.rate_hz)))
         self.ring = ring
@@ -217,6 +219,7 @@ class LiveSession:
             rig=rig.to_dict(),
             processing=asdict(self.processing_settings),
             versions=software_versions(),
+            model_identity=self.model_identity,
         )
         if warm_up is not None:
             assert isinstance(self._executor, cf.ProcessPoolExecutor)
@@ -329,6 +332,13 @@ class LiveSession:
         return self.source.fs if self.source is not None else float(self.rig.daq.rate_hz)
 
     @property
+    def model_identity(self) -> dict | None:
+        """The Ω model's ``{"name", "sha256"}`` (:attr:`OmegaModel.identity`: its card's name,
+        the SHA-256 of its .onnx file); None without a model or for a predictor that has none."""
+        ident = getattr(self._predictor, "identity", None)
+        return dict(ident) if isinstance(ident, dict) else None
+
+    @property
     def sim_device(self) -> Any:
         """The simulated DAQ device behind a ``sim-serial`` driver (its fault log, sessions and
         flows), or None for real hardware."""
@@ -401,12 +411,15 @@ class LiveSession:
         errors = [e for e in (self.failed, rec.error if rec else None) if e is not None]
         published = st.published if st is not None else 0
         accepted = st.accepted if st is not None else 0
+        ident = self.model_identity or {}
         out: dict[str, Any] = {
             "state": self.sm.state.value,
             "time_unix": now,
             "started_unix": started,
             "elapsed_s": (now - started) if started else 0.0,
             "rig": self.rig.name,
+            "model": ident.get("name"),
+            "model_sha256": ident.get("sha256"),
             "daq": {
                 "driver": self.rig.daq.driver,
                 "identity": src.identity if src else "",

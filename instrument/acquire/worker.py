@@ -51,12 +51,12 @@ from angvel.instrument.acquire.results import (
     skipped,
 )
 from angvel.instrument.acquire.ring import RingBuffer, RingConsumer
-from angvel.instrument.acquire.runcheck import RunCheck, burst_summary
+from angvel.instrument.regress.runcheck import RunCheck, burst_summary
 from angvel.instrument.acquire.running import LogHistogram, RecentWindow
 from angvel.instrument.acquire.state import FINAL_STATES, RunState, StateMachine
 from angvel.instrument.checks import integer, positive_float
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.runtime import FLAG_RUN, FLAG_UNLIKE
+from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS, FLAG_RUN, FLAG_UNLIKE
 from angvel.instrument.signal.analysis import BurstResult
 from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
 from angvel.instrument.signal.features import FeatureSchema
@@ -535,7 +535,8 @@ class ProcessingWorker:
         the model's scene."""
         if not r.accepted or r.omega is None or r.analysis.features is None:
             return r
-        warning = check.add(burst_summary(r.analysis, self._feature_names, bool(r.flags & FLAG_BITS[FLAG_UNLIKE])))
+        warning = check.add(burst_summary(r.analysis, self._feature_names, bool(r.flags & FLAG_BITS[FLAG_UNLIKE]),
+                                          bool(r.flags & FLAG_BITS[FLAG_AMBIGUOUS])))
         if warning is not None:
             self.stats.run_warning = warning
             log.warning("%s", warning)

@@ -172,9 +172,9 @@ def add_subcommands(sub, float_type) -> None:
     d.add_argument("--preset", default="balanced", choices=list(PRESETS))
     d.add_argument("--reparam", type=int, default=3, help="parameterizations per burst with different tails (paper: 3)")
     d.add_argument("--chunk-size", type=int, default=250, help="transits per seeded chunk")
-    d.add_argument("--schema-version", type=int, default=1, choices=[1, 2, 3],
+    d.add_argument("--schema-version", type=int, default=1, choices=[1, 2, 3, 4],
                    help="feature schema: 1 = the paper's 29 numbers, 2 = those plus the burst shape, "
-                        "3 = inputs on the burst's own scale, fixed K = 2|l| (docs/signal.md)")
+                        "3 = inputs on the burst's own scale, fixed K = 2|l|, 4 = v3 without the Gaussian slots (docs/signal.md)")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dataset)
 

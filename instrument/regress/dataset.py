@@ -19,6 +19,8 @@ Layout of ``train.h5``::
         omega, R, D, phi   (n,) float64 truth per transit (rad/s, px, px, rad)
         status        (n,) str          "" (≥ 1 accepted parameterization) or why not
         core_samples  (n,) int64        samples in the detected burst core (0 if none)
+        noise_sigma   (n,) float64      the detector's noise σ for the burst, V (0 if none;
+                                        absent in sets made before it existed)
 """
 
 from __future__ import annotations
@@ -52,7 +54,9 @@ class DatasetSpec:
     seed: master seed; chunk_size: transits per chunk; preset: fitter preset; n_reparam:
     parameterizations per burst (paper: up to 3); schema_version: feature schema (1, 2 or 3);
     detector_scene: the scene whose burst-detector tuning is used (default: ``scene``'s own) —
-    a held-out set of a changed scene is detected as a model's live run would detect it."""
+    a held-out set of a changed scene is detected as a model's live run would detect it;
+    flank_cut: the samples of each transit's power below this fraction of its peak are zeroed
+    (:class:`FlowStream`'s ``flank_cut``; None: the flanks stay) — held-out sets of the flank test."""
 
     scene: str
     n_bursts: int
@@ -62,6 +66,7 @@ class DatasetSpec:
     n_reparam: int = 3
     schema_version: int = 1
     detector_scene: str | None = None
+    flank_cut: float | None = None
 
     def __post_init__(self) -> None:
         if self.n_bursts < 1:
@@ -95,6 +100,7 @@ class ChunkResult:
     status: list[str]
     core_samples: np.ndarray
     seconds: float = 0.0
+    noise_sigma: np.ndarray | None = None
 
 
 @functools.lru_cache(maxsize=2)
@@ -106,13 +112,26 @@ def _simulator(scene: Scene) -> Simulator:
 
 
 def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, k: int) -> ChunkResult:
-    """Simulate, detect and parameterize chunk ``k`` of ``spec`` (pure function of its inputs)."""
+    """Simulate, detect and parameterize chunk ``k`` of ``spec`` (pure function of its inputs).
+
+    BLAS runs on one thread here: a multi-threaded BLAS sums in an order that depends on how it
+    splits the work, and a fit that ends on another iterate moved r² by ~3e-9 (1 row in ~900),
+    so a set was not the same bit for bit from one run to the next. The chunks themselves run in
+    parallel, so nothing is lost."""
+    from threadpoolctl import threadpool_limits
+
+    with threadpool_limits(limits=1, user_api="blas"):
+        return _simulate_chunk(scene, settings, spec, k)
+
+
+def _simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, k: int) -> ChunkResult:
     t0 = time.perf_counter()
     rng = np.random.default_rng(np.random.SeedSequence([spec.seed, k]))
     stream_rng, tail_rng = rng.spawn(2)
     n = spec.chunk_transits(k)
     # every transit draws the scene's per-run nuisances anew, so a set covers the envelope
-    stream = FlowStream(scene, stream_rng, n_transits=n, simulator=_simulator(scene), per_transit_runs=True)
+    stream = FlowStream(scene, stream_rng, n_transits=n, simulator=_simulator(scene), per_transit_runs=True,
+                        flank_cut=spec.flank_cut)
     signal = stream.read_to_end()
     bursts = detect_bursts(signal, settings)
     schema = FeatureSchema(scene.fit_slots, spec.schema_version)
@@ -133,6 +152,7 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
     rows, tr_idx, rp_idx = [], [], []
     status = []
     core = np.zeros(n, dtype=np.int64)
+    noise = np.zeros(n)
     for j in range(n):
         idx = owners.get(j, [])
         if not idx:
@@ -143,6 +163,7 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
             continue
         b = bursts[idx[0]]
         core[j] = b.core_stop - b.core_start
+        noise[j] = b.noise_sigma
         others = [t for t in truth if b.core_start < t.stop and b.core_stop > t.start and t.index != j]
         if others:
             status.append("merged with another transit")
@@ -180,6 +201,7 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
         status=status,
         core_samples=core,
         seconds=time.perf_counter() - t0,
+        noise_sigma=noise,
     )
 
 
@@ -187,6 +209,8 @@ def _spec_json(spec: DatasetSpec, scene: Scene) -> str:
     d = asdict(spec)
     if d["detector_scene"] is None:
         del d["detector_scene"]  # files made before the key existed resume as before
+    if d["flank_cut"] is None:
+        del d["flank_cut"]
     return json.dumps({"spec": d, "scene_hash": scene.content_hash()}, sort_keys=True)
 
 
@@ -212,8 +236,9 @@ def _write_chunk(h5, res: ChunkResult) -> None:
     if grp_name in h5:
         del h5[grp_name]  # an incomplete group from an interrupted run
     g = h5.create_group(grp_name)
-    for name in ("features", "transit", "reparam", "omega", "R", "D", "phi", "core_samples"):
-        g.create_dataset(name, data=getattr(res, name))
+    for name in ("features", "transit", "reparam", "omega", "R", "D", "phi", "core_samples", "noise_sigma"):
+        if getattr(res, name) is not None:
+            g.create_dataset(name, data=getattr(res, name))
     g.create_dataset("status", data=np.array(res.status, dtype=object), dtype=h5py.string_dtype())
     g.attrs["complete"] = True
     h5.flush()
@@ -277,7 +302,8 @@ class TrainingSet:
 
     features (m, F); omega, R, D, phi: truth of the row's transit; burst: a global transit
     id (chunk · chunk_size + transit); reparam: parameterization number; core_samples:
-    samples in the row's burst core; status: per
+    samples in the row's burst core; noise_sigma: the detector's noise σ of the row's burst (V;
+    None for a set made before it was stored); status: per
     transit; schema: feature schema id; spec: the DatasetSpec as a dict; scene_hash.
     """
 
@@ -294,6 +320,7 @@ class TrainingSet:
     spec: dict = field(default_factory=dict)
     scene_hash: str = ""
     scene: dict = field(default_factory=dict)
+    noise_sigma: np.ndarray | None = None
 
     @property
     def n_transits(self) -> int:
@@ -329,6 +356,7 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             k: [] for k in ("features", "omega", "R", "D", "phi", "burst", "reparam", "core_samples")
         }
         status: list[str] = []
+        noise: list[np.ndarray] | None = []
         missing = []
         for k in range(n_chunks):
             name = f"{k:05d}"
@@ -342,6 +370,8 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
                 cols[key].append(g[key][()][t])
             cols["burst"].append(k * spec["chunk_size"] + t)
             cols["reparam"].append(g["reparam"][()])
+            if noise is not None:
+                noise = noise + [g["noise_sigma"][()][t]] if "noise_sigma" in g else None
             status += [s.decode() if isinstance(s, bytes) else str(s) for s in g["status"][()]]
         if missing:
             raise DatasetError(
@@ -365,6 +395,7 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             spec=spec,
             scene_hash=str(h5.attrs["scene_hash"]),
             scene=json.loads(h5.attrs["scene"]),
+            noise_sigma=np.concatenate(noise) if noise else None,
         )
 
 
@@ -417,4 +448,5 @@ def combine_training_sets(sets: Sequence[TrainingSet], names: Sequence[str] | No
         spec=spec,
         scene_hash=first.scene_hash,
         scene=first.scene,
+        noise_sigma=cat("noise_sigma") if all(s.noise_sigma is not None for s in sets) else None,
     )

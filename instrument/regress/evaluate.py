@@ -5,7 +5,11 @@ per bin: count, mean and standard deviation of the predictions, mean σ_Ω and t
 ±σ_Ω. Summary metrics:
 
 - average relative uncertainty: the mean over bins with centre ≤ 800 rad/s of std / centre
-  (the paper's "±14 % on average");
+  (the paper's "±14 % on average"). It is None (JSON ``null``) when no such bin holds two
+  bursts, and ``average_relative_uncertainty_reason`` then says so; :func:`format_average`
+  words it. A bin with fewer than two bursts has only ``lo``, ``hi``, ``centre``, ``count``
+  and a ``reason``; ``linear_fit_below_500`` is None when no line could be fitted. No value
+  is ever NaN, so the JSON reports hold only numbers, strings and nulls;
 - limit of linearity: a line is fitted to the bin means below 500 rad/s; the limit is the
   centre of the last bin, counting up from the first without a gap, whose mean lies within
   10 % of that line. It is None (JSON ``null``) when there is none, and
@@ -50,20 +54,25 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
                 "coverage": float(np.mean(np.abs(pred[sel] - true[sel]) <= sd[sel])),
             })
         else:
-            bins.append({"lo": a, "hi": b, "centre": c, "count": int(sel.sum())})
+            n = int(sel.sum())
+            bins.append({"lo": a, "hi": b, "centre": c, "count": n,
+                         "reason": f"{n} burst{'s' if n != 1 else ''}: 2 needed for a mean and a spread"})
     full = [b for b in bins if "mean" in b]
     in_range = [b for b in full if b["centre"] <= 800.0]
-    avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else float("nan")
+    avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else None
+    avg_why = None if in_range else "not determined: no bin with its centre at or below 800 rad/s holds 2 bursts or more"
     low = [b for b in full if b["centre"] < 500.0]
+    line = None
     limit = None
     why = None
     if len(low) >= 2:
         slope, icpt = np.polyfit([b["centre"] for b in low], [b["mean"] for b in low], 1)
+        line = {"slope": float(slope), "intercept": float(icpt)}
         for b in bins:
             if "mean" not in b:
                 break
-            line = slope * b["centre"] + icpt
-            if abs(b["mean"] - line) > 0.1 * abs(line):
+            on_line = slope * b["centre"] + icpt
+            if abs(b["mean"] - on_line) > 0.1 * abs(on_line):
                 break
             limit = b["centre"]
         if limit is None:
@@ -75,15 +84,15 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
                 why = (f"not linear anywhere in {edges[0]:g}–{edges[-1]:g} rad/s: the first bin's mean "
                        f"is more than 10 % off the line fitted below 500 rad/s")
     else:
-        slope = icpt = float("nan")
         why = (f"not determined: {len(low)} bin{'s' if len(low) != 1 else ''} below 500 rad/s "
                "with 2 bursts or more, 2 needed to fit the line")
     mid = (true >= 50.0) & (true <= 800.0)
     return {
         "average_relative_uncertainty_50_800": avg_rel,
+        "average_relative_uncertainty_reason": avg_why,
         "limit_of_linearity_rad_s": limit,
         "limit_of_linearity_reason": why,
-        "linear_fit_below_500": {"slope": float(slope), "intercept": float(icpt)},
+        "linear_fit_below_500": line,
         "coverage_50_800": float(np.mean(np.abs(pred[mid] - true[mid]) <= sd[mid])) if mid.any() else None,
         "coverage_all": float(np.mean(np.abs(pred - true) <= sd)) if pred.size else None,
         "median_relative_error": float(np.median(np.abs(pred - true) / true)) if pred.size else None,
@@ -95,7 +104,8 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
 class BurstEstimates:
     """A model's estimates of the bursts of a held-out set: ``ids`` (burst ids), ``first`` (row
     of each burst's first parameterization), ``sets`` (each burst's rows), ``pred`` ± ``sd``
-    (rad/s), ``flagged``, ``true`` (|Ω|, rad/s) and ``reasons`` (count per flag)."""
+    (rad/s), ``flagged``, ``true`` (|Ω|, rad/s), ``reasons`` (count per flag) and ``flags``
+    (each estimate's flags)."""
 
     ids: np.ndarray
     first: np.ndarray
@@ -105,6 +115,7 @@ class BurstEstimates:
     flagged: np.ndarray
     true: np.ndarray
     reasons: dict
+    flags: tuple = ()
 
 
 def estimate_bursts(model: OmegaModel, ts: TrainingSet) -> BurstEstimates:
@@ -120,7 +131,7 @@ def estimate_bursts(model: OmegaModel, ts: TrainingSet) -> BurstEstimates:
         ids=ids, first=first, sets=sets,
         pred=np.array([e.omega for e in est]), sd=np.array([e.omega_std for e in est]),
         flagged=np.array([bool(e.flags) for e in est], dtype=bool), true=np.abs(ts.omega[first]),
-        reasons=reasons,
+        reasons=reasons, flags=tuple(tuple(e.flags) for e in est),
     )
 
 
@@ -146,6 +157,7 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     single["trusted"]["fraction_of_transits"] = float(ok1.sum() / max(ts.n_transits, 1))
     return {
         "model": model.name,
+        "model_sha256": model.identity["sha256"],
         "n_transits": ts.n_transits,
         "n_bursts_estimated": int(ids.size),
         "fit_acceptance": ts.acceptance,
@@ -183,7 +195,7 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
     ax.errorbar(c, [b["mean"] for b in full], yerr=[b["std"] for b in full], fmt="o", ms=4, capsize=2, label="mean ± std per bin")
     if report["limit_of_linearity_rad_s"]:
         ax.axvline(report["limit_of_linearity_rad_s"], color="grey", lw=0.8, ls=":", label="limit of linearity")
-    ax.set_title(f"{report['model']}: ±{100 * report['average_relative_uncertainty_50_800']:.1f} % (50–800 rad/s)")
+    ax.set_title(f"{report['model']}: ±{_short_average(report)} (50–800 rad/s)")
     return rj, _finish_fig5(plt, fig, ax, out_dir / "fig5.png", legend_size=8)
 
 
@@ -210,6 +222,21 @@ def format_linearity(metrics: dict) -> str:
     return "none, " + (metrics.get("limit_of_linearity_reason") or "not determined")
 
 
+def format_average(metrics: dict) -> str:
+    """The average relative uncertainty of a :func:`fig5_metrics` dict in words: ``"6.3 %"``,
+    or why there is none (its ``average_relative_uncertainty_reason``)."""
+    avg = metrics.get("average_relative_uncertainty_50_800")
+    if avg is not None:
+        return f"{100 * avg:.1f} %"
+    return "none, " + (metrics.get("average_relative_uncertainty_reason") or "not determined")
+
+
+def _short_average(metrics: dict) -> str:
+    """The average relative uncertainty for a table column or a legend: ``"6.3 %"`` or "none"."""
+    avg = metrics.get("average_relative_uncertainty_50_800")
+    return "none" if avg is None else f"{100 * avg:.1f} %"
+
+
 def _short_linearity(metrics: dict) -> str:
     """The limit for a table column or a legend: the number, or "none"."""
     limit = metrics.get("limit_of_linearity_rad_s")
@@ -226,7 +253,7 @@ def format_table(report: dict) -> str:
         else:
             lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}")
     lines.append(
-        f"average relative uncertainty (50–800 rad/s): {100 * report['average_relative_uncertainty_50_800']:.1f} %; "
+        f"average relative uncertainty (50–800 rad/s): {format_average(report)}; "
         f"limit of linearity: {format_linearity(report)}; coverage of ±σ_Ω (50–800): "
         f"{100 * (report['coverage_50_800'] or 0):.1f} %; fit acceptance {100 * report['fit_acceptance']:.1f} %; "
         f"flagged {100 * report['flagged_fraction']:.1f} %"
@@ -235,15 +262,15 @@ def format_table(report: dict) -> str:
     if t and t.get("bins"):
         lines.append(
             f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
-            f"uncertainty {100 * t['average_relative_uncertainty_50_800']:.1f} %; limit of linearity "
+            f"uncertainty {format_average(t)}; limit of linearity "
             f"{format_linearity(t)}; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
         )
     one = report.get("single_parameterization")
     if one:
         lines.append(
-            f"one parameterization per burst (as live): {100 * one['average_relative_uncertainty_50_800']:.1f} %, "
+            f"one parameterization per burst (as live): {format_average(one)}, "
             f"limit of linearity {format_linearity(one)}; unflagged: "
-            f"{100 * one['trusted']['average_relative_uncertainty_50_800']:.1f} %, limit of linearity "
+            f"{format_average(one['trusted'])}, limit of linearity "
             f"{format_linearity(one['trusted'])} ({100 * one['trusted']['fraction_of_transits']:.1f} % kept)"
         )
     return "\n".join(lines)
@@ -257,9 +284,9 @@ def format_comparison(reports: list[dict]) -> str:
     for r in reports:
         t = r.get("trusted") or {}
         lines.append(
-            f"{r['model']:>14s} {100 * r['average_relative_uncertainty_50_800']:10.1f}% "
+            f"{r['model']:>14s} {_short_average(r):>11s} "
             f"{_short_linearity(r):>9s} {100 * (r['coverage_50_800'] or 0):5.1f}% "
-            f"{100 * r['fit_acceptance']:5.1f}%   {100 * t.get('average_relative_uncertainty_50_800', float('nan')):21.1f}% "
+            f"{100 * r['fit_acceptance']:5.1f}%   {_short_average(t):>22s} "
             f"{_short_linearity(t):>9s} {100 * (t.get('coverage_50_800') or 0):5.1f}% "
             f"{100 * t.get('fraction_of_transits', 0):5.1f}%"
         )
@@ -281,6 +308,6 @@ def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | N
         shift = (k - (len(reports) - 1) / 2) * 6.0  # side by side within a bin, so the bars do not hide each other
         ax.errorbar([b["centre"] + shift for b in full], [b["mean"] for b in full], yerr=[b["std"] for b in full],
                     fmt="o", ms=3, capsize=2,
-                    label=f"{r['model']}: ±{100 * r['average_relative_uncertainty_50_800']:.1f} %, "
+                    label=f"{r['model']}: ±{_short_average(r)}, "
                           f"linear to {_short_linearity(r)}")
     return cj, _finish_fig5(plt, fig, ax, out_dir / "fig5-comparison.png", legend_size=7)

@@ -3,7 +3,10 @@
 A panel (TOML; built-in ``standard`` and ``beyond`` in ``instrument/regress/panels/``) names a
 base scene and, per ``[[scene]]``, the changes that make one panel scene: ``scale`` multiplies
 values and ``set`` assigns them, by dotted keys into the scene file's tables
-(``detector.noise_std``, ``nuisance.pedestal``, …). Each panel scene's held-out transits are
+(``detector.noise_std``, ``nuisance.pedestal``, …); ``flank_cut = f`` keeps the scene and
+replaces every sample of a transit below f × its peak by noise alone (the flank test: the
+same transits and noise as the scene without it, so the two rows compare estimate for
+estimate). Each panel scene's held-out transits are
 simulated with a fresh seed, detected with the *model's* scene's detector tuning and
 parameterized in the model's schema and preset — as a live run with that model would analyse
 them — and cached by (scene hash, detector scene, seed, schema, preset, parameterizations,
@@ -11,13 +14,17 @@ transits), so the next evaluation of the same panel reuses them.
 
 Per model and panel scene, over all estimates and over the unflagged ones: the Fig. 5 average
 per-bin relative spread (50–800 rad/s), the median |Ω̂ − Ω|/Ω, the bias |median (Ω̂ − Ω)/Ω|,
-the ±σ_Ω coverage, and the flagged fraction. A panel scene whose fixed parts (beam kind, l,
+the ±σ_Ω coverage, and the flagged fraction. The run-level check runs over each panel scene's
+bursts as over a recorded run analysed offline (:func:`run_verdict`): when it warns, every
+estimate of that scene is flagged ``run unlike the model's scene`` (the table marks the row
+``run check``; the per-estimate-only numbers stay in ``per_estimate``). A panel scene whose fixed parts (beam kind, l,
 grid, rate) differ from the model's is *refused* by the model, which is reported as such.
 """
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import json
 import math
 import tomllib
@@ -32,6 +39,7 @@ from angvel.instrument.errors import AngvelError, SceneError
 from angvel.instrument.regress.errors import ModelMismatchError
 from angvel.instrument.regress.evaluate import agg_pyplot, estimate_bursts, fig5_metrics
 from angvel.instrument.regress.runtime import OmegaModel
+from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict, scene_toml
 
 BUILTIN_PANELS = ("standard", "beyond")
@@ -39,10 +47,12 @@ BUILTIN_PANELS = ("standard", "beyond")
 
 @dataclass(frozen=True)
 class PanelScene:
-    """One scene of a panel: its label and the scene."""
+    """One scene of a panel: its label, the scene, and the flank cut (a fraction of each
+    transit's peak below which only noise is left; None: none)."""
 
     label: str
     scene: Scene
+    flank_cut: float | None = None
 
 
 def _apply(d: dict, key: str, value: Any, how: str, where: str) -> None:
@@ -99,15 +109,18 @@ def load_panel(name_or_path: str | Path) -> list[PanelScene]:
         label = e.get("name", f"scene {i}")
         w = f"{where}, scene {label!r}"
         for key in e:
-            if key not in ("name", "scale", "set"):
-                raise SceneError(f"{w}: unknown key {key!r}; allowed: name, scale, set")
+            if key not in ("name", "scale", "set", "flank_cut"):
+                raise SceneError(f"{w}: unknown key {key!r}; allowed: name, scale, set, flank_cut")
+        cut = e.get("flank_cut")
+        if cut is not None and (isinstance(cut, bool) or not isinstance(cut, (int, float)) or not 0.0 < cut < 1.0):
+            raise SceneError(f"{w}: flank_cut must be a fraction of the peak in (0, 1), got {cut!r}")
         d = copy.deepcopy(base.to_dict())
         for how in ("scale", "set"):
             for key, value in (e.get(how) or {}).items():
                 _apply(d, key, value, how, w)
         d["name"] = f"{base.name} [{label}]"
         try:
-            out.append(PanelScene(label, scene_from_dict(d, base_dir)))
+            out.append(PanelScene(label, scene_from_dict(d, base_dir), None if cut is None else float(cut)))
         except SceneError as exc:
             raise SceneError(f"{w}: {exc}") from exc
     return out
@@ -142,12 +155,49 @@ def panel_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, flagged: n
     }
 
 
+def run_verdict(model: OmegaModel, ts, flags: tuple) -> str | None:
+    """The run-level check (:class:`~angvel.instrument.regress.runcheck.RunCheck`) over the
+    bursts of a held-out set in the order they were simulated, as ``angvel analyze`` judges a
+    recorded run: the warning, or None. ``flags``: each burst's estimate flags. A set made
+    before the detector's noise σ was stored is judged without the noise criterion."""
+    from angvel.instrument.regress.runcheck import BurstSummary, ModelExpectation, RunCheck
+    from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS, FLAG_UNLIKE
+
+    expect = ModelExpectation.from_card(model.card)
+    if ts.noise_sigma is None:
+        expect = dataclasses.replace(expect, noise_std=None)
+    names = FeatureSchema.from_id(ts.schema).names
+    i_snr, i_dur = names.index("peak_snr"), names.index("duration_10_90")
+    ids, first = np.unique(ts.burst, return_index=True)
+    check = RunCheck(expect)
+    warning = None
+    for j, f in zip(first, flags):
+        w = check.add(BurstSummary(
+            noise_sigma=float(ts.noise_sigma[j]) if ts.noise_sigma is not None else 0.0,
+            peak_snr=float(ts.features[j, i_snr]), duration=float(ts.features[j, i_dur]),
+            n_samples=int(ts.core_samples[j]), unlike=FLAG_UNLIKE in f, uncertain=FLAG_AMBIGUOUS in f))
+        warning = warning or w
+    return warning
+
+
 def evaluate_on_set(model: OmegaModel, ts) -> dict:
-    """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`."""
+    """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`,
+    with the run-level check as a run analysed offline gets it: when the run check warns
+    (``run_warning``), every estimate carries ``run unlike the model's scene``. The metrics
+    with the per-estimate flags alone are under ``per_estimate``."""
+    from angvel.instrument.regress.runtime import FLAG_RUN
+
     b = estimate_bursts(model, ts)
     out = panel_metrics(b.pred, b.sd, b.true, b.flagged, ts.n_transits)
-    out["flag_counts"] = b.reasons
+    out["flag_counts"] = dict(b.reasons)
     out["fit_acceptance"] = ts.acceptance
+    warning = run_verdict(model, ts, b.flags)
+    out["run_warning"] = warning
+    if warning is not None:
+        per_estimate = {k: out[k] for k in ("all", "unflagged", "flagged_fraction", "unflagged_fraction_of_transits")}
+        out.update(panel_metrics(b.pred, b.sd, b.true, np.ones(b.pred.size, dtype=bool), ts.n_transits))
+        out["per_estimate"] = per_estimate
+        out["flag_counts"][FLAG_RUN] = int(b.pred.size)
     return out
 
 
@@ -159,7 +209,6 @@ def evaluate_panel(
     ``rows``, one per model × scene, each with ``model``, ``scene``, ``scene_hash`` and either
     the metrics or ``refused`` with the reason)."""
     from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
-    from angvel.instrument.signal.features import FeatureSchema
 
     cache_dir.mkdir(parents=True, exist_ok=True)
     rows = []
@@ -173,7 +222,9 @@ def evaluate_panel(
         own_file = cache_dir / f"model-scene-{own.content_hash()[:12]}.toml"
         own_file.write_text(scene_toml(own.to_dict()))
         for ps in panel:
-            row: dict[str, Any] = {"model": model.name, "scene": ps.label, "scene_hash": ps.scene.content_hash()}
+            row: dict[str, Any] = {"model": model.name, "model_sha256": model.identity["sha256"],
+                                   "scene": ps.label, "scene_hash": ps.scene.content_hash(),
+                                   "flank_cut": ps.flank_cut}
             try:
                 verdict = model.check_scene(ps.scene)
             except ModelMismatchError as exc:
@@ -186,10 +237,12 @@ def evaluate_panel(
             h = ps.scene.content_hash()[:12]
             scene_file = cache_dir / f"scene-{h}.toml"
             scene_file.write_text(scene_toml(ps.scene.to_dict()))
-            data = cache_dir / (f"heldout_{h}_det{own.content_hash()[:8]}_s{seed}_v{schema.version}_"
+            cut = "" if ps.flank_cut is None else f"_cut{ps.flank_cut:g}"
+            data = cache_dir / (f"heldout2_{h}{cut}_det{own.content_hash()[:8]}_s{seed}_v{schema.version}_"
                                 f"{train.get('preset', 'balanced')}_r{train.get('n_reparam', 3)}_n{n_bursts}.h5")
             spec = DatasetSpec(str(scene_file), n_bursts, seed, 250, train.get("preset", "balanced"),
-                               int(train.get("n_reparam", 3)), schema.version, detector_scene=str(own_file))
+                               int(train.get("n_reparam", 3)), schema.version, detector_scene=str(own_file),
+                               flank_cut=ps.flank_cut)
             build_dataset(spec, data, workers=workers, scheduler=scheduler)
             try:
                 row.update(evaluate_on_set(model, load_dataset(data)))
@@ -212,7 +265,8 @@ def format_row(r: dict) -> str:
     a, u = r["all"], r["unflagged"]
     return (f"{r['model']:>12s} {r['scene']:>22s} {_pct(a['avg_rel_sigma'])} {_pct(a['median_abs_rel_error'])} "
             f"{_pct(a['bias'])} {_pct(a['coverage'])} | {_pct(u['avg_rel_sigma'])} {_pct(u['median_abs_rel_error'])} "
-            f"{_pct(u['bias'])} {_pct(u['coverage'])} | {_pct(r['flagged_fraction'])}")
+            f"{_pct(u['bias'])} {_pct(u['coverage'])} | {_pct(r['flagged_fraction'])}"
+            + ("  run check" if r.get("run_warning") else ""))
 
 
 def format_panel(report: dict) -> str:

@@ -17,8 +17,10 @@ the model's envelope (:meth:`OmegaModel.check_scene`).
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass, field
+from functools import cached_property
 from importlib import resources
 from pathlib import Path
 
@@ -127,6 +129,16 @@ class OmegaModel:
     @property
     def name(self) -> str:
         return str(self.card.get("name", self.path.stem))
+
+    @cached_property
+    def identity(self) -> dict[str, str]:
+        """What every result names the model by: ``{"name": <the card's name>, "sha256": <hex
+        SHA-256 of the .onnx file's bytes>}`` (read once; ModelError if the file is gone)."""
+        try:
+            digest = hashlib.sha256(self.path.read_bytes()).hexdigest()
+        except OSError as exc:
+            raise ModelError(f"model file {str(self.path)!r} cannot be read to hash it: {exc}") from exc
+        return {"name": self.name, "sha256": digest}
 
     def check_compatible(self, schema_id: str, scene_hash: str, scene_name: str = "") -> None:
         """Refuse data of another feature schema or scene (ModelMismatchError naming the field)."""

@@ -30,6 +30,18 @@ the detector noise σ, the gain or a DC offset:
   number of seed peaks, prominence ≥ ``seed_prominence`` × the peak) remain fit-quality
   inputs (they do depend on the noise, by definition).
 
+Schema ``angvel.features.v4`` is v3 without the Gaussian slots (amplitudes, centre offsets
+and widths): 39 inputs — r², max error, rect_time, duration_10_90, peak SNR,
+n_gaussians_first, the 32 shape values and log_core_duration, each defined as in v3. The fit
+(K = 2|l|) still decides acceptance and gives the fit-quality inputs, but its Gaussians'
+parameters do not enter: with 2|l| non-orthogonal Gaussians the fit switches between local
+minima as the noise grows (the outer, faint petals' Gaussians move by more than their spread
+at σ = 2), so those inputs moved with the detector noise, and a model trained over a range of
+noise levels did no better with them than without them (docs/signal.md). Every v4 input except
+peak SNR and the fit-quality inputs is a linear functional of the samples over the core
+divided by the core's area or peak, so its mean does not move with σ, and gain or a DC
+offset leave it unchanged.
+
 The shape and the durations are integrals of the samples over the core (linear in the data,
 so white noise moves them only through their spread), and the core lies inside the detected
 burst whenever G ≥ 10 × the detector's threshold, so neither the noise level nor the random
@@ -52,7 +64,7 @@ from angvel.instrument.signal.fitter import GaussianFit
 
 SCHEMA_NAME = "angvel.features"
 SCHEMA_VERSION = 1
-SCHEMA_VERSIONS = (1, 2, 3)
+SCHEMA_VERSIONS = (1, 2, 3, 4)
 SHAPE_POINTS = 32
 #: Schema v3: the core is where the fitted pulse is at least this fraction of its peak.
 CORE_FRACTION = 0.1
@@ -65,7 +77,7 @@ CORE_SMOOTHING_PER_CORE = 16
 @dataclass(frozen=True)
 class FeatureSchema:
     """Names, units and order of the feature vector for ``slots`` Gaussian slots (= 2|l|)
-    and schema ``version`` (1, 2 or 3; see the module docstring)."""
+    and schema ``version`` (1 to 4; see the module docstring)."""
 
     slots: int = 8
     version: int = SCHEMA_VERSION
@@ -90,7 +102,7 @@ class FeatureSchema:
 
     @property
     def fixed_k(self) -> bool:
-        """Whether the fit uses exactly 2|l| Gaussians (schema v3) instead of the paper's
+        """Whether the fit uses exactly 2|l| Gaussians (schema v3, v4) instead of the paper's
         noise-relative rule (v1, v2): pass it to ``fit_burst(..., fixed_k=...)``."""
         return self.version >= 3
 
@@ -106,9 +118,10 @@ class FeatureSchema:
         if self.version >= 3:
             out = [("r2", "1"), ("max_error", "1 (of burst peak)"), ("rect_time", "s (core area / fitted peak)"),
                    ("duration_10_90", "s (10 %–90 % of the core area)")]
-            out += [(f"amplitude_{i}", "1 (of largest)") for i in range(1, k + 1)]
-            out += [(f"centre_offset_{i}", "s (after the core start)") for i in range(1, k + 1)]
-            out += [(f"width_{i}", "s") for i in range(1, k + 1)]
+            if self.has_slots:
+                out += [(f"amplitude_{i}", "1 (of largest)") for i in range(1, k + 1)]
+                out += [(f"centre_offset_{i}", "s (after the core start)") for i in range(1, k + 1)]
+                out += [(f"width_{i}", "s") for i in range(1, k + 1)]
             out += [("peak_snr", "1"), ("n_gaussians_first", "count")]
             out += [(f"shape_{i}", "1 (of the fitted peak)") for i in range(1, SHAPE_POINTS + 1)]
             out += [("log_core_duration", "ln s")]
@@ -124,13 +137,18 @@ class FeatureSchema:
         return out
 
     @property
+    def has_slots(self) -> bool:
+        """Whether the fitted Gaussians' parameters are inputs (v1–v3; not v4)."""
+        return self.version <= 3
+
+    @property
     def names(self) -> list[str]:
         """Feature names in order."""
         return [n for n, _ in self.fields]
 
     def __len__(self) -> int:
         if self.version >= 3:
-            return 3 * self.slots + 6 + SHAPE_POINTS + 1
+            return (3 * self.slots if self.has_slots else 0) + 6 + SHAPE_POINTS + 1
         return 3 * self.slots + 5 + (SHAPE_POINTS + 1 if self.version >= 2 else 0)
 
     def as_dict(self) -> dict:
@@ -320,7 +338,7 @@ def feature_vector(
 
 
 def _feature_vector_v3(fit: GaussianFit, schema: FeatureSchema, samples: np.ndarray | None, fs: float | None) -> np.ndarray:
-    """Schema v3 (module docstring): inputs on the burst's own scale."""
+    """Schemas v3 and v4 (module docstring): inputs on the burst's own scale."""
     if samples is None or fs is None:
         raise ParameterError("feature schema v3 needs the fitted burst samples and fs")
     k = schema.slots
@@ -333,8 +351,9 @@ def _feature_vector_v3(fit: GaussianFit, schema: FeatureSchema, samples: np.ndar
     amp[: a.size] = a / largest
     off[: a.size] = np.asarray(fit.centre) - cf["core"].start
     wid[: a.size] = np.asarray(fit.width)
+    slots = [amp, off, wid] if schema.has_slots else []
     v = np.concatenate([
-        [fit.r2, fit.max_error, cf["rect_time"], cf["duration_10_90"]], amp, off, wid,
+        [fit.r2, fit.max_error, cf["rect_time"], cf["duration_10_90"]], *slots,
         [fit.peak_snr, float(fit.n_gaussians_first)], cf["shape"], [math.log(cf["core"].duration)],
     ])
     if not np.all(np.isfinite(v)):

@@ -127,7 +127,10 @@ class FlowStream:
     scene: what to simulate; rng: the seeded generator everything is drawn from;
     n_transits: stop scheduling after this many (None: endless); rate_hz: overrides the
     scene's ``flow.rate_hz``; simulator: share a field cache; per_transit_runs: draw the run's
-    nuisance conditions anew for every transit (training sets; see the module docstring).
+    nuisance conditions anew for every transit (training sets; see the module docstring);
+    flank_cut: a fraction f in (0, 1) — every sample of a transit's collected power below f × its
+    peak is set to zero before the detector, so the faint flanks hold noise only (the flank test:
+    estimates must not depend on them); None keeps the flanks.
     Attributes: ``truth`` (one :class:`TransitTruth` per scheduled transit; an endless flow
     keeps only its latest, :data:`ENDLESS_TRUTH_KEPT`, and counts the others in
     ``truth_dropped``), ``run`` (the
@@ -142,11 +145,15 @@ class FlowStream:
         rate_hz: float | None = None,
         simulator: Simulator | None = None,
         per_transit_runs: bool = False,
+        flank_cut: float | None = None,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise ParameterError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         if n_transits is not None and n_transits < 0:
             raise ParameterError(f"n_transits must be >= 0, got {n_transits}")
+        if flank_cut is not None and not (isinstance(flank_cut, (int, float)) and 0.0 < flank_cut < 1.0):
+            raise ParameterError(f"flank_cut must be a fraction of the peak in (0, 1), got {flank_cut!r}")
+        self.flank_cut = None if flank_cut is None else float(flank_cut)
         rate = scene.flow.rate_hz if rate_hz is None else rate_hz
         if not (isinstance(rate, (int, float)) and math.isfinite(rate) and rate > 0):
             raise ParameterError(f"rate_hz must be a finite rate > 0 per s, got {rate!r}")
@@ -267,6 +274,10 @@ class FlowStream:
                     break
                 self.redrawn += 1
             gp, power, c = self._transit_power(orbit)
+            peak = float(power.max())
+            if self.flank_cut is not None:
+                # no rng is drawn here, so the cut stream has the same transits and noise
+                power = np.where(power >= self.flank_cut * peak, power, 0.0)
             start = self._next_start
             if self._per_transit:
                 # the next transit's noise level starts where this one ends
@@ -281,7 +292,7 @@ class FlowStream:
                     D=orbit.D,
                     phi=orbit.phi,
                     direction="ccw" if orbit.omega > 0 else "cw",
-                    peak=float(power.max()),
+                    peak=peak,
                     full_orbit=gp.full_orbit,
                     particle_radius=c.particle_radius,
                     noise_std=c.noise_std,

@@ -20,8 +20,9 @@ _float = finite_float_arg
 
 
 def cmd_validate(args: argparse.Namespace) -> int:
-    """Run the validation on the virtual bench or a rig file; write the report."""
-    from angvel.drivers.bench import build_rig
+    """Run the validation on the virtual bench or a rig file (its devices from
+    :func:`angvel.drivers.compose.build_rig`); write the report."""
+    from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.rig import virtual_bench
     from angvel.instrument.errors import ParameterError
     from angvel.instrument.sim.scene import load_scene
@@ -59,7 +60,6 @@ def cmd_validate(args: argparse.Namespace) -> int:
     scene = load_scene(args.scene) if args.scene is not None else config.analysis.load_scene()
     grid = parse_grid(args.grid)
     plan_runs(grid, scene, settings, make_video=hold_video)  # every input error before a device is opened
-    rig = build_rig(config)
 
     def progress(i: int, n: int, run: Any) -> None:
         if not args.quiet:
@@ -67,10 +67,8 @@ def cmd_validate(args: argparse.Namespace) -> int:
             print(f"  run {i + 1:3d}/{n}: D = {p.D:7.2f} px, Ω = {p.omega:6.1f} rad/s, "
                   f"{run.n_frames:4d} frames, R_xy = {run.correlation:.4f}", file=sys.stderr)
 
-    try:
-        result = run_validation(rig, grid, scene, settings, progress)
-    finally:
-        rig.close()
+    with build_rig(config) as rig:
+        result = run_validation(rig.open_validation(), grid, scene, settings, progress)
     report, figure = write_report(result, args.out)
     print(f"{len(result.runs)} runs on the {config.name} rig ({result.elapsed_s:.1f} s): mean R_xy = "
           f"{result.mean:.4f} ± {result.std:.4f} (min {result.correlations.min():.4f}); threshold "

@@ -15,7 +15,15 @@ the model was trained on:
   ``feature_ranges`` (the 0.1–99.9 % quantiles of the training set: 0.2 % of a run of the
   model's own scene falls outside);
 - the fraction flagged "features unlike the training set" (its threshold is a quantile of the
-  validation split; 0.5 % of the model's own bursts exceed it).
+  validation split; 0.5 % of the model's own bursts exceed it);
+- the fraction of estimates less certain than the model's trust limit on σ_Ω/Ω: by its
+  definition 1 − ``trust_quantile`` (10 %) of the validation bursts are, so a run is unlike the
+  model's scene when its fraction exceeds that rate by :data:`BINOMIAL_Z` binomial standard
+  deviations for the bursts kept, rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 %
+  for 500). The check looks after every burst, so the bound must hold over millions of looks
+  of an overnight run: at 6 standard deviations a run of the model's own scene crosses it
+  about once in 10⁹ windows. A flow the model cannot resolve (tracers far from its size) mostly shows as
+  estimates it is unsure of, not as features far from its training set.
 
 A run is judged once :data:`MIN_BURSTS` bursts are in; a fraction above :data:`MAX_FRACTION`
 — a hundred times what the model's own scene gives — or a median noise outside the range makes
@@ -40,6 +48,9 @@ MAX_FRACTION = 0.2
 NOISE_TOLERANCE = 0.25
 #: Bursts kept for the check (the latest).
 WINDOW = 500
+#: Standard deviations above the model's own rate of uncertain estimates that make a run unlike
+#: its scene (about 1e-9 per look: the check looks after every burst of runs lasting hours).
+BINOMIAL_Z = 6.0
 
 
 @dataclass(frozen=True)
@@ -47,7 +58,9 @@ class ModelExpectation:
     """What a model card says its bursts look like.
 
     noise_std: (low, high) V, or None; peak_snr, duration, n_samples: (low, high) of the training
-    bursts (the card's ``feature_ranges``), or None; model: the model's name (for messages).
+    bursts (the card's ``feature_ranges``), or None; model: the model's name (for messages);
+    uncertain_rate: the fraction of the model's validation bursts above its trust limit on
+    σ_Ω/Ω (1 − the card's ``trust_quantile``), or None for a model without one.
     """
 
     model: str
@@ -55,6 +68,7 @@ class ModelExpectation:
     peak_snr: tuple[float, float] | None
     duration: tuple[float, float] | None
     n_samples: tuple[float, float] | None
+    uncertain_rate: float | None = None
 
     @classmethod
     def from_card(cls, card: dict) -> "ModelExpectation":
@@ -79,29 +93,32 @@ class ModelExpectation:
             peak_snr=pair(fr.get("peak_snr")),
             duration=pair(fr.get("duration_10_90")),
             n_samples=pair(fr.get("n_samples")),
+            uncertain_rate=(1.0 - float(card["trust_quantile"])) if "trust_quantile" in card else None,
         )
 
 
 @dataclass(frozen=True)
 class BurstSummary:
     """What the run check needs of one accepted burst: noise σ (V), peak SNR, duration (s),
-    samples in the burst, and whether its features were unlike the training set."""
+    samples in the burst, whether its features were unlike the training set, and whether its
+    estimate was less certain than the model's trust limit."""
 
     noise_sigma: float
     peak_snr: float
     duration: float
     n_samples: int
     unlike: bool = False
+    uncertain: bool = False
 
 
-def burst_summary(result: Any, feature_names: list[str], unlike: bool) -> BurstSummary:
+def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain: bool = False) -> BurstSummary:
     """The :class:`BurstSummary` of an accepted burst (a
     :class:`~angvel.instrument.signal.analysis.BurstResult` with features)."""
     b, f = result.burst, result.features
     return BurstSummary(
         noise_sigma=float(b.noise_sigma), peak_snr=float(f[feature_names.index("peak_snr")]),
         duration=float(f[feature_names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
-        unlike=unlike,
+        unlike=unlike, uncertain=uncertain,
     )
 
 
@@ -164,6 +181,13 @@ class RunCheck:
         unlike = float(np.mean([x.unlike for x in b]))
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
+        rate = e.uncertain_rate
+        if rate is not None and 0.0 < rate < 1.0:
+            frac = float(np.mean([x.uncertain for x in b]))
+            bound = rate + BINOMIAL_Z * math.sqrt(rate * (1.0 - rate) / len(b))
+            if frac > bound:
+                out.append(f"{100 * frac:.0f} % of estimates are less certain than the model's trust limit "
+                           f"(on its own scene {100 * rate:.0f} %)")
         return out
 
 
@@ -179,13 +203,14 @@ class RunJudge:
     """
 
     def __init__(self, model: Any, scene: Any, feature_names: list[str]) -> None:
-        from angvel.instrument.regress.runtime import FLAG_ENVELOPE, FLAG_RUN, FLAG_UNLIKE
+        from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS, FLAG_ENVELOPE, FLAG_RUN, FLAG_UNLIKE
 
         self.verdict = model.check_scene(scene)
         self.check = RunCheck(ModelExpectation.from_card(model.card))
         self._scene_flags: tuple[str, ...] = () if self.verdict.inside else (FLAG_ENVELOPE,)
         self._run_flag = FLAG_RUN
         self._unlike = FLAG_UNLIKE
+        self._uncertain = FLAG_AMBIGUOUS
         self._names = feature_names
 
     @property
@@ -198,7 +223,8 @@ class RunJudge:
         result: the burst's :class:`~angvel.instrument.signal.analysis.BurstResult`."""
         from dataclasses import replace
 
-        warning = self.check.add(burst_summary(result, self._names, self._unlike in estimate.flags))
+        warning = self.check.add(burst_summary(result, self._names, self._unlike in estimate.flags,
+                                               self._uncertain in estimate.flags))
         extra = self._scene_flags + ((self._run_flag,) if self.warned else ())
         extra = tuple(f for f in extra if f not in estimate.flags)
         return (replace(estimate, flags=tuple(estimate.flags) + extra) if extra else estimate), warning

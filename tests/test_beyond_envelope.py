@@ -1,0 +1,43 @@
+"""Honesty beyond the envelope (issue 11): a flow the bundled ``default`` model was not trained
+for — noise × 6, tracers 30 % smaller or larger, an l = 3 beam — measured while the rig
+declares the model's own paper scene, as a lab would that does not know its experiment changed.
+``angvel measure`` must warn once, in words, and flag the run's estimates; what the numbers of
+the panel are is in ``angvel evaluate --panel beyond`` (models/README.md)."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from angvel.instrument.regress.panel import load_panel
+from angvel.instrument.sim.scene import scene_toml
+
+BEYOND = {p.label: p.scene for p in load_panel("beyond")}
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("label", list(BEYOND))
+def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_path, label):
+    scene_file = tmp_path / "flow.toml"
+    scene_file.write_text(scene_toml(BEYOND[label].to_dict()))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
+        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
+        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
+    )
+    out = tmp_path / "summary.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
+         "--duration", "8", "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
+    assert len(warned) == 1, f"{label}: {proc.stderr[-3000:]}"
+    assert "train a model for this scene" in warned[0]
+    summary = json.loads(out.read_text())
+    assert summary["model"] == "default" and len(summary["model_sha256"]) == 64
