@@ -3,8 +3,8 @@
 
     python benchmarks/bench_gui.py [--runs 3] [--seconds 8] [--flow-rate 500] [--preset fast]
                                    [--model default]
-    python benchmarks/bench_gui.py --wizard [--runs 3] [--d 1150:1305:2] [--omega 500:655:2]
-                                   [--frame-rate 60] [--stop-after N]
+    python benchmarks/bench_gui.py --wizard [--runs 3] [--d 1150:1305:2] [--omega 1000:1300:2]
+                                   [--frame-rate 20] [--daq-rate 100000] [--stop-after N]
 
 Each run opens a fresh main window (offscreen) on the virtual bench with its DAQ replaced by
 the simulated serial DAQ in a child process (paper scene, paced 100 kS/s; a flow arrival rate
@@ -15,21 +15,22 @@ command on. Prints one row per run and the worst over all runs. Not part of the 
 (timings on shared machines vary); ``tests/test_gui_main.py`` runs one such run with loose
 assertions.
 
-``--wizard``: each run opens a fresh validation wizard (offscreen, with an SLM screen of
-1024 × 768 and a video-port screen of 912 × 1140) on the Qt-SLM + video-display rig of simulated
-devices (:func:`angvel.gui.wizard.qt_rig.simulated_video_rig`: the SDE1024 as a Qt window, the
-video port as a Qt window driven frame by frame from the GUI thread's event loop, the
-LightCrafter driver on the DLPC350 emulator's pyusb backend, the paced bench DAQ), walks it to
-the run page over the grid ``--d`` × ``--omega`` (lo:hi:count, px and rad/s; R = 1200 px,
-φ = 0) at ``--frame-rate`` Hz, and measures the event-loop gaps with the same 5 ms timer from
-Start until the run has ended (every point, or ``--stop-after`` points and then Stop).
-``tests/test_gui_wizard_rigs.py`` runs one such grid with a loose bound.
+``--wizard``: each run opens a fresh validation wizard (offscreen, with the screens of
+docs/rigs/simulated-screens.json: an SLM screen of 1024 × 768 and a video-port screen of
+912 × 1140) on the rig of simulated devices docs/rigs/simulated-devices.toml (the SDE1024 as a
+Qt window read by a simulated panel, the video port as a Qt window driven frame by frame from
+the GUI thread's event loop and read by the emulated DLPC350, the LightCrafter driver over
+pyusb on the emulator's backend, the simulated DAQ on a pseudo-terminal sampling the light they
+make; noise seed 100 + run), walks it to the run page over the grid ``--d`` × ``--omega``
+(lo:hi:count, px and rad/s; R = 1200 px, φ = 0) at ``--frame-rate`` Hz and ``--daq-rate``
+S/s, and measures the event-loop gaps with the same 5 ms timer from Start until the run has
+ended (every point, or ``--stop-after`` points and then Stop); each row also gives the grid's
+lowest correlation. ``tests/test_gui_wizard_rigs.py`` runs one such grid with a loose bound.
 """
 
 from __future__ import annotations
 
 import argparse
-import json
 import os
 import time
 import sys
@@ -39,12 +40,8 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-#: The offscreen screens of ``--wizard``: a desktop, the SLM's (SDE1024) and the video port's.
-WIZARD_SCREENS = {"screens": [
-    {"name": "Desktop", "x": 0, "y": 0, "width": 1280, "height": 800, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-    {"name": "SLM", "x": 1280, "y": 0, "width": 1024, "height": 768, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-    {"name": "DMD", "x": 2304, "y": 0, "width": 912, "height": 1140, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-]}
+ROOT = Path(__file__).resolve().parents[1]
+RIGS = ROOT / "docs" / "rigs"
 
 
 def _range(text: str) -> tuple[float, float, int]:
@@ -68,14 +65,14 @@ def main() -> None:
     ap.add_argument("--wizard", action="store_true",
                     help="measure the wizard running a grid on the Qt-SLM + video-display rig of simulated devices")
     ap.add_argument("--d", type=_range, default=(1150.0, 1305.0, 2), help="--wizard: D range lo:hi:count, px")
-    ap.add_argument("--omega", type=_range, default=(500.0, 655.0, 2), help="--wizard: Ω range lo:hi:count, rad/s")
-    ap.add_argument("--frame-rate", type=float, default=60.0, help="--wizard: DMD frames per second")
+    ap.add_argument("--omega", type=_range, default=(1000.0, 1300.0, 2), help="--wizard: Ω range lo:hi:count, rad/s")
+    ap.add_argument("--frame-rate", type=float, default=20.0, help="--wizard: DMD frames per second")
+    ap.add_argument("--daq-rate", type=float, default=100_000.0, help="--wizard: DAQ samples per second")
     ap.add_argument("--stop-after", type=int, default=0, help="--wizard: press Stop after this many points (0: none)")
     args = ap.parse_args()
     if args.wizard:
-        config = Path(tempfile.mkdtemp(prefix="angvel-bench-gui-")) / "screens.json"
-        config.write_text(json.dumps(WIZARD_SCREENS))
-        os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={config}"
+        # the screens the rig file names, before Qt starts
+        os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={RIGS / 'simulated-screens.json'}"
         bench_wizard(args)
     else:
         os.environ.setdefault("QT_QPA_PLATFORM", "offscreen")
@@ -127,30 +124,32 @@ def bench_live(args: argparse.Namespace) -> None:
 
 
 def bench_wizard(args: argparse.Namespace) -> None:
-    """The wizard's grid on the Qt-SLM + video-display rig (module docstring): one row per run."""
+    """The wizard's grid on the rig of simulated devices (module docstring): one row per run."""
     from PySide6.QtWidgets import QApplication
 
     from angvel.gui.responsiveness import GapMeter
     from angvel.gui.wizard import ValidationWizard
     from angvel.gui.wizard.grid_fields import GridFields, RangeSpec
-    from angvel.gui.wizard.qt_rig import simulated_video_config, simulated_video_rig
     from angvel.gui.wizard.screenshots import wait_for
+    from angvel.instrument.acquire.rig import load_rig
 
     app = QApplication.instance() or QApplication([])
-    fields = GridFields(1200.0, 0.0, RangeSpec(*args.d), RangeSpec(*args.omega), frame_rate_hz=args.frame_rate)
+    fields = GridFields(1200.0, 0.0, RangeSpec(*args.d), RangeSpec(*args.omega), frame_rate_hz=args.frame_rate,
+                        daq_rate_hz=args.daq_rate)
+    config = load_rig(RIGS / "simulated-devices.toml")
+    config = replace(config, slm=replace(config.slm, settle_s=0.0), analysis=replace(config.analysis, model="none"))
     n_points = args.d[2] * args.omega[2]
     print(f"cores: {os.cpu_count()}; wizard on the Qt-SLM + video-display rig of simulated devices (offscreen "
           f"screens); grid {args.d[2]} D × {args.omega[2]} Ω = {n_points} points at {args.frame_rate:g} frames/s"
           + (f", Stop after {args.stop_after}" if args.stop_after else "") + "; gaps from Start to the run's end\n")
     head = (f"{'run':>3} {'points':>7} {'frames':>6} {'run s':>6} {'p50 ms':>6} {'p99 ms':>6} {'max ms':>6} "
-            f"{'>50 ms':>6} {'ticks':>6}")
+            f"{'>50 ms':>6} {'ticks':>6} {'min R':>6}")
     print(head)
     print("-" * len(head))
     worst, stalls = 0.0, 0
     with tempfile.TemporaryDirectory(prefix="angvel-bench-wizard-") as tmp:
         for i in range(args.runs):
-            w = ValidationWizard(rig=simulated_video_config(), out_dir=Path(tmp) / f"out{i}",
-                                 rig_factory=lambda config, caller, seed=100 + i: simulated_video_rig(caller, seed=seed))
+            w = ValidationWizard(rig=replace(config, seed=100 + i), out_dir=Path(tmp) / f"out{i}")
             w.show()
             try:
                 setup, grid, preview, run = w.setup_page, w.grid_page, w.preview_page, w.run_page
@@ -192,7 +191,8 @@ def bench_wizard(args: argparse.Namespace) -> None:
             worst, stalls = max(worst, g["max_ms"]), stalls + g["stalls"]
             print(f"{i + 1:>3} {len(outcome.runs):>3} / {outcome.n_planned:<1} {port.frames_shown - frames0:6d} "
                   f"{t1 - t0:6.1f} {g['p50_ms']:6.1f} {g['p99_ms']:6.1f} {g['max_ms']:6.1f} {g['stalls']:6d} "
-                  f"{g['ticks']:6d}" + ("" if not outcome.error else f"  failed: {outcome.error}"))
+                  f"{g['ticks']:6d} {min((r.correlation for r in outcome.runs), default=float('nan')):6.4f}"
+                  + ("" if not outcome.error else f"  failed: {outcome.error}"))
     print(f"\nlargest event-loop gap over {args.runs} runs while the wizard ran its grid: {worst:.1f} ms; "
           f"{stalls} ticks over 50 ms (target: never over 50 ms)")
     del app

@@ -17,6 +17,8 @@ examples:
   angvel gui                                   the virtual bench (simulated SLM, DMD and DAQ)
   angvel gui --rig rig.toml                    a rig file: its DAQ, SLM and DMD; the SLM panel and the wizard on it
   angvel gui --screenshot main.png --after 8   run 8 s on the bench, save the window, exit
+  angvel gui --screenshot main.png --slm-screenshot slm.png --after 8
+                                               also show the scene's hologram on the SLM, save the SLM tab
   angvel gui --wizard-screenshots docs/screenshots   save every page of the validation wizard, exit
 Keyboard: F5 start, Shift+F5 stop, Ctrl+R record, Ctrl+W validation wizard, Ctrl+Q quit.
 """
@@ -48,7 +50,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     g.add_argument("--screenshot", type=Path, default=None, metavar="FILE",
                    help="acquire for --after seconds, save a PNG of the main window and exit")
     g.add_argument("--after", type=_seconds, default=5.0, metavar="S",
-                   help="seconds of acquisition before --screenshot (default 5)")
+                   help="seconds of acquisition before --screenshot / --slm-screenshot (default 5)")
+    g.add_argument("--slm-screenshot", type=Path, default=None, metavar="FILE",
+                   help="during that run, design the scene's hologram, show it on the SLM, read it back and "
+                        "save a PNG of the SLM tab (with or without --screenshot)")
     g.add_argument("--wizard-screenshots", type=Path, default=None, metavar="DIR",
                    help="walk the validation wizard on the bench, save one PNG per page into DIR and exit")
     g.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")

@@ -253,8 +253,10 @@ def rig_device_handles(config: Any, *, virtual: bool, caller: Any) -> tuple[SlmH
     ``qt`` — the panel as a full-screen window on ``slm.screen``, on the GUI thread through
     ``caller`` (a :class:`~angvel.gui.gui_thread.GuiThreadCaller`); ``external`` — absent (angvel
     does not drive it). ``[dmd]``: ``simulated`` — the LightCrafter 4500 driver on the DLPC350
-    emulator's pyusb backend; ``lightcrafter`` — the rig's LightCrafter 4500 over USB as
-    :func:`angvel.drivers.compose.build_rig` makes it, with ``[display]``'s screen in its detail.
+    emulator's pyusb backend; ``lightcrafter`` — the rig's LightCrafter 4500 as
+    :func:`angvel.drivers.compose.build_rig` makes it (over USB, or with ``dmd.transport =
+    "emulated"`` over pyusb on the DLPC350 emulator's backend), with ``[display]``'s screen in
+    its detail.
     A rig without a section has that row absent, except on the built-in virtual bench
     (``virtual``), whose rows are the simulated devices. Each device is made when its row
     connects, in the device thread.

@@ -208,18 +208,20 @@ def _rgb_of(gray: np.ndarray) -> np.ndarray:
     return np.repeat(g[:, :, None], 3, axis=2) if g.ndim == 2 else g
 
 
-def gui_thread_slm(config: Any, caller: GuiThreadCaller) -> GuiThreadSlm:
+def gui_thread_slm(config: Any, caller: GuiThreadCaller, sink: Any = None) -> GuiThreadSlm:
     """The ``qt`` SLM of a rig description's ``[slm]`` (``kind``, ``model``, ``screen``,
     ``serial``, ``settle_s``) as a closed :class:`GuiThreadSlm`: the
     :class:`~angvel.drivers.slm.qt_slm.QtSLM` the rig composition makes, but with its settle time
-    waited on the calling thread. Raises the driver's errors (a panel a window cannot show)."""
+    waited on the calling thread; ``sink``: what is plugged into its screen
+    (:data:`angvel.drivers.display.qt.ScreenSink`; the composed rig's ``screen_sink("slm")``).
+    Raises the driver's errors (a panel a window cannot show)."""
     from angvel.drivers.slm.qt_slm import QtSLM
     from angvel.instrument.optics.slm_models import slm_model
 
     s = config.slm
     if s is None or s.kind != "qt":
         raise GuiThreadError(f"the rig's SLM is not a Qt window (slm.kind = {getattr(s, 'kind', None)!r})")
-    device = QtSLM(slm_model(s.model), s.screen, serial=s.serial, settle_s=0.0, verify=False)
+    device = QtSLM(slm_model(s.model), s.screen, serial=s.serial, settle_s=0.0, verify=False, sink=sink)
     return GuiThreadSlm(caller, device, s.settle_s, label=f"the {s.model} on screen {s.screen!r}")
 
 
@@ -228,16 +230,19 @@ class GuiThreadVideoPort:
     index), shown by the GUI thread and played from a worker thread (module docstring).
 
     verify: "first" (read back the first frame of every video, and every dark frame), "all"
-    or "none". Raises GuiThreadError for an unknown verify mode; on open, the display's errors
-    (ScreenNotFoundError, DisplayGeometryError).
+    or "none"; sink: what is plugged into the screen (:data:`angvel.drivers.display.qt.ScreenSink`;
+    the composed rig's ``screen_sink("display")``). Raises GuiThreadError for an unknown verify
+    mode; on open, the display's errors (ScreenNotFoundError, DisplayGeometryError).
     """
 
-    def __init__(self, caller: GuiThreadCaller, screen: str | int, *, verify: str = "first") -> None:
+    def __init__(self, caller: GuiThreadCaller, screen: str | int, *, verify: str = "first",
+                 sink: Any = None) -> None:
         if verify not in VERIFY_MODES:
             raise GuiThreadError(f"verify must be one of {', '.join(VERIFY_MODES)}, got {verify!r}")
         self.caller = caller
         self.screen = screen
         self.verify = verify
+        self.sink = sink
         self._display: Any = None  # a PixelExactDisplay, touched on the GUI thread only
         self._playing = threading.Lock()
         self.frames_shown = 0
@@ -251,7 +256,7 @@ class GuiThreadVideoPort:
         from angvel.drivers.display.qt import PixelExactDisplay
 
         if self._display is None:
-            display = PixelExactDisplay(self.screen, verify=False)  # checked in _show
+            display = PixelExactDisplay(self.screen, verify=False, sink=self.sink)  # checked in _show
             info = display.open()
             self._display = display
             self._show(np.zeros((info.height, info.width, 3), dtype=np.uint8), True)
@@ -261,15 +266,17 @@ class GuiThreadVideoPort:
         if display is not None:
             display.close()
 
-    def _show(self, frame: np.ndarray, verify: bool) -> None:
+    def _show(self, frame: np.ndarray, verify: bool) -> float:
         # the display's own check converts the read-back to compare it (~25 ms for a 912 x 1140
-        # frame); an equal read-back is compared in ~2 ms here, the slow message only on a difference
+        # frame); an equal read-back is compared in ~2 ms here, the slow message only on a difference.
+        # Returns when the frame was painted (host monotonic clock, s): the flip time.
         display = self._display
         if display is None:
             raise GuiThreadError(f"the video port on screen {self.screen!r} is not open")
         display.verify = False
         display.show(frame)
         self.frames_shown += 1
+        shown_at = display.shown_at
         if verify:
             shown = display.read_back()
             if not np.array_equal(shown, frame):
@@ -278,6 +285,7 @@ class GuiThreadVideoPort:
 
                 raise DisplayVerificationError(f"screen {self.screen!r} does not show the video frame bit for bit: "
                                                f"{compare_frames(frame, shown)}")
+        return shown_at
 
     def _start(self, video: Any, done: Future) -> None:
         _Playback(self, video, done).start()
@@ -352,8 +360,7 @@ class _Playback(QObject):
             if self.k < len(self.schedule):
                 i, hold = self.schedule[self.k]
                 verify = self.port.verify == "all" or (self.port.verify == "first" and self.k == 0)
-                self.port._show(self.video.video_frame(i), verify)
-                self.flips.append(time.monotonic())
+                self.flips.append(self.port._show(self.video.video_frame(i), verify))
                 self.k += 1
                 self.due += hold * self.vsync_s
                 self.timer.start(max(0, int(round(1000.0 * (self.due - time.monotonic())))))

@@ -411,7 +411,7 @@ def build_parser() -> argparse.ArgumentParser:
     analyze.add_argument("--scene", default=None,
                          help="scene the detector is tuned to (default: paper; for a recording, its recorded settings)")
     analyze.add_argument("--model", default="default",
-                         help="Ω regressor: default | paper-mlp | FILE.onnx | none (stop after the fit)")
+                         help="Ω regressor: default | paper-ideal | paper-mlp | FILE.onnx | none (stop after the fit)")
     analyze.add_argument("--seed", type=int, default=None,
                          help="seed of the random tails (default 0; for a recording, the recorded one)")
     analyze.add_argument("--quiet", action="store_true", help="no progress bar")

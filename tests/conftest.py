@@ -50,6 +50,23 @@ def pool():
 
 
 @pytest.fixture
+def no_leaked_threads_or_processes():
+    """Fails a test that leaves a thread (each gets 5 s to end) or a child process running.
+    Modules use it with ``pytestmark = pytest.mark.usefixtures("no_leaked_threads_or_processes")``."""
+    import multiprocessing
+    import threading
+
+    threads = set(threading.enumerate())
+    children = set(multiprocessing.active_children())
+    yield
+    extra = [t for t in threading.enumerate() if t not in threads]
+    for t in extra:
+        t.join(5.0)
+    assert not [t.name for t in extra if t.is_alive()]
+    assert not [p for p in multiprocessing.active_children() if p not in children]
+
+
+@pytest.fixture
 def no_leaked_threads():
     """Fails a test that leaves a thread running (each thread it started gets 5 s to end).
     Modules use it with ``pytestmark = pytest.mark.usefixtures("no_leaked_threads")``."""

@@ -7,11 +7,9 @@ command runs on the virtual bench."""
 from __future__ import annotations
 
 import math
-import multiprocessing
 import re
 import subprocess
 import sys
-import threading
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -39,16 +37,7 @@ DEADLINE_S = 60.0  # generous: a loaded 2-core machine
 ROOT = Path(__file__).resolve().parents[1]
 
 
-@pytest.fixture(autouse=True)
-def no_leaks():
-    threads = set(threading.enumerate())
-    children = set(multiprocessing.active_children())
-    yield
-    extra = [t for t in threading.enumerate() if t not in threads]
-    for t in extra:
-        t.join(5.0)
-    assert not [t.name for t in extra if t.is_alive()]
-    assert not [p for p in multiprocessing.active_children() if p not in children]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads_or_processes")
 
 
 def same(a, b) -> bool:
@@ -346,7 +335,7 @@ def test_measure_runs_on_the_virtual_bench(tmp_path):
 @pytest.mark.slow
 def test_measure_warns_once_when_the_run_does_not_look_like_the_models_scene(tmp_path):
     """A DAQ whose flow is three times noisier than the model's scene (σ = 6 through the
-    paper-scene model, the failure that gave confident estimates 51 % off): ``angvel measure``
+    exact-paper-scene model ``paper-ideal``, the failure that gave confident estimates 51 % off): ``angvel measure``
     warns once, clearly, and flags the run's estimates; the status carries the warning."""
     text = (Path(__file__).resolve().parents[1] / "instrument" / "sim" / "scenes" / "paper.toml").read_text()
     noisy = tmp_path / "noisy.toml"
@@ -355,7 +344,7 @@ def test_measure_warns_once_when_the_run_does_not_look_like_the_models_scene(tmp
     rig.write_text(
         '[rig]\nname = "noisy bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
         f'[daq.options]\nscene = "{noisy}"\nseed = 3\npaced = true\n'
-        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
+        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "paper-ideal"\n'
     )
     proc = subprocess.run(
         [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig), "--duration", "6"],

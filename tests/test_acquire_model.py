@@ -33,6 +33,9 @@ from angvel.instrument.sim.stream import FlowStream
 
 ROOT = Path(__file__).resolve().parents[1]
 
+#: The bundled default model's feature schema (read from its card, so a retrained default keeps the tests).
+DEFAULT_SCHEMA = json.loads(bundled_model_path("default").with_suffix(".json").read_text())["schema"]
+
 
 def run(session: LiveSession) -> list[LiveResult]:
     sub = session.subscribe("test", 1 << 14, FullPolicy.BLOCK)
@@ -55,11 +58,11 @@ def test_flags_round_trip_between_names_and_bits():
 
 
 def test_model_specs_are_names_or_existing_onnx_files(tmp_path):
-    assert MODEL_NAMES == ("none", "default", "paper-mlp")
+    assert MODEL_NAMES == ("none", "default", "paper-ideal", "paper-mlp")
     assert check_model_spec("paper-mlp") == "paper-mlp"
     path = str(bundled_model_path("default"))
     assert check_model_spec(path) == path
-    with pytest.raises(ParameterError, match=r"unknown model 'big\.onnx'; available: none, default, paper-mlp"):
+    with pytest.raises(ParameterError, match=r"unknown model 'big\.onnx'; available: none, default, paper-ideal, paper-mlp"):
         check_model_spec("big.onnx", tmp_path)
     assert load_predictor("none") is None
     # a rig names a model file relative to itself
@@ -76,7 +79,7 @@ def test_model_specs_are_names_or_existing_onnx_files(tmp_path):
 def test_the_adapter_matches_the_model_and_averages_parameterizations(paper_detector_settings):
     model = OmegaModel(bundled_model_path("default"))
     pred = ModelPredictor(model)
-    assert pred.schema_id == "angvel.features.v2/8" and pred.trained_preset == "fast"
+    assert pred.schema_id == DEFAULT_SCHEMA and pred.trained_preset == "fast"
     scene = load_scene("paper")
     flow = FlowStream(scene, np.random.default_rng(3))
     signal = flow.read(120_000)
@@ -116,7 +119,7 @@ def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, p
     assert np.median(rel) < 0.15  # the bundled model's median error is ~8 %
     assert 0.5 < np.mean(np.abs(est - true) <= std) < 0.9  # σ_Ω is calibrated to ~68 %
     with open_recording(path) as rec:
-        assert rec.metadata["model"] == "default" and rec.config["schema"]["id"] == "angvel.features.v2/8"
+        assert rec.metadata["model"] == "default" and rec.config["schema"]["id"] == DEFAULT_SCHEMA
         assert [r["omega"] for r in rec.results] == [r.omega for r in live]
     out = tmp_path / "offline.jsonl"
     assert angvel(["analyze", str(path), "--out", str(out), "--quiet"]) == 0
@@ -125,7 +128,7 @@ def test_live_estimates_follow_the_truth_and_analyze_reproduces_them(tmp_path, p
     offline = [json.loads(line) for line in out.read_text().splitlines()]
     assert [r["omega"] for r in offline] == [r.omega for r in live]
     assert [r["flags"] for r in offline] == [flag_names(r.flags) for r in live]
-    assert all(r["schema"] == "angvel.features.v2/8" for r in offline)
+    assert all(r["schema"] == DEFAULT_SCHEMA for r in offline)
     # another model on the same recording: the paper's network computes its own (v1) features
     out1 = tmp_path / "paper.jsonl"
     assert angvel(["analyze", str(path), "--model", "paper-mlp", "--out", str(out1), "--quiet"]) == 0
@@ -144,12 +147,12 @@ def test_a_model_for_another_scene_or_preset_is_refused(tmp_path, pool):
     other.write_text(text.replace("l = 4", "l = 3"))
     rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
     session = LiveSession(rig, driver=build_rig(rig).daq, executor=pool, max_samples=50_000)
-    with pytest.raises(SessionError, match="the model wants angvel.features.v2/8, but scene .* has 6 Gaussian slots"):
+    with pytest.raises(SessionError, match=f"the model wants {DEFAULT_SCHEMA}, but scene .* has 6 Gaussian slots"):
         session.start()
     assert session.stop(5.0)
-    # another noise level runs, but outside the model's envelope: every estimate is flagged
+    # another noise level runs, but outside the exact-scene model's envelope: every estimate is flagged
     other.write_text(text.replace("noise_std = 2.0", "noise_std = 3.0"))
-    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="default")
+    rig = virtual_bench(seed=1, paced=False, scene=str(other), preset="fast", model="paper-ideal")
     session = LiveSession(rig, driver=build_rig(rig).daq, executor=pool, max_samples=200_000)
     sub = session.subscribe("test", capacity=4096)
     session.start()

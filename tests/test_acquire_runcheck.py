@@ -80,12 +80,16 @@ def test_the_window_is_bounded():
     assert len(check._bursts) == 100
 
 
-def test_expectation_from_the_bundled_card():
-    card = json.loads((resources.files("angvel.models") / "default.json").read_text())
+@pytest.mark.parametrize("name, noise", [("paper-ideal", (2.0, 2.0)), ("default", (1.0105, 7.9177))])
+def test_expectation_from_the_bundled_cards(name, noise):
+    """paper-ideal: the paper scene, one noise level; default: paper-lab's σ log-uniform over
+    1–8, whose central 99 % is 1.0105–7.918."""
+    card = json.loads((resources.files("angvel.models") / f"{name}.json").read_text())
     e = ModelExpectation.from_card(card)
-    assert e.noise_std == (2.0, 2.0)  # the paper scene: one noise level
+    assert e.noise_std == pytest.approx(noise, rel=1e-4)
     assert e.peak_snr == tuple(card["feature_ranges"]["peak_snr"])
-    assert e.model == card["name"]
+    assert e.model == card["name"] == name
+    assert e.uncertain_rate == pytest.approx(1 - card["trust_quantile"])
 
 
 @pytest.mark.parametrize("seed", range(20))

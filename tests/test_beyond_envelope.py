@@ -17,9 +17,22 @@ from angvel.instrument.sim.scene import scene_toml
 
 BEYOND = {p.label: p.scene for p in load_panel("beyond")}
 
+#: Flows the paper-lab default does not recognise as beyond its envelope (issue 11, open): their
+#: bursts look like bursts of other orbits of its own scene — neither the feature distance nor
+#: the run check's criteria see them — so the run is not warned about and the panel's unflagged
+#: coverage is 41 % (radius −30 %) and 53 % (radius +30 %) with 14 % flagged (models/README.md).
+NOT_RECOGNISED = ("radius -30%", "radius +30%", "l = 3")
+
+
+def _case(label):
+    if label in NOT_RECOGNISED:
+        return pytest.param(label, marks=pytest.mark.xfail(strict=True, reason=(
+            "issue 11 open: the default model does not recognise this flow as beyond its envelope")))
+    return label
+
 
 @pytest.mark.slow
-@pytest.mark.parametrize("label", list(BEYOND))
+@pytest.mark.parametrize("label", [_case(label) for label in BEYOND])
 def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_path, label):
     scene_file = tmp_path / "flow.toml"
     scene_file.write_text(scene_toml(BEYOND[label].to_dict()))

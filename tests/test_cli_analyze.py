@@ -72,12 +72,14 @@ def _estimates(path):
 
 @pytest.mark.slow
 def test_the_old_failure_noise_six_is_flagged_not_confidently_wrong(tmp_path, capsys):
-    """σ = 6 through the paper-scene model used to give confident estimates 51 % too high; the
-    run-level check now sees the noise and flags every estimate of the run, the first ones too."""
+    """σ = 6 through the exact-paper-scene model (``paper-ideal``, the bundled default then) used to
+    give confident estimates 51 % too high; the run-level check now sees the noise and flags every
+    estimate of the run, the first ones too. The paper-lab ``default`` was trained over σ = 1–8:
+    the same run is inside its envelope and is not flagged as a run."""
     for sigma in ("6", "2"):
         sig = tmp_path / f"s{sigma}.npy"
         assert main(["simulate", "stream", "--n-bursts", "80", "--seed", "5", "--noise-std", sigma, "--out", str(sig)]) == 0
-        assert main(["analyze", str(sig), "--out", str(tmp_path / f"r{sigma}.jsonl")]) == 0
+        assert main(["analyze", str(sig), "--model", "paper-ideal", "--out", str(tmp_path / f"r{sigma}.jsonl")]) == 0
     err = capsys.readouterr().err
     noisy, nominal = _estimates(tmp_path / "r6.jsonl"), _estimates(tmp_path / "r2.jsonl")
     assert len(noisy) > 60 and all("run unlike the model's scene" in r["flags"] for r in noisy)
@@ -85,12 +87,17 @@ def test_the_old_failure_noise_six_is_flagged_not_confidently_wrong(tmp_path, ca
     # the model's own scene: no run warning, most estimates unflagged
     assert not any("run unlike the model's scene" in r["flags"] for r in nominal)
     assert sum(not r["flags"] for r in nominal) > 0.8 * len(nominal)
+    assert main(["analyze", str(tmp_path / "s6.npy"), "--model", "default", "--out", str(tmp_path / "d6.jsonl")]) == 0
+    lab = _estimates(tmp_path / "d6.jsonl")
+    assert "does not look like the scene" not in capsys.readouterr().err
+    assert not any("run unlike the model's scene" in r["flags"] for r in lab)
+    assert sum(not r["flags"] for r in lab) > 0.7 * len(lab)
 
 
 def test_a_declared_scene_outside_the_envelope_flags_every_estimate(tmp_path, capsys):
     sig = tmp_path / "s.npy"
     assert main(["simulate", "stream", "--n-bursts", "8", "--seed", "2", "--out", str(sig)]) == 0
-    assert main(["analyze", str(sig), "--scene", "paper-lab", "--out", str(tmp_path / "r.jsonl")]) == 0
+    assert main(["analyze", str(sig), "--scene", "paper-lab", "--model", "paper-ideal", "--out", str(tmp_path / "r.jsonl")]) == 0
     est = _estimates(tmp_path / "r.jsonl")
     assert est and all("scene outside the model's envelope" in r["flags"] for r in est)
     assert "outside the model's envelope" in capsys.readouterr().err

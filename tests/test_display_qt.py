@@ -4,28 +4,15 @@ a wrong frame size and a tampered image are caught. Skipped without PySide6."""
 
 from __future__ import annotations
 
-import json
 import math
-import os
-import tempfile
 
 import numpy as np
 import pytest
 
-# Three offscreen screens: a desktop, the SLM (SDE1024 1024 x 768) and the LightCrafter
-# (912 x 1140), plus a high-DPI one. Set before Qt is imported anywhere.
-_SCREENS = {
-    "screens": [
-        {"name": "Desktop", "x": 0, "y": 0, "width": 1280, "height": 800, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-        {"name": "SLM", "x": 1280, "y": 0, "width": 1024, "height": 768, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-        {"name": "DMD", "x": 2304, "y": 0, "width": 912, "height": 1140, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-        {"name": "HiDPI", "x": 3216, "y": 0, "width": 456, "height": 570, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 2},
-    ]
-}
-_CONFIG = os.path.join(tempfile.mkdtemp(prefix="angvel-qt-"), "screens.json")
-with open(_CONFIG, "w") as _fh:
-    json.dump(_SCREENS, _fh)
-os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={_CONFIG}"
+# Offscreen screens (tests/rig_helpers.OFFSCREEN_SCREENS), set before Qt is imported.
+from rig_helpers import use_offscreen_screens  # noqa: E402
+
+_CONFIG = use_offscreen_screens()
 
 pytest.importorskip("PySide6")
 

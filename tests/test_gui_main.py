@@ -362,11 +362,11 @@ def test_rig_file_error_is_a_message_not_a_traceback(qtbot, tmp_path, capsys):
 
 @pytest.mark.slow
 def test_a_run_unlike_the_models_scene_is_warned_about_in_the_log(qtbot, open_window, tmp_path):
-    """σ = 6 on the DAQ, the paper-scene model in the window: the run-level warning reaches the
-    window's log, once, in words."""
+    """σ = 12 on the DAQ (noise × 6, beyond the default model's paper-lab envelope), the
+    default model in the window: the run-level warning reaches the window's log, once, in words."""
     text = PAPER_SCENE.read_text()
     noisy = tmp_path / "noisy.toml"
-    noisy.write_text(text.replace("noise_std = 2.0", "noise_std = 6.0"))
+    noisy.write_text(text.replace("noise_std = 2.0", "noise_std = 12.0"))
     base = virtual_bench(seed=4)
     rig = replace(base, daq=replace(base.daq, options={**base.daq.options, "scene": str(noisy)}))
     win = open_window(rig)

@@ -1,37 +1,28 @@
-"""The validation wizard on rigs with Qt windows (pytest-qt, offscreen screens): a grid on a
-Qt-SLM + video-display rig of simulated devices runs from the device thread while the GUI
-thread shows the frames, is stopped mid-grid and saved as a partial report, with the event
-loop's gaps measured; the wizard opened from a rig file's window takes that window's Qt SLM
-over and shows the hologram on its screen."""
+"""The validation wizard on rigs with Qt windows (pytest-qt, offscreen screens): a grid on the
+Qt-SLM + video-display rig of simulated devices (docs/rigs/simulated-devices.toml) runs from
+the device thread while the GUI thread shows the frames, is stopped mid-grid and saved as a
+partial report, with the event loop's gaps measured; the wizard opened from a rig file's window
+takes that window's Qt SLM over and shows the hologram on its screen."""
 
 from __future__ import annotations
 
 import json
-import os
-import tempfile
+from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import pytest
 
-# Offscreen screens as tests/test_display_qt.py has them: a desktop, the SLM (SDE1024,
-# 1024 x 768) and the LightCrafter's video port (912 x 1140). Set before Qt starts.
-_SCREENS = {"screens": [
-    {"name": "Desktop", "x": 0, "y": 0, "width": 1280, "height": 800, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-    {"name": "SLM", "x": 1280, "y": 0, "width": 1024, "height": 768, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-    {"name": "DMD", "x": 2304, "y": 0, "width": 912, "height": 1140, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 1},
-    {"name": "HiDPI", "x": 3216, "y": 0, "width": 456, "height": 570, "logicalDpi": 96, "logicalBaseDpi": 96, "dpr": 2},
-]}
-_CONFIG = os.path.join(tempfile.mkdtemp(prefix="angvel-qt-"), "screens.json")
-with open(_CONFIG, "w") as _fh:
-    json.dump(_SCREENS, _fh)
-os.environ["QT_QPA_PLATFORM"] = f"offscreen:configfile={_CONFIG}"
+# Offscreen screens (tests/rig_helpers.OFFSCREEN_SCREENS), set before Qt is imported.
+from rig_helpers import use_offscreen_screens  # noqa: E402
+
+_CONFIG = use_offscreen_screens()
 
 pytest.importorskip("PySide6")
 pytest.importorskip("pyqtgraph")
 pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import QSettings  # noqa: E402
-from PySide6.QtGui import QGuiApplication  # noqa: E402
 from PySide6.QtWidgets import QWizard  # noqa: E402
 
 from angvel.drivers.dmd.base import DmdState  # noqa: E402
@@ -40,21 +31,21 @@ from angvel.gui.main_window import MainWindow  # noqa: E402
 from angvel.gui.responsiveness import GapMeter  # noqa: E402
 from angvel.gui.wizard import ValidationWizard  # noqa: E402
 from angvel.gui.wizard.grid_fields import GridFields, RangeSpec  # noqa: E402
-from angvel.gui.wizard.qt_rig import simulated_video_config, simulated_video_rig  # noqa: E402
-from angvel.instrument.acquire.rig import rig_from_dict  # noqa: E402
+from angvel.instrument.acquire.rig import load_rig, rig_from_dict  # noqa: E402
+from rig_helpers import require_screens  # noqa: E402
 
+RIGS = Path(__file__).resolve().parents[1] / "docs" / "rigs"
 STEP_MS = 60_000
-#: 2 D × 2 Ω at 60 Hz, one video frame per VSYNC: ~1.5 s of video per point.
-FOUR_AT_60 = GridFields(1200.0, 0.0, RangeSpec(1150.0, 1305.0, 2), RangeSpec(500.0, 655.0, 2), frame_rate_hz=60.0)
+#: 2 D × 2 Ω at 20 Hz (the rig of simulated devices' rate: three VSYNCs per frame), the DAQ at
+#: 20 kS/s: 2–2.6 s of video per point.
+FOUR_AT_20 = GridFields(1200.0, 0.0, RangeSpec(1150.0, 1305.0, 2), RangeSpec(1000.0, 1300.0, 2), frame_rate_hz=20.0,
+                        daq_rate_hz=20_000.0)
 ONE = GridFields(1200.0, 0.0, RangeSpec(1250.0, 1250.0, 1), RangeSpec(654.0, 654.0, 1))
 
 
 @pytest.fixture
 def screens(qapp):
-    names = [s.name() for s in QGuiApplication.screens()]
-    if "SLM" not in names or "DMD" not in names:
-        pytest.skip(f"a Qt application with other screens ({names}) was started before this module")
-    return names
+    return require_screens(("SLM", "DMD"))
 
 
 def _next_enabled(w) -> bool:
@@ -85,14 +76,15 @@ def _to_run_page(qtbot, w, fields):
 
 
 def test_a_grid_on_a_qt_slm_and_video_display_rig_stops_mid_grid_into_a_partial_report(qtbot, screens, tmp_path):
-    w = ValidationWizard(rig=simulated_video_config(), out_dir=tmp_path / "out",
-                         rig_factory=lambda config, caller: simulated_video_rig(caller))
+    config = load_rig(RIGS / "simulated-devices.toml")
+    config = replace(config, slm=replace(config.slm, settle_s=0.0), analysis=replace(config.analysis, model="none"))
+    w = ValidationWizard(rig=config, out_dir=tmp_path / "out")
     qtbot.addWidget(w)
     w.show()
     try:
-        run = _to_run_page(qtbot, w, FOUR_AT_60)
+        run = _to_run_page(qtbot, w, FOUR_AT_20)
         rows = {w.setup_page.devices.item(r, 0).text(): w.setup_page.devices.item(r, 1).text() for r in range(3)}
-        assert "qt screen 'SLM'" in rows["SLM"] and "screen 'DMD'" in rows["DMD"] and "BENCH-DAQ" in rows["DAQ"]
+        assert "qt screen 'SLM'" in rows["SLM"] and "screen 'DMD'" in rows["DMD"] and "SIM-DAQ-1" in rows["DAQ"]
         rig = w.state.rig
         port, frames_before = rig.port, rig.port.frames_shown
 
@@ -136,7 +128,7 @@ def test_a_grid_on_a_qt_slm_and_video_display_rig_stops_mid_grid_into_a_partial_
         made = {(r["D"], r["omega"]) for r in report["runs"]}
         left = {(p["D"], p["omega"]) for p in report["points_not_run"]}
         assert not made & left and len(made | left) == 4
-        assert report["rig"]["rig"] == "hardware rig" and report["hologram"]["slm"] == "SDE1024"
+        assert report["rig"]["rig"] == "simulated devices" and report["hologram"]["slm"] == "SDE1024"
         assert not (out / "figure.png").exists()
         bursts = np.load(out / "bursts.npz")
         assert np.array_equal(bursts["correlation"], outcome.correlations)

@@ -59,7 +59,12 @@ DRIVERS_MAY_IMPORT = tuple(
 #: The device registries' lazy lookups: the only functions of a kind's package ``__init__``
 #: that may import concrete drivers (so that importing the package imports none). Named one by
 #: one, (module, function), so that a new lazy import elsewhere is seen.
-REGISTRY_LOOKUPS = frozenset({("angvel.drivers.daq", "driver_registry")})
+REGISTRY_LOOKUPS = frozenset({
+    ("angvel.drivers.daq", "driver_registry"),
+    ("angvel.drivers.slm", "slm_registry"),
+    ("angvel.drivers.dmd", "dmd_registry"),
+    ("angvel.drivers.dmd", "display_registry"),
+})
 
 #: Violations tolerated on today's tree while the code that has them is reworked elsewhere.
 #: Each entry must still be reported: removing the violation forces removing the entry.

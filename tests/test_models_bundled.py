@@ -12,12 +12,13 @@ from angvel.instrument.regress.runtime import OmegaModel, bundled_model_path
 from angvel.instrument.signal.features import FeatureSchema
 
 
-@pytest.mark.parametrize("name", ["default", "paper-mlp"])
+@pytest.mark.parametrize("name", ["default", "paper-ideal", "paper-mlp"])
 def test_bundled_models_load_and_carry_their_card(name, paper_scene):
     model = OmegaModel(bundled_model_path(name))
     schema = FeatureSchema.from_id(model.card["schema"])
     assert schema.slots == 8 and model.n_features == len(schema)
-    model.check_compatible(schema.id, paper_scene.content_hash(), "paper")
+    assert model.card["name"] == name
+    assert model.check_scene(paper_scene).inside  # every bundled model serves the paper scene
     card = model.card
     assert card["command"].startswith("angvel train")
     assert card["metrics"], "the bundled model's card holds its evaluation metrics"

@@ -24,12 +24,12 @@ import re
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
 
 from angvel.instrument.acquire.rig import load_rig
+from rig_helpers import wait_for_running_daemon
 
 ROOT = Path(__file__).resolve().parents[1]
 RIGS = ROOT / "docs" / "rigs"
@@ -98,18 +98,7 @@ def test_one_rig_file_drives_the_daemon(rig_file, tmp_path):
         cwd=tmp_path, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     try:
-        deadline = time.monotonic() + DEADLINE_S
-        st = None
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            try:
-                st = json.loads(status.read_text())
-            except (FileNotFoundError, json.JSONDecodeError):
-                st = None
-            if st is not None and st["state"] == "running" and st["daq"]["samples"] > 0:
-                break
-            time.sleep(0.1)
-        assert st is not None and st["state"] == "running", st
+        st = wait_for_running_daemon(proc, status, DEADLINE_S)
         assert st["daq"]["driver"] == rig.daq.driver and _live_identity_ok(rig.daq.driver, st["daq"]["identity"]), st
     finally:
         proc.send_signal(signal.SIGTERM)

@@ -35,18 +35,18 @@ def lab_envelope():
 
 
 def test_the_paper_scene_is_inside_the_bundled_models_envelopes(paper_scene):
-    for name in ("default", "paper-mlp"):
+    for name in ("default", "paper-ideal", "paper-mlp"):
         assert check_scene_against_card(_card(name), paper_scene).inside
 
 
 def test_an_older_card_gets_its_envelope_from_the_scene_it_records(paper_scene):
-    card = _card("default")
+    card = _card("paper-ideal")
     assert "envelope" not in card
     assert card_envelope(card) == scene_envelope(paper_scene)
 
 
 def test_a_lab_scene_is_outside_the_ideal_models_envelope_by_name(paper_scene):
-    verdict = check_scene_against_card(_card("default"), load_scene("paper-lab"))
+    verdict = check_scene_against_card(_card("paper-ideal"), load_scene("paper-lab"))
     assert not verdict.inside and not verdict.fixed
     named = " ".join(verdict.outside)
     for key in ("particle_radius", "noise_std", "gain", "waist", "pedestal"):
@@ -139,7 +139,7 @@ def test_the_live_predictor_flags_every_estimate_of_a_scene_outside_the_envelope
     from angvel.instrument.acquire.model import load_predictor
     from angvel.instrument.acquire.results import flag_names
 
-    pred = load_predictor("default")
+    pred = load_predictor("paper-ideal")
     n = pred.model.n_features
     x = np.abs(np.random.default_rng(0).normal(size=(3, n)))  # any rows: the scene flag does not look at them
     lab = load_scene("paper-lab")
@@ -152,10 +152,11 @@ def test_the_live_predictor_flags_every_estimate_of_a_scene_outside_the_envelope
     assert not any("scene outside the model's envelope" in flag_names(int(f)) for f in pred.predict(x)["flags"])
 
 
-def test_the_bundled_default_card_flags_features_unlike_its_training_set():
+@pytest.mark.parametrize("name", ["default", "paper-ideal"])
+def test_the_bundled_cards_flag_features_unlike_their_training_set(name):
     from angvel.instrument.regress.runtime import FLAG_UNLIKE, resolve_model
 
-    model = resolve_model("default")
+    model = resolve_model(name)
     assert model.density is not None and model.density.quantile == pytest.approx(0.995)
     # the density lives in the network's input transform: build a raw feature vector whose
     # transformed value lies 20 training spreads from the training mean in every input
@@ -166,3 +167,15 @@ def test_the_bundled_default_card_flags_features_unlike_its_training_set():
     far = np.where(t.log_mask, np.exp(y) - t.eps, y)
     (est,) = model.estimate([far[None, :]])
     assert FLAG_UNLIKE in est.flags
+
+
+def test_the_default_models_envelope_is_the_paper_lab_scenes(paper_scene):
+    """The bundled default is trained on paper-lab: its card records that scene's envelope, which
+    holds the standard panel and the paper scene, and refuses another beam by its fixed part."""
+    card = _card("default")
+    assert card["scene"]["name"] == "paper-lab"
+    assert card_envelope(card) == scene_envelope(load_scene("paper-lab"))
+    for change, inside in [(lambda s: s, True), (lambda s: s.with_detector(noise_std=6.0), True),
+                           (lambda s: s.with_detector(noise_std=12.0), False),
+                           (lambda s: replace(s, particle=Particle(14.0)), False)]:
+        assert check_scene_against_card(card, change(paper_scene)).inside is inside

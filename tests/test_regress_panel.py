@@ -77,7 +77,7 @@ def test_a_small_panel_runs_and_refuses_another_beam(tmp_path):
         'base = "paper"\n[[scene]]\nname = "noise x2"\nscale = { "detector.noise_std" = 2.0 }\n'
         '[[scene]]\nname = "l = 3"\nset = { "beam.l" = 3, "training.phi" = [0.5236, 1.5708] }\n'
     )
-    model = resolve_model("default")
+    model = resolve_model("paper-ideal")  # the exact-paper-scene model: noise × 2 is outside it
     report = evaluate_panel([model], load_panel(panel_file), seed=4242, n_bursts=40,
                             cache_dir=tmp_path / "cache", workers=1, log=lambda s: None)
     rows = {r["scene"]: r for r in report["rows"]}
@@ -87,10 +87,11 @@ def test_a_small_panel_runs_and_refuses_another_beam(tmp_path):
     assert "noise_std [4, 4] is not inside" in " ".join(noisy["outside"])
     assert 0.0 <= noisy["flagged_fraction"] <= 1.0
     # the held-out set is cached: a second run builds nothing new
-    files = sorted(p.name for p in (tmp_path / "cache").glob("heldout_*.h5"))
+    files = sorted(p.name for p in (tmp_path / "cache").glob("heldout*.h5"))
+    assert len(files) == 1  # noise x2 (l = 3 is refused before any transit is made)
     again = evaluate_panel([model], load_panel(panel_file), seed=4242, n_bursts=40,
                            cache_dir=tmp_path / "cache", workers=1, log=lambda s: None)
-    assert sorted(p.name for p in (tmp_path / "cache").glob("heldout_*.h5")) == files
+    assert sorted(p.name for p in (tmp_path / "cache").glob("heldout*.h5")) == files
     assert again["rows"] == report["rows"]
     pj, _ = write_panel(report, tmp_path / "out")
     assert json.loads(pj.read_text())["rows"][0]["model"] == model.name

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import io
 import json
-import multiprocessing
-import threading
 from dataclasses import replace
 from pathlib import Path
 
@@ -38,16 +36,7 @@ GAIN = 0.02
 N_SAMPLES = 1_500_000  # 15 s of signal at 100 kS/s: ~300 transits
 
 
-@pytest.fixture(autouse=True)
-def no_leaks():
-    threads = set(threading.enumerate())
-    children = set(multiprocessing.active_children())
-    yield
-    extra = [t for t in threading.enumerate() if t not in threads]
-    for t in extra:
-        t.join(5.0)
-    assert not [t.name for t in extra if t.is_alive()]
-    assert not [p for p in multiprocessing.active_children() if p not in children]
+pytestmark = pytest.mark.usefixtures("no_leaked_threads_or_processes")
 
 
 def bright_scene(tmp_path: Path) -> Path:

@@ -36,7 +36,7 @@ def _nominal(**kw) -> Conditions:
 # --- the paper scene is untouched ------------------------------------------------------------
 
 def test_paper_scene_hash_is_the_one_the_bundled_models_were_trained_on(paper_scene):
-    for name in ("default", "paper-mlp"):
+    for name in ("paper-ideal", "paper-mlp"):
         card = json.loads((resources.files("angvel.models") / f"{name}.json").read_text())
         assert card["scene"]["name"] == "paper"
         assert paper_scene.content_hash() == card["scene"]["hash"]

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import threading
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -22,13 +23,19 @@ class HardwareRig:
     """Real devices: an SLM on a screen (or external), the LightCrafter 4500 over USB with its
     video port on a screen, and a DAQ driver from :mod:`angvel.drivers.daq`. The DAQ is read on a
     thread while the video plays on the GUI thread; frame times come from the flip times
-    plus one VSYNC of DMD latency, aligned to the DAQ's sample 0 by the host clocks (good to a
-    block's latency, which the middle-of-frame averaging absorbs at slow frame rates).
-    Untested on hardware."""
+    plus one VSYNC of DMD latency, aligned to the DAQ's sample 0 by the host clocks: sample 0
+    is put at the earliest of (arrival − samples so far / rate) over the blocks, so the
+    estimate is as late as the quickest block's latency (which the middle-of-frame averaging
+    absorbs at slow frame rates). ``name`` and ``details`` (called by :meth:`describe`, its
+    entries merged in) say what the rig is, e.g. a rig of simulated devices behind these
+    drivers (:mod:`angvel.drivers.bench.coupled`); ``closing``: more to close after the devices
+    (that rig's simulated light). Untested on hardware."""
 
-    name = "hardware rig"
-
-    def __init__(self, slm: Any, dmd: Any, port: Any, daq: DaqDriver) -> None:
+    def __init__(self, slm: Any, dmd: Any, port: Any, daq: DaqDriver, *, name: str = "hardware rig",
+                 details: Callable[[], dict] | None = None, closing: tuple[Any, ...] = ()) -> None:
+        self.name = name
+        self.details = details
+        self.closing = tuple(closing)
         self.slm, self.dmd, self.port, self.daq = slm, dmd, port, daq
         if slm is not None:
             slm.open()
@@ -85,8 +92,10 @@ class HardwareRig:
         if not blocks:
             raise BenchError("the DAQ delivered no samples during the video")
         fs = daq.config.rate_hz
-        first_mono, first = blocks[0]
-        t0 = first_mono - first.samples.size / fs  # host time of sample 0 (block latency ignored)
+        # host time of sample 0: each block says "no earlier than arrival − its end / fs"; the
+        # quickest block's bound is the tightest (latency only ever makes a block late)
+        ends = np.cumsum([b.samples.size for _, b in blocks])
+        t0 = min(mono - end / fs for (mono, _), end in zip(blocks, ends))
         samples = np.concatenate([b.samples for _, b in blocks])
         vsync = record.vsync_s
         timing = frame_timing(video, (np.asarray(record.flip_s) - t0) / vsync, vsync)
@@ -95,10 +104,11 @@ class HardwareRig:
 
     def describe(self) -> dict:
         """Which devices, for the report."""
-        return {"rig": self.name, "slm": repr(self.slm), "dmd": "LightCrafter4500 (USB)", "daq": repr(self.daq)}
+        return {"rig": self.name, "slm": repr(self.slm), "dmd": "LightCrafter4500 (USB)", "daq": repr(self.daq),
+                **(self.details() if self.details is not None else {})}
 
     def close(self) -> None:
-        """Close every device."""
-        for dev in (self.daq, self.port, self.dmd, self.slm):
+        """Close every device, then what ``closing`` names."""
+        for dev in (self.daq, self.port, self.dmd, self.slm, *self.closing):
             if dev is not None:
                 dev.close()

@@ -2,14 +2,20 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from angvel.drivers.bench.clock import BenchClock
 from angvel.drivers.dmd.emulator import MirrorState
 from angvel.drivers.dmd.video import DmdVideo
+
+
+class MirrorSink(Protocol):
+    """Where the mirror states of each VSYNC go (a :class:`~angvel.drivers.bench.light.BenchLight`)."""
+
+    def vsync(self, t: float, states: list[MirrorState]) -> None:
+        """The mirror states shown from the VSYNC at ``t`` (s)."""
 
 
 @dataclass
@@ -24,16 +30,14 @@ class _Playing:
 class SimulatedVideoPort:
     """The HDMI link into the DLPC350 emulator: at every VSYNC the frame of the video being
     played (or a dark frame) goes to ``device.feed_video_frame``, and the mirror states that
-    come back become light segments (start s, stop s, optical power W) for the detector;
-    ``power_map()`` gives the power on each mirror (W) at that moment."""
+    come back go to ``light`` (:meth:`MirrorSink.vsync`), which lights them with the beam."""
 
-    def __init__(self, device: Any, clock: BenchClock, power_map: Callable[[], np.ndarray | None]) -> None:
+    def __init__(self, device: Any, clock: BenchClock, light: MirrorSink) -> None:
         self.device = device
         self.clock = clock
-        self._power_map = power_map
+        self._light = light
         self._dark = np.zeros((1140, 912, 3), dtype=np.uint8)
         self._playing: _Playing | None = None
-        self.segments: list[tuple[float, float, float]] = []
         clock.set_tick_handler(self._on_vsync)
 
     def play(self, video: DmdVideo, first_tick: int) -> _Playing:
@@ -58,8 +62,4 @@ class SimulatedVideoPort:
 
     def _on_vsync(self, k: int, t: float) -> None:
         states: list[MirrorState] = self.device.feed_video_frame(self._frame_for(k))
-        power = self._power_map()
-        for s in states:
-            if power is not None and s.image.any():
-                start = t + s.entry * s.period_us * 1e-6
-                self.segments.append((start, start + s.exposure_us * 1e-6, float(power[s.image].sum())))
+        self._light.vsync(t, states)

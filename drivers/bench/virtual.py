@@ -10,16 +10,11 @@ import numpy as np
 from angvel.drivers.bench.base import AcquisitionSettings, Recording
 from angvel.drivers.bench.clock import BenchClock
 from angvel.drivers.bench.errors import BenchError
-from angvel.drivers.bench.imperfections import (
-    BenchImperfections,
-    BenchOptics,
-    make_simulated_slm,
-    mirror_power_map,
-)
+from angvel.drivers.bench.imperfections import BenchImperfections, BenchOptics
+from angvel.drivers.bench.light import BenchLight
 from angvel.drivers.bench.timing import frame_timing
 from angvel.drivers.bench.video_port import SimulatedVideoPort
 from angvel.drivers.daq.sim.bench import BenchDaq
-from angvel.drivers.daq.sim.photodetector import Photodetector
 from angvel.drivers.dmd.emulator_usb import SimulatedDlpc350Backend
 from angvel.drivers.dmd.lightcrafter import LightCrafter4500
 from angvel.drivers.dmd.video import DmdVideo, hold_video
@@ -58,16 +53,15 @@ class VirtualBench:
         self.placement = placement if placement is not None else BeamOnDmd(px_um=self.optics.dmd_px_um)
         self.clock = BenchClock(paced=paced)
         self.epoch = time.time()
-        self.slm = make_simulated_slm(self.optics, self.imperfections)
+        #: the optics and detector (the SLM's beam on the mirrors, their light, the volts)
+        self.light = BenchLight(self.imperfections, self.optics, rng, self.placement)
+        self.slm = self.light.slm
+        self.detector = self.light.detector
         self.real_slm = real_slm
         self.backend = SimulatedDlpc350Backend(clock=self.clock)
         self.dmd = LightCrafter4500(backend=self.backend, clock=self.clock)
-        self.port = SimulatedVideoPort(self.backend.device, self.clock, lambda: self.mirror_power_w)
-        self.detector = Photodetector(self.imperfections.detector_noise, rng,
-                                      gain_v_per_w=self.optics.gain_v_per_w, dark_v=self.optics.dark_v)
+        self.port = SimulatedVideoPort(self.backend.device, self.clock, self.light)
         self.daq = BenchDaq.on_bench(self)
-        self.mirror_power_w: np.ndarray | None = None
-        self.slm.open()
         if real_slm is not None:
             real_slm.open()
         self.dmd.open()
@@ -80,13 +74,17 @@ class VirtualBench:
         """The SLM panel the bench models (design holograms for it)."""
         return self.slm.constraints
 
+    @property
+    def mirror_power_w(self) -> np.ndarray | None:
+        """The beam's power on each DMD mirror for the hologram shown, W (None before one is)."""
+        return self.light.mirror_power_w
+
     def show_hologram(self, hologram: Hologram | np.ndarray) -> None:
         """Show a hologram on the SLM (and on the real screen, if one is attached); recompute
         the beam on the mirrors."""
         if self.real_slm is not None:
             self.real_slm.show(hologram)
-        self.slm.show(hologram)
-        self.mirror_power_w = mirror_power_map(self.slm, self.placement, self.optics.laser_power_w)
+        self.light.show(hologram)
 
     def make_video(self, transit: DiscTransit, frame_rate_hz: float, placement: BeamOnDmd | None = None) -> DmdVideo:
         """The LightCrafter's HOLD video of ``transit`` (:func:`angvel.drivers.dmd.video.hold_video`)."""
@@ -99,23 +97,11 @@ class VirtualBench:
     def optical_power(self, t: np.ndarray) -> np.ndarray:
         """Power reaching the detector at times ``t`` (s, increasing), W; none (0 W) while no
         hologram is shown (the iris passes only the hologram's first order)."""
-        segs = self.port.segments
-        out = np.zeros(t.size)
-        if segs:
-            starts = np.array([s[0] for s in segs])
-            stops = np.array([s[1] for s in segs])
-            powers = np.array([s[2] for s in segs])
-            i = np.searchsorted(starts, t, side="right") - 1
-            ok = i >= 0
-            ok[ok] &= t[ok] < stops[i[ok]]
-            out[ok] = powers[i[ok]]
-            # keep only what later samples can still see
-            self.port.segments = [s for s in segs if s[1] > float(t[-1])]
-        return out
+        return self.light.optical_power(t)
 
     def detector_volts(self, t: np.ndarray, fs_hz: float) -> np.ndarray:
         """The detector output at times ``t`` (s), V."""
-        return self.detector.volts(self.optical_power(t), t, fs_hz)
+        return self.light.detector_volts(t, fs_hz)
 
     # -- a validation run ---------------------------------------------------------------------------
 
@@ -160,7 +146,6 @@ class VirtualBench:
 
     def describe(self) -> dict:
         """Devices, optics and imperfections, for the report."""
-        o = self.optics
         return {
             "rig": self.name,
             "clock": "paced" if self.clock.paced else "free-running (simulated time)",
@@ -168,15 +153,14 @@ class VirtualBench:
             + ("" if self.real_slm is None else " + real screen"),
             "dmd": "LightCrafter4500 driver on the simulated DLPC350 (pyusb backend)",
             "daq": "bench DAQ (16-bit, simulated photodetector)",
-            "optics": {k: getattr(o, k) for k in o.__dataclass_fields__} | {"magnification": o.magnification},
-            "imperfections": self.imperfections.describe(),
+            **self.light.describe(),
         }
 
     def close(self) -> None:
         """Close every device (idempotent)."""
         self.daq.close()
         self.dmd.close()
-        self.slm.close()
+        self.light.close()
         if self.real_slm is not None:
             self.real_slm.close()
         self.clock.set_tick_handler(None)

@@ -10,13 +10,14 @@ serial driver with its own simulated device on a pty), "bench" (the bench DAQ,
 :class:`angvel.drivers.daq.sim.bench.BenchDaq`: made here it samples a dark photodetector of its
 own, so it records the detector's dark level and noise; the rig composition,
 :func:`angvel.drivers.compose.build_rig`, makes the one that samples a virtual bench's mirrors).
+Third-party drivers join by short name through entry-point group ``angvel.daq_drivers``
+(docs/devices.md, "Third-party drivers").
 """
 
 from __future__ import annotations
 
 import inspect
 from collections.abc import Mapping
-from types import MappingProxyType
 from typing import Any
 
 from angvel.drivers.daq.base import DaqBlock, DaqConfig, DaqConstraints, DaqDriver, DaqIdentity, DaqState, LostRange
@@ -30,28 +31,34 @@ __all__ = [
     "DaqIdentity",
     "DaqState",
     "LostRange",
+    "BUILTIN_DRIVERS",
+    "DAQ_DRIVERS_GROUP",
     "create_driver",
     "driver_registry",
 ]
 
 
-def driver_registry() -> Mapping[str, type[DaqDriver]]:
-    """Short name → driver class, built from the classes' ``name`` attributes (read-only).
-    The drivers are imported here, when asked for, never on import of this package."""
-    from angvel.drivers.daq.nidaqmx_driver import NiDaqmxDriver
-    from angvel.drivers.daq.serial_driver import SerialDaqDriver
-    from angvel.drivers.daq.sim.bench import BenchDaq
-    from angvel.drivers.daq.sim.pty import SimSerialDaqDriver
-    from angvel.drivers.daq.usb_bulk import UsbBulkDaqDriver
+#: The built-in DAQ drivers: short name → "module:class" (imported when looked up).
+BUILTIN_DRIVERS = {
+    "serial": "angvel.drivers.daq.serial_driver:SerialDaqDriver",
+    "usb-bulk": "angvel.drivers.daq.usb_bulk:UsbBulkDaqDriver",
+    "nidaqmx": "angvel.drivers.daq.nidaqmx_driver:NiDaqmxDriver",
+    "sim-serial": "angvel.drivers.daq.sim.pty:SimSerialDaqDriver",
+    "bench": "angvel.drivers.daq.sim.bench:BenchDaq",
+}
+#: Entry-point group of third-party DAQ drivers (subclasses of DaqDriver), by short name.
+DAQ_DRIVERS_GROUP = "angvel.daq_drivers"
 
-    classes: tuple[type[DaqDriver], ...] = (
-        SerialDaqDriver,
-        UsbBulkDaqDriver,
-        NiDaqmxDriver,
-        SimSerialDaqDriver,
-        BenchDaq,
-    )
-    return MappingProxyType({cls.name: cls for cls in classes})
+
+def driver_registry() -> Mapping[str, type[DaqDriver]]:
+    """Short name → driver class (read-only): the built-in drivers (each class's ``name``) and
+    the third-party ones of entry-point group ``angvel.daq_drivers``
+    (:class:`angvel.drivers.registry.DeviceRegistry`). A driver's module is imported when its
+    name is looked up, never on import of this package. Raises DaqDriverError for a
+    third-party name that clashes with a built-in's."""
+    from angvel.drivers.registry import DeviceRegistry
+
+    return DeviceRegistry("DAQ driver", BUILTIN_DRIVERS, DAQ_DRIVERS_GROUP, DaqDriverError)
 
 
 def create_driver(name: str, **options: Any) -> DaqDriver:
@@ -61,10 +68,9 @@ def create_driver(name: str, **options: Any) -> DaqDriver:
     driver does not take.
     """
     registry = driver_registry()
-    try:
-        cls = registry[name]
-    except KeyError:
-        raise DaqDriverError(f"unknown DAQ driver {name!r}; known: {', '.join(sorted(registry))}") from None
+    if name not in registry:
+        raise DaqDriverError(f"unknown DAQ driver {name!r}; known: {', '.join(sorted(registry))}")
+    cls = registry[name]
     params = inspect.signature(cls.__init__).parameters
     unknown = sorted(set(options) - set(params) - {"self"})
     if unknown:

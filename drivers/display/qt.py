@@ -13,6 +13,11 @@ already exists, or a platform forces a devicePixelRatio ≠ 1, the frame image i
 window's ratio so that it still maps 1:1 onto device pixels, and the screen's size in device
 pixels must equal the frame's.
 
+A *sink* (:data:`ScreenSink`) stands for what is plugged into the screen's output: it is
+given what the window shows, read back from it, with the time it was painted, after every
+frame (and None when the window closes). A rig of simulated devices plugs its simulated SLM
+panel and the emulated DLPC350's video input in there (:mod:`angvel.drivers.bench.coupled`).
+
 What software cannot see: the GPU's output stage (gamma ramps, "limited range" HDMI 16–235,
 dithering, pitfalls 4–5) happens after the window's backing store; check those once on the
 bench (facts Sec. 3). PySide6 is imported lazily, so the core never needs Qt.
@@ -24,6 +29,7 @@ import functools
 import os
 import sys
 import time
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -39,6 +45,12 @@ from angvel.drivers.display.screens import ScreenInfo, describe_screens, select_
 
 #: How long to wait for the window to be exposed and painted, s.
 PAINT_TIMEOUT_S = 5.0
+
+#: What is plugged into a screen's output: called with the (H, W, 3) RGB uint8 frame the
+#: window shows (read back from it) and the host monotonic time (s) it was painted, or with
+#: None when the window closes. It runs on the thread that shows the frame (the GUI thread),
+#: so it must be quick.
+ScreenSink = Callable[[np.ndarray | None, float], None]
 
 
 def _qt() -> tuple[Any, Any, Any]:
@@ -140,18 +152,23 @@ class PixelExactDisplay:
     """A full-screen window on one screen that shows frames 1:1 and verifies them.
 
     screen: name (as Qt reports it, e.g. "HDMI-1") or index in Qt's list; verify: read the
-    window back after every frame; settle_s: wait after showing (the device's latency).
+    window back after every frame; settle_s: wait after showing (the device's latency);
+    sink: what is plugged into the screen (:data:`ScreenSink`), given every frame as read
+    back. :attr:`shown_at` is the host monotonic time (s) the last frame was painted.
     Raises ScreenNotFoundError (listing the screens) on open if the screen does not exist.
     """
 
-    def __init__(self, screen: str | int, *, verify: bool = True, settle_s: float = 0.0) -> None:
+    def __init__(self, screen: str | int, *, verify: bool = True, settle_s: float = 0.0,
+                 sink: ScreenSink | None = None) -> None:
         self.wanted = screen
         self.verify = bool(verify)
         self.settle_s = float(settle_s)
+        self.sink = sink
         self._window: Any = None
         self._qscreen: Any = None
         self.screen: ScreenInfo | None = None
         self.frame: np.ndarray | None = None
+        self.shown_at = 0.0
 
     # -- life -------------------------------------------------------------------------------
 
@@ -205,6 +222,8 @@ class PixelExactDisplay:
             win.close()
             win.deleteLater()
             qt_application().processEvents()
+            if self.sink is not None:
+                self.sink(None, time.monotonic())
 
     def __enter__(self) -> "PixelExactDisplay":
         self.open()
@@ -245,9 +264,13 @@ class PixelExactDisplay:
         before = win.paints
         win.update()
         self._wait_painted(before)
+        self.shown_at = time.monotonic()
         self.frame = f
-        if self.verify:
-            mismatch = compare_frames(f, self.read_back())
+        shown = self.read_back() if self.verify or self.sink is not None else None
+        if self.sink is not None:
+            self.sink(shown, self.shown_at)  # what the screen shows, even if it is not the frame
+        if shown is not None and self.verify:
+            mismatch = compare_frames(f, shown)
             if mismatch is not None:
                 raise DisplayVerificationError(
                     f"screen {self.screen.name!r} does not show the frame bit for bit: {mismatch}"

@@ -22,7 +22,7 @@ import threading
 from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from enum import Enum
-from typing import Any, Callable, TypeVar
+from typing import Any, Callable, Protocol, TypeVar, runtime_checkable
 
 from angvel.drivers.dmd.errors import DmdError, DmdParameterError, DmdStateError, DmdValidationError
 from angvel.drivers.dmd.sequence import PatternSequence
@@ -341,3 +341,20 @@ class DmdDevice(abc.ABC):
         with self._lock:
             self._require(DmdState.IDLE, DmdState.CONFIGURED, DmdState.RUNNING, DmdState.PAUSED)
             return dict(self._guard(self._do_diagnostics))
+
+
+@runtime_checkable
+class VideoPort(Protocol):
+    """The ``[display]`` device: the DMD's video port, which shows a video's frames where the
+    DMD reads them (:class:`angvel.drivers.dmd.qt_video.QtVideoPort`: a screen). What a
+    hardware validation rig asks of it: ``open`` (show a dark frame), ``play`` (show the
+    video's frames in time; returns what was shown), ``close`` (idempotent)."""
+
+    def open(self) -> None:
+        """Open the port, showing a dark frame."""
+
+    def play(self, video: DmdVideo) -> Any:
+        """Show ``video``'s frames; returns a record of what was shown."""
+
+    def close(self) -> None:
+        """Close the port (idempotent)."""

@@ -16,7 +16,12 @@ only when the host asked for a reply. It follows the emulator list of the facts 
   while running; pause keeps the position; software reset (0x0802) reboots to defaults and
   drops off the bus for a while; a USB reset keeps the state;
 * :meth:`SimulatedDlpc350.mirror_states` turns a packed 24-bit video frame and the LUT into the
-  sequence of binary mirror images the DMD shows, for the virtual bench.
+  sequence of binary mirror images the DMD shows, for the virtual bench; a frame repeated at
+  the next VSYNC (a held video frame) gives the very same mirror images again, not new ones.
+
+The USB side and the video port may be used from different threads (the driver's commands on
+one, VSYNCs from a screen or a simulated DAQ on another), as on the real controller: each
+report and each video frame is handled whole, under one lock.
 
 The USB side (descriptors, endpoints, kernel driver, faults) is
 :class:`angvel.drivers.dmd.emulator_usb.SimulatedDlpc350Backend`. Behaviour the sources leave open is
@@ -25,6 +30,7 @@ marked "inference" and kept configurable in :class:`EmulatorBehaviour`.
 
 from __future__ import annotations
 
+import threading
 from collections import deque
 from dataclasses import dataclass, field
 
@@ -259,6 +265,10 @@ class SimulatedDlpc350:
         self._wake_until = 0.0
         self._rebooting_until = -1.0
         self._previous_frame: np.ndarray | None = None
+        # (the frame, (LUT words, exposure, period), the mirror states shown for it)
+        self._shown: tuple[np.ndarray, tuple, list[MirrorState]] | None = None
+        self._last_input: np.ndarray | None = None
+        self._lock = threading.RLock()
 
     # --- USB-facing interface ------------------------------------------------------------
 
@@ -275,33 +285,40 @@ class SimulatedDlpc350:
     def receive(self, report: bytes) -> None:
         """Take one OUT report (64 bytes, or 65 with report ID 0). Raises DmdProtocolError
         for another size (the USB layer turns that into a stall)."""
-        msg = self._assembler.feed(report)
-        if msg is not None:
-            self._execute(msg)
+        with self._lock:
+            msg = self._assembler.feed(report)
+            if msg is not None:
+                self._execute(msg)
 
     def take_report(self) -> bytes | None:
         """The next IN report, or None if no reply is pending (the host's read then times out)."""
-        return self._replies.popleft() if self._replies else None
+        with self._lock:
+            return self._replies.popleft() if self._replies else None
 
     def discard_reports(self, keep: int) -> None:
         """Drop queued IN reports beyond the first ``keep`` (a lost reply, for fault injection)."""
-        while len(self._replies) > keep:
-            self._replies.pop()
+        with self._lock:
+            while len(self._replies) > keep:
+                self._replies.pop()
 
     def usb_reset(self) -> None:
         """A USB bus reset: partial messages and unread replies are lost; the device state
         (mode, LUT, running sequence) survives, as on the EVM."""
-        self._assembler.reset()
-        self._replies.clear()
+        with self._lock:
+            self._assembler.reset()
+            self._replies.clear()
 
     def software_reset(self) -> None:
         """Reboot: defaults (video mode, sequence stopped), off the bus for ``reboot_s``."""
-        self.usb_reset()
-        self.state = DeviceState()
-        self._validated_generation = -1
-        self._config_generation += 1
-        self._previous_frame = None
-        self._rebooting_until = self.clock.now() + self.behaviour.reboot_s
+        with self._lock:
+            self.usb_reset()
+            self.state = DeviceState()
+            self._validated_generation = -1
+            self._config_generation += 1
+            self._previous_frame = None
+            self._shown = None
+            self._last_input = None
+            self._rebooting_until = self.clock.now() + self.behaviour.reboot_s
 
     # --- message execution --------------------------------------------------------------
 
@@ -679,15 +696,26 @@ class SimulatedDlpc350:
                 f"a video-port frame must be ({DMD_ROWS}, {DMD_COLUMNS}, 3) uint8, got "
                 f"{frame.shape} {frame.dtype}"
             )
-        st = self.state
-        now = self.clock.now()
-        playing = (
-            st.display_mode.get(now) == 1
-            and st.pattern_source == 0
-            and st.trigger_mode == 0
-            and st.sequence.get(now) == 2
-        )
-        previous, self._previous_frame = self._previous_frame, frame.copy()
-        if not playing or previous is None:
-            return []
-        return self.mirror_states(previous)
+        with self._lock:
+            st = self.state
+            now = self.clock.now()
+            playing = (
+                st.display_mode.get(now) == 1
+                and st.pattern_source == 0
+                and st.trigger_mode == 0
+                and st.sequence.get(now) == 2
+            )
+            previous = self._previous_frame
+            # the same read-only array again cannot have changed; anything else is compared
+            same = previous is not None and (
+                (frame is self._last_input and not frame.flags.writeable) or np.array_equal(previous, frame))
+            if not same:
+                self._previous_frame = frame.copy()  # a held frame keeps its copy (and its states)
+            self._last_input = frame
+            if not playing or previous is None:
+                return []
+            config = (tuple(self.lut_words()), st.exposure_us, st.period_us)
+            shown = self._shown
+            if shown is None or shown[0] is not previous or shown[1] != config:
+                shown = self._shown = (previous, config, self.mirror_states(previous))
+            return list(shown[2])

@@ -4,7 +4,8 @@ The DLPC350 takes its binary patterns only from the video port (DLPC350 facts Se
 24-bit 912 × 1140 frame of a :class:`~angvel.drivers.dmd.video.DmdVideo` must reach it unscaled at
 60 Hz. :class:`QtVideoPort` shows the frames of ``video.display_schedule()`` on the
 LightCrafter's screen, each for its number of VSYNC intervals, and records when each one was
-put on screen (its flip time on the host's monotonic clock). The first frame of every video
+put on screen (its flip time on the host's monotonic clock: when the window was painted, before
+any read-back check). The first frame of every video
 is read back and checked bit for bit (``verify="first"``; "all" checks every frame, "none"
 none).
 
@@ -18,11 +19,15 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from angvel.drivers.dmd.errors import DmdParameterError
 from angvel.drivers.dmd.video import DmdVideo
+
+if TYPE_CHECKING:  # imported on open only: importing the DMD drivers needs no Qt module
+    from angvel.drivers.display.qt import ScreenSink
 
 _VERIFY = ("first", "all", "none")
 
@@ -39,16 +44,18 @@ class PlayRecord:
 class QtVideoPort:
     """Frames of DMD videos on ``screen`` (the LightCrafter's HDMI output).
 
-    verify: "first", "all" or "none" (read-back checks). Raises DmdParameterError for an
-    unknown verify mode; ScreenNotFoundError / DisplayGeometryError on open (the screen must be
-    912 × 1140 px).
+    verify: "first", "all" or "none" (read-back checks); sink: what is plugged into the screen
+    (:data:`angvel.drivers.display.qt.ScreenSink`: on a rig of simulated devices, the emulated
+    DLPC350's video input). Raises DmdParameterError for an unknown verify mode;
+    ScreenNotFoundError / DisplayGeometryError on open (the screen must be 912 × 1140 px).
     """
 
-    def __init__(self, screen: str | int, *, verify: str = "first") -> None:
+    def __init__(self, screen: str | int, *, verify: str = "first", sink: ScreenSink | None = None) -> None:
         if verify not in _VERIFY:
             raise DmdParameterError(f"verify must be one of {_VERIFY}, got {verify!r}")
         self._screen = screen
         self._verify = verify
+        self._sink = sink
         self._display = None
 
     def open(self) -> None:
@@ -56,7 +63,7 @@ class QtVideoPort:
         from angvel.drivers.display.qt import PixelExactDisplay
 
         if self._display is None:
-            display = PixelExactDisplay(self._screen, verify=True)
+            display = PixelExactDisplay(self._screen, verify=True, sink=self._sink)
             display.open()
             self._display = display
             self.blank(shape=(display.screen.height, display.screen.width, 3))
@@ -71,12 +78,14 @@ class QtVideoPort:
         """Show an all-dark frame (every mirror off)."""
         self._show(np.zeros(shape, dtype=np.uint8), verify=True)
 
-    def _show(self, frame: np.ndarray, verify: bool) -> None:
+    def _show(self, frame: np.ndarray, verify: bool) -> float:
+        """Show ``frame``; returns when it was painted (host monotonic clock, s)."""
         if self._display is None:
             self.open()
         assert self._display is not None
         self._display.verify = verify
         self._display.show(frame)
+        return self._display.shown_at
 
     def play(self, video: DmdVideo) -> PlayRecord:
         """Show every frame of ``video`` for its VSYNC count, then a dark frame; returns the
@@ -86,8 +95,7 @@ class QtVideoPort:
         due = time.monotonic()
         for n, (i, hold) in enumerate(video.display_schedule()):
             verify = self._verify == "all" or (self._verify == "first" and n == 0)
-            self._show(video.video_frame(i), verify)
-            flips.append(time.monotonic())
+            flips.append(self._show(video.video_frame(i), verify))
             due += hold * vsync
             time.sleep(max(0.0, due - time.monotonic()))
         self.blank(video.shape)

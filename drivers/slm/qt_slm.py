@@ -19,7 +19,7 @@ from angvel.drivers.slm.errors import HologramFormatError, SlmStateError
 from angvel.instrument.optics.slm_models import SLMModel
 
 if TYPE_CHECKING:  # imported on open only: importing the SLM drivers needs no Qt module
-    from angvel.drivers.display.qt import PixelExactDisplay
+    from angvel.drivers.display.qt import PixelExactDisplay, ScreenSink
 
 #: Default wait after a new frame for the liquid crystal to settle, s.
 DEFAULT_SETTLE_S = 0.2
@@ -29,8 +29,9 @@ class QtSLM(SpatialLightModulator):
     """An SLM panel shown as a full-screen window on ``screen`` (name or index).
 
     model: the panel (its resolution must be the screen's native mode); serial: reported by
-    :meth:`identity`; settle_s: wait after each frame, s; verify: read each frame back.
-    Raises (on open) ScreenNotFoundError listing the screens, DisplayGeometryError if the
+    :meth:`identity`; settle_s: wait after each frame, s; verify: read each frame back; sink:
+    what is plugged into the screen (:data:`angvel.drivers.display.qt.ScreenSink`: on a rig
+    of simulated devices, the simulated panel that reads the screen). Raises (on open) ScreenNotFoundError listing the screens, DisplayGeometryError if the
     screen is not the panel's size, DisplayBackendError without PySide6; HologramFormatError
     for panels deeper than 8 bits (a video signal carries 8 bits per channel).
     """
@@ -43,6 +44,7 @@ class QtSLM(SpatialLightModulator):
         serial: str = "",
         settle_s: float = DEFAULT_SETTLE_S,
         verify: bool = True,
+        sink: ScreenSink | None = None,
     ) -> None:
         super().__init__(model)
         if model.bit_depth > 8:
@@ -53,13 +55,14 @@ class QtSLM(SpatialLightModulator):
         self._serial = str(serial)
         self._settle_s = float(settle_s)
         self._verify = bool(verify)
+        self._sink = sink
         self._display: PixelExactDisplay | None = None
 
     def _do_open(self) -> None:
         from angvel.drivers.display.errors import DisplayGeometryError
         from angvel.drivers.display.qt import PixelExactDisplay
 
-        display = PixelExactDisplay(self._screen, verify=self._verify)
+        display = PixelExactDisplay(self._screen, verify=self._verify, sink=self._sink)
         info = display.open()
         if (info.width, info.height) != (self._model.width, self._model.height):
             display.close()

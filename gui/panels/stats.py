@@ -3,6 +3,11 @@ snapshot, and the mean Ω with its Student-t confidence interval
 (:func:`angvel.instrument.acquire.measure.student_t_interval`) over a chosen window — the last N
 unflagged estimates or those of the last T seconds of run time.
 
+The ``model`` row names the run's Ω model by its name and content hash (the status's ``model``
+and ``model_sha256``: its card's name and the SHA-256 of its .onnx file), as
+``default (sha256 1a2b3c4d5e6f)`` — the first :data:`HASH_SHOWN` hex digits, the whole hash in
+the tooltip — while the run goes and after it ends, until the next run's status replaces it.
+
 Bounded: estimates kept for the window are capped at :data:`MAX_KEPT`.
 """
 
@@ -18,6 +23,7 @@ from PySide6.QtGui import QFontDatabase
 from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayout, QLabel, QSizePolicy, QSpinBox,
                                QWidget)
 
+from angvel.gui.panels.elided import ElidedLabel
 from angvel.instrument.acquire.measure import student_t_interval
 from angvel.instrument.acquire.results import LiveResult
 
@@ -28,6 +34,25 @@ MODE_LAST_N = "last N estimates"
 MODE_LAST_T = "last T seconds"
 #: Refreshes of the CI per second at most.
 CI_HZ = 4.0
+#: Hex digits of the model's SHA-256 shown in the ``model`` row (the tooltip has all 64).
+HASH_SHOWN = 12
+#: The ``model`` row before the first status of a run.
+NO_RUN_YET = "— (no run yet)"
+#: The ``model`` row for a run without an Ω model (``none``) or with a predictor of no identity.
+NO_MODEL = "none (no Ω model: bursts are fitted, Ω is not estimated)"
+
+
+def model_row(status: dict) -> tuple[str, str]:
+    """The ``model`` row's text and tooltip for a status snapshot (:meth:`LiveSession.status`):
+    ``"<name> (sha256 <first HASH_SHOWN hex>)"`` and the two lines ``Ω model <name>`` and
+    ``SHA-256 <all 64 hex>``, or :data:`NO_MODEL` and "" when the status names no model (a
+    name without a hash says so)."""
+    name, digest = status.get("model"), status.get("model_sha256")
+    if not name:
+        return NO_MODEL, ""
+    if not digest:
+        return f"{name} (no content hash)", f"Ω model {name}\nthe status gives no SHA-256 of its file"
+    return f"{name} (sha256 {digest[:HASH_SHOWN]})", f"Ω model {name}\nSHA-256 {digest}"
 
 
 _ROWS = (("state", "run"), ("samples", "samples"), ("bursts", "bursts"), ("acceptance", "acceptance"),
@@ -69,6 +94,8 @@ class StatsPanel(QWidget):
         # size so a change never re-lays out the window (that would repaint every plot)
         self.mean = QLabel("—")
         self.mean.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
+        # the run's Ω model by name and hash: one line, elided, the whole hash in its tooltip
+        self.model = ElidedLabel(NO_RUN_YET)
         self.body = QLabel("—")
         self.body.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
         self.body.setAlignment(Qt.AlignmentFlag.AlignLeft | Qt.AlignmentFlag.AlignTop)
@@ -78,6 +105,7 @@ class StatsPanel(QWidget):
         form = QFormLayout(self)
         form.addRow("window", win)
         form.addRow("mean Ω (95 % CI)", self.mean)
+        form.addRow("model", self.model)
         form.addRow(self.body)
         self._sync_mode()
 
@@ -118,6 +146,9 @@ class StatsPanel(QWidget):
     def set_status(self, st: dict) -> None:
         """Show a status snapshot (:meth:`LiveSession.status`)."""
         self.last_status = st
+        text, tip = model_row(st)
+        self.model.setText(text)
+        self.model.set_tooltip(tip)
         L = self.values
         d = st["daq"]
         L["state"] = f"{st['state']}, {st['elapsed_s']:.1f} s"

@@ -144,17 +144,12 @@ def _probe_hardware(config: RigConfig) -> tuple[DeviceLine, ...]:
     return (slm_line, _probe("DMD", dmd), _probe("DAQ", daq))
 
 
-#: Makes the open validation rig of a configuration with the GUI thread's caller (worker thread).
-RigFactory = Callable[[RigConfig, Any], Any]
-
-
-def connect_rig(config: RigConfig, caller: Any = None, factory: RigFactory | None = None) -> Connection:
+def connect_rig(config: RigConfig, caller: Any = None) -> Connection:
     """Build the rig of ``config`` and describe its devices (worker thread).
 
-    ``factory(config, caller)`` makes the rig when given (a composition a rig file cannot
-    describe yet, e.g. :func:`angvel.gui.wizard.qt_rig.simulated_video_rig`); otherwise a rig with
-    Qt windows is composed by :func:`angvel.gui.wizard.qt_rig.compose_qt_rig` with ``caller`` (a
-    :class:`~angvel.gui.gui_thread.GuiThreadCaller`), and any other by
+    A rig with Qt windows (a rig of simulated devices behind their real transports too) is
+    composed by :func:`angvel.gui.wizard.qt_rig.compose_qt_rig` with ``caller`` (a
+    :class:`~angvel.gui.gui_thread.GuiThreadCaller`), any other by
     :func:`angvel.drivers.compose.build_rig`. A rig that cannot be built or run
     (:func:`rig_runnable`) has its devices probed one by one so an absent one is named.
     Never raises for a missing device: the errors are in the returned lines.
@@ -165,9 +160,9 @@ def connect_rig(config: RigConfig, caller: Any = None, factory: RigFactory | Non
         check_validation_rig(config)
     except AngvelError as exc:
         return Connection(None, (), str(exc))
-    if factory is not None or (caller is not None and has_qt_devices(config)):
+    if caller is not None and has_qt_devices(config):
         try:
-            rig = factory(config, caller) if factory is not None else compose_qt_rig(config, caller)
+            rig = compose_qt_rig(config, caller)
         except Exception as exc:  # a driver's own failure too: shown, never raised
             text = str(exc) if isinstance(exc, AngvelError) else f"{type(exc).__name__}: {exc}"
             devices = _probe_hardware(config) if not config.is_virtual else ()

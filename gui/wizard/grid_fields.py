@@ -20,8 +20,6 @@ from angvel.instrument.validate.run import (
 )
 from angvel.drivers.dmd.video import hold_video
 
-#: The paper's frame rate (Sec. 3.1), the default on a hardware rig, Hz.
-RIG_FRAME_RATE_HZ = 0.225
 #: The DAQ rate the paper scene is sampled at, Hz.
 DEFAULT_DAQ_RATE_HZ = 100_000.0
 

@@ -13,13 +13,13 @@ from typing import Any
 from PySide6.QtCore import QObject, Signal
 
 from angvel.instrument.sim.scene import Scene
-from angvel.instrument.validate.rig import RigConfig, validation_range_v
-from angvel.instrument.validate.run import VIRTUAL_FRAME_RATE_HZ, ValidationSettings
+from angvel.instrument.validate.rig import RigConfig, default_frame_rate_hz, validation_range_v
+from angvel.instrument.validate.run import ValidationSettings
 
 from angvel.gui.gui_thread import GuiThreadCaller
 from angvel.gui.wizard.jobs import JobThread
-from angvel.gui.wizard.devices import Connection, RigFactory, connect_rig
-from angvel.gui.wizard.grid_fields import RIG_FRAME_RATE_HZ, GridCheck, GridFields, validation_settings
+from angvel.gui.wizard.devices import Connection, connect_rig
+from angvel.gui.wizard.grid_fields import GridCheck, GridFields, validation_settings
 from angvel.gui.wizard.preview import SimulatorCache
 from angvel.gui.wizard.runner import RunOutcome
 
@@ -27,8 +27,8 @@ from angvel.gui.wizard.runner import RunOutcome
 class WizardState(QObject):
     """Shared state of one wizard.
 
-    config: the rig (the virtual bench if None); rig_factory: makes the rig instead of the
-    rig file's composition (:func:`~angvel.gui.wizard.devices.connect_rig`). The device thread
+    config: the rig (the virtual bench if None), composed by
+    :func:`~angvel.gui.wizard.devices.connect_rig`. The device thread
     is the only one that calls the rig — its Qt windows through :attr:`caller`, on the GUI
     thread —, the compute thread does everything else that may take a while.
     """
@@ -38,11 +38,9 @@ class WizardState(QObject):
     grid_changed = Signal()
     outcome_changed = Signal()
 
-    def __init__(self, config: RigConfig | None, parent: QObject | None = None,
-                 rig_factory: RigFactory | None = None) -> None:
+    def __init__(self, config: RigConfig | None, parent: QObject | None = None) -> None:
         super().__init__(parent)
         self.given_config = config
-        self.rig_factory = rig_factory
         #: Runs the Qt devices' calls on the GUI thread for the device thread.
         self.caller = GuiThreadCaller(self)
         self.config: RigConfig = config if config is not None else RigConfig.virtual()
@@ -62,8 +60,9 @@ class WizardState(QObject):
 
     @property
     def default_frame_rate_hz(self) -> float:
-        """60 Hz (one frame per VSYNC) on the virtual bench, the paper's 0.225 Hz on a rig."""
-        return VIRTUAL_FRAME_RATE_HZ if self.config.is_virtual else RIG_FRAME_RATE_HZ
+        """60 Hz (one frame per VSYNC) on the virtual bench, 20 Hz on a rig of simulated devices,
+        the paper's 0.225 Hz on a lab rig (:func:`~angvel.instrument.validate.rig.default_frame_rate_hz`)."""
+        return default_frame_rate_hz(self.config)
 
     @property
     def rig(self) -> Any:
@@ -79,7 +78,7 @@ class WizardState(QObject):
         """Job of the device thread: connect ``config`` (:func:`connect_rig`), after closing
         a rig still open."""
         self._close_open_rig()
-        conn = connect_rig(config, self.caller, self.rig_factory)
+        conn = connect_rig(config, self.caller)
         self._open_rig = conn.rig
         return conn
 

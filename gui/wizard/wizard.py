@@ -15,7 +15,6 @@ from PySide6.QtWidgets import QWidget, QWizard
 
 from angvel.instrument.validate.rig import RigConfig, load_rig
 
-from angvel.gui.wizard.devices import RigFactory
 from angvel.gui.wizard.grid_page import GridPage
 from angvel.gui.wizard.preview_page import PreviewPage
 from angvel.gui.wizard.results_page import ResultsPage
@@ -29,11 +28,9 @@ class ValidationWizard(QWizard):
 
     parent: the owning window; rig: a :class:`~angvel.instrument.validate.rig.RigConfig` (or the
     path of a rig TOML file), None for the virtual bench; out_dir: the default directory of
-    the report; rig_factory: ``factory(config, caller)`` makes the open rig on the device
-    thread instead of the rig file's composition (a rig a file cannot describe yet, e.g.
-    :func:`angvel.gui.wizard.qt_rig.simulated_video_rig`; ``caller`` is the
-    :class:`~angvel.gui.gui_thread.GuiThreadCaller` for its Qt windows). Rigs whose SLM or video
-    port is a Qt window run with those windows on the GUI thread (:mod:`angvel.gui.wizard.qt_rig`).
+    the report. Rigs whose SLM or video port is a Qt window (a rig of simulated devices behind
+    their real transports too) run with those windows on the GUI thread
+    (:mod:`angvel.gui.wizard.qt_rig`).
     Raises RigConfigError for a bad rig file (the main window shows it). One wizard per
     validation: once it is closed its worker threads have ended.
     """
@@ -41,13 +38,13 @@ class ValidationWizard(QWizard):
     SETUP, GRID, PREVIEW, RUN, RESULTS = range(5)
 
     def __init__(self, parent: QWidget | None = None, *, rig: RigConfig | str | Path | None = None,
-                 out_dir: Path | None = None, rig_factory: RigFactory | None = None) -> None:
+                 out_dir: Path | None = None) -> None:
         super().__init__(parent)
         config = load_rig(rig) if isinstance(rig, (str, Path)) else rig
         self.setWindowTitle("angvel — DMD validation run")
         self.setWizardStyle(QWizard.WizardStyle.ClassicStyle)
         self.setOption(QWizard.WizardOption.NoBackButtonOnStartPage, True)
-        self.state = WizardState(config, self, rig_factory)
+        self.state = WizardState(config, self)
         self.setup_page = SetupPage(self.state)
         self.grid_page = GridPage(self.state)
         self.preview_page = PreviewPage(self.state)

@@ -1,8 +1,8 @@
 """Choosing the Ω regressor for the live path, and adapting an :class:`OmegaModel` to the
 live predictor contract (:class:`~angvel.instrument.acquire.results.OmegaPredictor`).
 
-A model is named ``none`` (no predictor: results stop after the fit), ``default`` or
-``paper-mlp`` (bundled in ``models/``), or given as the path of an ``.onnx`` file with its
+A model is named ``none`` (no predictor: results stop after the fit), ``default``,
+``paper-ideal`` or ``paper-mlp`` (bundled in ``models/``), or given as the path of an ``.onnx`` file with its
 JSON card beside it. :func:`load_predictor` is the one place that resolves a name, so the rig
 validation, ``measure --model``, the daemon and the GUI all follow.
 """

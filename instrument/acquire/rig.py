@@ -33,7 +33,8 @@ Example (docs/daemon.md and docs/validation.md have every key; docs/rigs/ has wh
     screen = "HDMI-1"
 
     [dmd]
-    kind = "lightcrafter"      # simulated (the DLPC350 emulator) | lightcrafter (USB)
+    kind = "lightcrafter"      # simulated (the DLPC350 emulator) | lightcrafter
+    transport = "usb"          # lightcrafter: usb (the device) | emulated (the DLPC350 emulator)
 
     [display]                  # the DMD's video port
     kind = "qt"                # simulated (with dmd simulated) | qt (with dmd lightcrafter)
@@ -42,7 +43,7 @@ Example (docs/daemon.md and docs/validation.md have every key; docs/rigs/ has wh
     [analysis]
     scene = "paper"            # a built-in name, a .toml path, or an inline [analysis.scene] table
     preset = "fast"            # the preset the default model was trained on
-    model = "default"          # none, default, paper-mlp or a path to an .onnx model
+    model = "default"          # none, default, paper-ideal, paper-mlp or a path to an .onnx model
 
     [recording]
     directory = "/var/lib/angvel"
@@ -56,6 +57,16 @@ needs a simulated DAQ (``sim-serial`` or ``bench``) and the emulator's in-proces
 only with ``dmd.kind = "simulated"``. There, ``daq.driver = "bench"`` is a DAQ on the bench's
 own photodetector — one bench: what its SLM shows and its DMD plays is what that DAQ samples —
 so its seed, imperfections and clock are the rig's, never ``daq.options``.
+
+A rig of simulated devices behind their real transports (``dmd.transport = "emulated"``,
+docs/rigs/simulated-devices.toml): the LightCrafter driver over pyusb on the DLPC350
+emulator's backend, the Qt SLM (``slm.kind = "qt"``) and the video port (``display.kind =
+"qt"``) as windows on screens (offscreen ones in tests), and the simulated DAQ on a
+pseudo-terminal (``daq.driver = "sim-serial"``), which samples the simulated photodetector of
+the light those windows make (:mod:`angvel.drivers.bench.coupled`) instead of a simulated flow —
+so its flow's options (``scene``, ``seed``, ``noise``) are refused and ``paced`` must stay
+true. ``rig.seed`` and ``rig.imperfections`` set up that light; ``rig.clock`` is refused (the
+devices run in real time).
 
 Validation rig files of the old format (``[daq] kind = "bench"``, ``options = {...}``) still
 load: ``daq.kind`` is read as ``daq.driver`` (with one warning line saying to rename it).
@@ -90,8 +101,15 @@ VIRTUAL_DRIVER = "sim-serial"
 BENCH_DRIVER = "bench"
 #: DAQ drivers that measure simulated light (they go with a simulated DMD, never a real one).
 SIMULATED_DRIVERS = (VIRTUAL_DRIVER, BENCH_DRIVER)
+#: The built-in ``slm.kind``, ``dmd.kind`` and ``display.kind`` names. What a rig file may give is
+#: the kind's device registry (these and third-party drivers' names, docs/devices.md), looked
+#: up when the section is read: :func:`angvel.drivers.slm.slm_registry`,
+#: :func:`angvel.drivers.dmd.dmd_registry`, :func:`angvel.drivers.dmd.display_registry`.
 SLM_KINDS = ("simulated", "qt", "external")
 DMD_KINDS = ("simulated", "lightcrafter")
+#: ``dmd.transport`` of a LightCrafter: the device over USB, or the DLPC350 emulator behind the
+#: pyusb backend (a rig of simulated devices).
+DMD_TRANSPORTS = ("usb", "emulated")
 DISPLAY_KINDS = ("simulated", "qt")
 #: ``rig.clock`` of the virtual bench: simulated time running free, or paced to the wall clock.
 CLOCKS = ("free", "paced")
@@ -132,9 +150,11 @@ class SlmSection:
 @dataclass(frozen=True)
 class DmdSection:
     """``[dmd]``: ``kind`` (simulated: the DLPC350 emulator on the virtual bench;
-    lightcrafter: the LightCrafter 4500 over USB)."""
+    lightcrafter: the LightCrafter 4500 driver) and, for a LightCrafter, its ``transport``
+    (usb: the device; emulated: the DLPC350 emulator behind the pyusb backend)."""
 
     kind: str = "simulated"
+    transport: str = "usb"
 
 
 @dataclass(frozen=True)
@@ -150,7 +170,7 @@ class DisplaySection:
 class AnalysisSection:
     """``[analysis]``: scene (built-in name, .toml path, or an inline scene table, kept as a
     dict with ``scene_dir`` for its relative paths), fitter preset, Ω model (``none``,
-    ``default``, ``paper-mlp`` or an .onnx path; the bundled models are for the paper scene),
+    ``default``, ``paper-ideal``, ``paper-mlp`` or an .onnx path; the bundled models are for the paper probe),
     seed of the detector's random tails."""
 
     scene: str | dict = "paper"
@@ -225,12 +245,19 @@ class RigConfig:
     @property
     def simulated(self) -> bool:
         """True when the DAQ streams a simulated flow (its truth is known)."""
-        return self.daq.driver.startswith("sim")
+        return self.daq.driver.startswith("sim") and not self.simulated_devices
 
     @property
     def is_virtual(self) -> bool:
         """True when the validation light is simulated (the virtual bench: a simulated DMD)."""
         return self.dmd is not None and self.dmd.kind == "simulated"
+
+    @property
+    def simulated_devices(self) -> bool:
+        """True for a rig of simulated devices behind their real transports
+        (``dmd.transport = "emulated"``; module docstring): its light is simulated, its
+        devices are driven like a lab rig's."""
+        return self.dmd is not None and self.dmd.kind == "lightcrafter" and self.dmd.transport == "emulated"
 
     @property
     def can_validate(self) -> bool:
@@ -423,6 +450,16 @@ def _choice(t: _Table, k: str, allowed: tuple[str, ...], default: str | None, *,
     return v
 
 
+def _kind(t: _Table, registry_of: Any) -> str:
+    """``kind`` of a device section, one of the names of the kind's device registry (made by
+    ``registry_of()``). Raises RigConfigError naming the key and the known names."""
+    try:
+        registry = registry_of()
+    except AngvelError as exc:  # a third-party driver's name clashes with a built-in's
+        raise t.fail("kind", str(exc)) from exc
+    return _choice(t, "kind", tuple(registry), None, required=True)
+
+
 def _screen(t: _Table, kind: str) -> str | int | None:
     screen = t.get("screen", (str, int), None)
     if kind == "qt" and screen is None:
@@ -433,9 +470,10 @@ def _screen(t: _Table, kind: str) -> str | int | None:
 
 
 def _slm(t: _Table) -> SlmSection:
+    from angvel.drivers.slm import slm_registry
     from angvel.instrument.optics.slm_models import slm_model
 
-    kind = _choice(t, "kind", SLM_KINDS, None, required=True)
+    kind = _kind(t, slm_registry)
     model = t.get("model", str, "SDE1024")
     try:
         slm_model(model)
@@ -449,13 +487,20 @@ def _slm(t: _Table) -> SlmSection:
 
 
 def _dmd(t: _Table) -> DmdSection:
-    kind = _choice(t, "kind", DMD_KINDS, None, required=True)
+    from angvel.drivers.dmd import dmd_registry
+
+    kind = _kind(t, dmd_registry)
+    if kind != "lightcrafter" and "transport" in t.data:
+        raise t.fail("transport", f"is the transport of a LightCrafter; {t.name('kind')} = {kind!r} has none")
+    transport = _choice(t, "transport", DMD_TRANSPORTS, "usb")
     t.done()
-    return DmdSection(kind)
+    return DmdSection(kind, transport)
 
 
 def _display(t: _Table) -> DisplaySection:
-    kind = _choice(t, "kind", DISPLAY_KINDS, None, required=True)
+    from angvel.drivers.dmd import display_registry
+
+    kind = _kind(t, display_registry)
     screen = _screen(t, kind)
     t.done()
     return DisplaySection(kind, screen)
@@ -482,7 +527,8 @@ def _check_devices(
                 raise fail(f"[{table}] is part of the validation rig and needs a [dmd] section "
                            "(kind = 'simulated' for the virtual bench, or 'lightcrafter')")
         if bench_keys:
-            raise fail(f"rig.{sorted(bench_keys)[0]} sets up the virtual bench and needs [dmd] kind = 'simulated'")
+            raise fail(f"rig.{sorted(bench_keys)[0]} sets up the virtual bench and needs [dmd] kind = 'simulated' "
+                       "(rig.seed and rig.imperfections also a LightCrafter with transport = 'emulated')")
         return slm, display
     if dmd.kind == "simulated":
         display = display if display is not None else DisplaySection("simulated")
@@ -500,28 +546,64 @@ def _check_devices(
                 raise fail(f"daq.options.{given[0]}: on the virtual bench (dmd.kind = 'simulated') the bench DAQ "
                            "is the bench's own; set rig.seed, rig.imperfections and rig.clock instead")
         return slm, display
+    if dmd.transport == "emulated":
+        return _check_simulated_devices(fail, daq, slm, display, bench_keys)
     # a real DMD
     if bench_keys:
         raise fail(f"rig.{sorted(bench_keys)[0]} sets up the virtual bench; it has no meaning with "
-                   "dmd.kind = 'lightcrafter' (remove it)")
-    if display is None or display.kind != "qt":
-        raise fail("display.kind must be 'qt' with dmd.kind = 'lightcrafter' (frames reach it over HDMI)"
+                   "dmd.kind = 'lightcrafter' over USB (remove it)")
+    if display is None or display.kind == "simulated":  # 'qt', or a third-party video port
+        raise fail(f"display.kind must be 'qt' with dmd.kind = {dmd.kind!r} (frames reach it over HDMI)"
                    + ("" if display is not None else ": the [display] section is missing"))
     if daq.driver in SIMULATED_DRIVERS:
-        raise fail(f"daq.driver = {daq.driver!r} sees only simulated light; with dmd.kind = 'lightcrafter' "
+        raise fail(f"daq.driver = {daq.driver!r} sees only simulated light; with dmd.kind = {dmd.kind!r} "
                    "use a real DAQ")
     if slm is None or slm.kind == "simulated":
-        raise fail("slm.kind = 'simulated' makes no real light for dmd.kind = 'lightcrafter'; use 'qt' or 'external'"
+        raise fail(f"slm.kind = 'simulated' makes no real light for dmd.kind = {dmd.kind!r}; use 'qt' or 'external'"
                    if slm is not None else
-                   "slm.kind is required with dmd.kind = 'lightcrafter' (the [slm] section is missing): "
+                   f"slm.kind is required with dmd.kind = {dmd.kind!r} (the [slm] section is missing): "
                    "'qt' or 'external'")
+    return slm, display
+
+
+#: ``daq.options`` of ``sim-serial`` that describe a simulated flow (refused on a rig of
+#: simulated devices, whose DAQ samples the simulated detector's light).
+FLOW_OPTIONS = ("scene", "seed", "noise")
+
+
+def _check_simulated_devices(
+    fail: Any, daq: DaqSection, slm: SlmSection | None, display: DisplaySection | None, bench_keys: set[str],
+) -> tuple[SlmSection | None, DisplaySection | None]:
+    """What a rig of simulated devices (``dmd.transport = "emulated"``) needs (module
+    docstring). Returns (slm, display); raises RigConfigError naming the key."""
+    why = "with dmd.transport = 'emulated' (a rig of simulated devices)"
+    if "clock" in bench_keys:
+        raise fail(f"rig.clock sets up the virtual bench's clock; {why} every device runs in real time (remove it)")
+    if display is None or display.kind != "qt":
+        raise fail(f"display.kind must be 'qt' {why}: the emulated DLPC350 reads its video port's screen"
+                   + ("" if display is not None else "; the [display] section is missing"))
+    if slm is None or slm.kind != "qt":
+        raise fail(f"slm.kind must be 'qt' {why}: the simulated panel reads the SLM's screen, got "
+                   + (f"{slm.kind!r}" if slm is not None else "no [slm] section"))
+    if daq.driver != VIRTUAL_DRIVER:
+        raise fail(f"daq.driver must be {VIRTUAL_DRIVER!r} {why}: the simulated DAQ on a pseudo-terminal samples "
+                   f"the simulated detector; got {daq.driver!r}")
+    given = [k for k in FLOW_OPTIONS if k in daq.options]
+    if given:
+        raise fail(f"daq.options.{given[0]}: describes a simulated flow, but {why} the DAQ samples the simulated "
+                   "detector's light (its noise: rig.imperfections, rig.seed); remove it")
+    if daq.options.get("paced", True) is not True:
+        raise fail(f"daq.options.paced must be true {why}: the light is made in real time")
     return slm, display
 
 
 def _daq(t: _Table) -> DaqSection:
     from angvel.drivers.daq import driver_registry
 
-    registry = driver_registry()
+    try:
+        registry = driver_registry()
+    except AngvelError as exc:  # a third-party driver's name clashes with a built-in's
+        raise t.fail("driver", str(exc)) from exc
     if "kind" in t.data:  # the old validation rig file's name of the key
         if "driver" in t.data:
             raise t.fail("kind", "is the old name of daq.driver; give only daq.driver")

@@ -358,12 +358,13 @@ class LiveSession:
 
     def _sim_flow(self) -> tuple[Any, int] | None:
         """The simulated device's flow of this run's one device session and the session's
-        first sample in the flow's indices, or None (no simulated device, or several sessions)."""
+        first sample in the flow's indices, or None (no simulated device, several sessions, or
+        a device that samples a detector's light instead of a flow: its session's flow is -1)."""
         core = getattr(self._sim_device, "core", None)
         if core is None:
             return None
         sessions = core.sessions
-        if len(sessions) != 1:
+        if len(sessions) != 1 or sessions[0].flow < 0:
             return None
         s = sessions[0]
         return core.flows[s.flow], s.world_start

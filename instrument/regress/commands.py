@@ -84,7 +84,12 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         if model is None:
             raise ModelMismatchError("--model none cannot be evaluated")
         schema = FeatureSchema.from_id(model.card["schema"])
-        model.check_compatible(FeatureSchema(scene.fit_slots, schema.version).id, scene.content_hash(), scene.name)
+        # the envelope rule, as a live run applies it: fixed parts must match (else refused),
+        # a scene outside the envelope is evaluated but said so
+        verdict = model.check_scene(scene)
+        if not verdict.inside:
+            print(f"warning: scene {scene.name!r} is outside model {model.name!r}'s envelope ("
+                  + "; ".join(verdict.outside) + "): a live run would flag every estimate", file=sys.stderr)
         train_spec = model.card.get("dataset", {}).get("spec", {})
         used = set(train_spec.get("seeds") or [train_spec.get("seed")])
         if args.seed in used:
@@ -194,7 +199,7 @@ def add_subcommands(sub, float_type) -> None:
 
     e = sub.add_parser("evaluate", help="reproduce paper Fig. 5 on a fresh held-out set")
     e.add_argument("--model", action="append", default=None,
-                   help="default | paper-mlp | FILE.onnx; repeat to compare models on the same held-out set")
+                   help="default | paper-ideal | paper-mlp | FILE.onnx; repeat to compare models on the same held-out set")
     e.add_argument("--scene", default="paper")
     e.add_argument("--n-bursts", type=int, default=3000)
     e.add_argument("--seed", type=int, required=True, help="a seed never used for training")

@@ -42,11 +42,11 @@ FLAG_UNLIKE = "features unlike the training set"
 FLAG_ENVELOPE = "scene outside the model's envelope"
 FLAG_RUN = "run unlike the model's scene"
 
-BUNDLED = ("default", "paper-mlp")
+BUNDLED = ("default", "paper-ideal", "paper-mlp")
 
 
 def bundled_model_path(name: str) -> Path:
-    """Path of a model shipped in ``models/`` (``default`` or ``paper-mlp``)."""
+    """Path of a model shipped in ``models/`` (``default``, ``paper-ideal`` or ``paper-mlp``)."""
     if name not in BUNDLED:
         raise ModelError(f"unknown bundled model {name!r}; bundled: {', '.join(BUNDLED)}")
     return Path(str(resources.files("angvel.models") / f"{name}.onnx"))
@@ -218,7 +218,7 @@ class OmegaModel:
 
 
 def resolve_model(spec: str) -> OmegaModel | None:
-    """``none`` → None; ``default`` / ``paper-mlp`` → the bundled model; else a file path."""
+    """``none`` → None; ``default`` / ``paper-ideal`` / ``paper-mlp`` → the bundled model; else a file path."""
     if spec == "none":
         return None
     if spec in BUNDLED:

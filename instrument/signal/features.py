@@ -36,8 +36,8 @@ n_gaussians_first, the 32 shape values and log_core_duration, each defined as in
 (K = 2|l|) still decides acceptance and gives the fit-quality inputs, but its Gaussians'
 parameters do not enter: with 2|l| non-orthogonal Gaussians the fit switches between local
 minima as the noise grows (the outer, faint petals' Gaussians move by more than their spread
-at σ = 2), so those inputs moved with the detector noise, and a model trained over a range of
-noise levels did no better with them than without them (docs/signal.md). Every v4 input except
+at σ = 2), so those inputs moved with the detector noise; a network trained on paper-lab
+transits did better without them (docs/signal.md has the comparison). Every v4 input except
 peak SNR and the fit-quality inputs is a linear functional of the samples over the core
 divided by the core's area or peak, so its mean does not move with σ, and gain or a DC
 offset leave it unchanged.

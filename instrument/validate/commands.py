@@ -28,7 +28,13 @@ def cmd_validate(args: argparse.Namespace) -> int:
     from angvel.instrument.sim.scene import load_scene
     from angvel.instrument.validate.grid import parse_grid
     from angvel.instrument.validate.report import write_report
-    from angvel.instrument.validate.rig import AcquisitionSettings, check_validation_rig, load_rig, validation_range_v
+    from angvel.instrument.validate.rig import (
+        AcquisitionSettings,
+        check_validation_rig,
+        default_frame_rate_hz,
+        load_rig,
+        validation_range_v,
+    )
     from angvel.instrument.validate.run import (
         HologramDesign,
         ValidationSettings,
@@ -48,7 +54,7 @@ def cmd_validate(args: argparse.Namespace) -> int:
     else:
         config = virtual_bench(imperfections=args.imperfections or "default", seed=args.seed or 0,
                                clock="paced" if args.paced else "free")
-    frame_rate = args.frame_rate if args.frame_rate is not None else (60.0 if config.is_virtual else 0.225)
+    frame_rate = args.frame_rate if args.frame_rate is not None else default_frame_rate_hz(config)
     daq_rate = args.daq_rate if args.daq_rate is not None else config.daq.rate_hz
     settings = ValidationSettings(
         frame_rate_hz=frame_rate,
@@ -119,7 +125,8 @@ def add_subcommands(subparsers: Any) -> None:
     v.add_argument("--hologram-l", type=int, default=None, metavar="L",
                    help="show a hologram of this l instead of the scene's (a deliberately wrong beam)")
     v.add_argument("--frame-rate", type=_float, default=None, metavar="HZ",
-                   help="DMD frames per second (default 60 on the virtual bench, 0.225 on a rig as in the paper)")
+                   help="DMD frames per second (default 60 on the virtual bench, 20 on a rig of simulated devices, "
+                        "0.225 on a lab rig as in the paper)")
     v.add_argument("--daq-rate", type=_float, default=None, metavar="HZ",
                    help="DAQ sample rate (default: the rig's daq.rate_hz, 100 kHz on the virtual bench)")
     v.add_argument("--threshold", type=_float, default=0.90, help="pass threshold on the mean correlation (0.90)")

@@ -25,12 +25,16 @@ from angvel.instrument.errors import RigConfigError
 
 __all__ = [
     "BENCH_RANGE_V",
+    "LAB_FRAME_RATE_HZ",
+    "SIMULATED_DEVICES_FRAME_RATE_HZ",
+    "VIRTUAL_FRAME_RATE_HZ",
     "AcquisitionSettings",
     "Recording",
     "RigConfig",
     "RigConfigError",
     "ValidationRig",
     "check_validation_rig",
+    "default_frame_rate_hz",
     "load_rig",
     "rig_from_dict",
     "validation_range_v",
@@ -39,6 +43,23 @@ __all__ = [
 #: Input range of the bench's photodetector DAQ in a validation on the virtual bench unless
 #: ``[daq]`` is the bench DAQ itself, ±V.
 BENCH_RANGE_V = 5.0
+
+
+#: DMD frame rate of the virtual bench: one video frame per VSYNC of the 60 Hz video port, Hz.
+VIRTUAL_FRAME_RATE_HZ = 60.0
+#: DMD frame rate on a rig of simulated devices behind their real transports (``dmd.transport =
+#: "emulated"``): three VSYNCs per frame, as its Qt video window's flips are not VSYNC-locked, Hz.
+SIMULATED_DEVICES_FRAME_RATE_HZ = 20.0
+#: The paper's DMD frame rate (Sec. 3.1), the default on a lab rig, Hz.
+LAB_FRAME_RATE_HZ = 0.225
+
+
+def default_frame_rate_hz(config: RigConfig) -> float:
+    """The DMD frame rate a validation on ``config`` uses unless told otherwise, Hz: 60 on the
+    virtual bench, 20 on a rig of simulated devices, the paper's 0.225 on a lab rig."""
+    if config.is_virtual:
+        return VIRTUAL_FRAME_RATE_HZ
+    return SIMULATED_DEVICES_FRAME_RATE_HZ if config.simulated_devices else LAB_FRAME_RATE_HZ
 
 
 def check_validation_rig(config: RigConfig) -> None:

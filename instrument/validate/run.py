@@ -37,7 +37,7 @@ from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.simulator import Simulator
 from angvel.instrument.validate.averaging import FrameAveraging
 from angvel.instrument.validate.grid import ValidationGrid, ValidationPoint
-from angvel.instrument.validate.rig import AcquisitionSettings, ValidationRig
+from angvel.instrument.validate.rig import VIRTUAL_FRAME_RATE_HZ, AcquisitionSettings, ValidationRig
 from angvel.instrument.validate.xcorr import normalized_max_xcorr
 
 from angvel.instrument.optics.dmd_geometry import BeamOnDmd
@@ -52,8 +52,6 @@ VideoMaker = Callable[[DiscTransit, float, "BeamOnDmd | None"], Any]
 
 #: The paper's pass threshold on the mean correlation (Sec. 3.2).
 PAPER_THRESHOLD = 0.90
-#: Frame rate of the virtual bench: one video frame per VSYNC of the 60 Hz video port.
-VIRTUAL_FRAME_RATE_HZ = 60.0
 
 
 class ValidationInputError(ParameterError):

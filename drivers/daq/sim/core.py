@@ -8,7 +8,10 @@ takes bytes to send (:meth:`take_output`).
 Samples come from a :class:`~angvel.instrument.sim.stream.FlowStream` on the given scene, created
 at the first START at the configured rate from the given generator — so
 ``FlowStream(scene.with_fs(rate), np.random.default_rng(seed))`` reproduces, sample for
-sample, what the device sends. The flow advances only while the device streams.
+sample, what the device sends. The flow advances only while the device streams. Or, given a
+``signal`` (a :class:`DetectorSignal`: the simulated photodetector of a rig of simulated
+devices, :mod:`angvel.drivers.bench.coupled`), they are that detector's output at each
+sample's time on the host's monotonic clock (paced only: the light is made in real time).
 
 Paced mode produces a frame when its last sample's time has come (real time); a device FIFO
 of ``fifo_frames`` frames that fills up (host not reading, stalls) overflows and the frames
@@ -22,12 +25,14 @@ produced since it was created, counting from 0 over all sessions. Every fault is
 
 from __future__ import annotations
 
+import logging
 import math
 import threading
 import time
 from collections import deque
 from collections.abc import Mapping
 from dataclasses import dataclass, field
+from typing import Protocol
 
 import numpy as np
 
@@ -47,6 +52,8 @@ from angvel.instrument.checks import integer, nonnegative_float, positive_float
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.stream import FlowStream
+
+log = logging.getLogger(__name__)
 
 #: What the simulated device offers (modelled on the NI USB-6215: ≤ 250 kS/s, four ranges).
 SIM_CAPABILITIES = Capabilities(
@@ -186,10 +193,25 @@ class SimFault:
         return self.kind in DESTRUCTIVE and self.stop > self.start
 
 
+class DetectorSignal(Protocol):
+    """What a simulated DAQ samples instead of a flow: a detector's output at given times of
+    the host's monotonic clock (``time.monotonic()``, s)."""
+
+    def prepare(self, timeout_s: float) -> bool:
+        """Make the light ready for an acquisition starting now (e.g. finish computing the beam
+        of a hologram just shown), waiting at most ``timeout_s`` s; False if it is not. Never
+        raises."""
+
+    def detector_volts(self, t: np.ndarray, fs_hz: float) -> np.ndarray:
+        """The detector output at times ``t`` (s, increasing, not in the future) sampled at
+        ``fs_hz``, V."""
+
+
 @dataclass(frozen=True)
 class SimSession:
     """One START..STOP (or unplug) of the device: ``world_start`` is the flow index of its
-    counter 0; ``flow`` indexes :attr:`SimDaqCore.flows`."""
+    counter 0; ``flow`` indexes :attr:`SimDaqCore.flows` (-1: the session sampled a
+    :class:`DetectorSignal`, not a flow)."""
 
     number: int
     world_start: int
@@ -216,12 +238,15 @@ class SimDaqCore:
     the first flow); paced: real-time pacing vs free-running; frame_samples: samples per DATA
     frame; faults / fault_rng: what to break and the generator for where; fifo_frames: device
     FIFO depth; n_transits, flow_rate_hz: passed to FlowStream; identity: (vendor, model,
-    serial, firmware); idn_reply: replace the whole IDN reply text (to simulate a wrong device).
+    serial, firmware); idn_reply: replace the whole IDN reply text (to simulate a wrong device);
+    signal: sample this :class:`DetectorSignal` instead of a flow of ``scene`` (which may then be
+    None; needs ``paced``), waiting at each START at most ``prepare_timeout_s`` s for it to be
+    ready (:meth:`DetectorSignal.prepare`). Raises ParameterError for bad values.
     """
 
     def __init__(
         self,
-        scene: Scene,
+        scene: Scene | None,
         rng: np.random.Generator,
         *,
         paced: bool = True,
@@ -234,7 +259,13 @@ class SimDaqCore:
         capabilities: Capabilities = SIM_CAPABILITIES,
         identity: tuple[str, str, str, str] = SIM_IDENTITY,
         idn_reply: str | None = None,
+        signal: DetectorSignal | None = None,
+        prepare_timeout_s: float = 1.0,
     ) -> None:
+        if signal is None and scene is None:
+            raise ParameterError("a simulated DAQ needs a scene (its flow) or a signal to sample")
+        if signal is not None and not paced:
+            raise ParameterError("a simulated DAQ sampling a signal must be paced: the light is made in real time")
         if not isinstance(rng, np.random.Generator):
             raise ParameterError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
         self.faults = faults or FaultPlan()
@@ -249,6 +280,8 @@ class SimDaqCore:
         if depth < 1:
             raise ParameterError(f"fifo_frames must be >= 1, got {fifo_frames}")
         self.scene = scene
+        self.signal = signal
+        self.prepare_timeout_s = nonnegative_float("prepare_timeout_s", prepare_timeout_s)
         self.paced = bool(paced)
         self.frame_samples = n
         self.fifo_frames = depth
@@ -408,6 +441,17 @@ class SimDaqCore:
             self._reply(f"ERR {command_word(line) or '?'} unknown command")
 
     def _start(self, now: float) -> None:
+        if self.signal is not None:
+            if not self.signal.prepare(self.prepare_timeout_s):
+                log.warning("simulated DAQ: the light was not ready within %g s of START; the first "
+                            "samples see the beam as it was", self.prepare_timeout_s)
+            with self._lock:
+                self._sessions.append(SimSession(len(self._sessions), 0, self.rate_hz, -1))
+            self.streaming = True
+            self.counter = 0
+            self._t0 = time.monotonic()  # acquisition starts once the light is ready
+            return
+        assert self.scene is not None  # a scene or a signal (checked when made)
         if not self.flows or self.flows[-1].scene.fs != self.rate_hz:
             rng = self._rng if not self.flows else self._rng.spawn(1)[0]
             self.flows.append(
@@ -449,7 +493,10 @@ class SimDaqCore:
         self._frame_no += 1
         n = self.frame_samples
         start = self.counter
-        volts = self.flows[-1].read(n)
+        if self.signal is not None:  # the samples' times: they are all due (paced)
+            volts = self.signal.detector_volts(self._t0 + (start + np.arange(n)) / self.rate_hz, self.rate_hz)
+        else:
+            volts = self.flows[-1].read(n)
         self.counter += n
         plan = self.faults
         if k in plan.stall_before:

@@ -10,7 +10,9 @@ given, a symlink to it that the device moves on every replug — like udev's
 - :class:`ForeignSerialDevice`: a device of some other protocol that answers every line
   with fixed bytes (for the "garbage answer to identify" case).
 - :class:`SimSerialDaqDriver`: registry name ``"sim-serial"``, the serial driver bundled with
-  its own simulated device.
+  its own simulated device, which streams a simulated flow or, made with
+  :meth:`SimSerialDaqDriver.on_signal`, samples a detector's light
+  (:class:`~angvel.drivers.daq.sim.core.DetectorSignal`).
 """
 
 from __future__ import annotations
@@ -28,10 +30,10 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from angvel.drivers.daq.errors import DaqError, DaqStateError
+from angvel.drivers.daq.errors import DaqConfigError, DaqError, DaqStateError
 from angvel.drivers.daq.link import ByteChannel
 from angvel.drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
-from angvel.drivers.daq.sim.core import FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
+from angvel.drivers.daq.sim.core import DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
 from angvel.instrument.checks import nonnegative_float
 from angvel.instrument.sim.scene import Scene, load_scene
 
@@ -304,13 +306,14 @@ class PtyDevice:
 
 
 class SimulatedSerialDaq(PtyDevice):
-    """The angvel simulated DAQ on a pty, backed by a FlowStream (see :class:`SimDaqCore` for
-    the arguments; ``link_path`` as for :class:`PtyDevice`). The unplug/replug of a fault
-    plan's ``disconnect_after`` / ``reconnect_after_s`` is carried out here."""
+    """The angvel simulated DAQ on a pty, backed by a FlowStream or a detector ``signal`` (see
+    :class:`SimDaqCore` for the arguments; ``link_path`` as for :class:`PtyDevice`). The
+    unplug/replug of a fault plan's ``disconnect_after`` / ``reconnect_after_s`` is carried out
+    here."""
 
     def __init__(
         self,
-        scene: Scene,
+        scene: Scene | None,
         rng: np.random.Generator,
         *,
         paced: bool = True,
@@ -321,6 +324,8 @@ class SimulatedSerialDaq(PtyDevice):
         n_transits: int | None = None,
         link_path: str | Path | None = None,
         idn_reply: str | None = None,
+        signal: DetectorSignal | None = None,
+        prepare_timeout_s: float = 1.0,
     ) -> None:
         core = SimDaqCore(
             scene,
@@ -332,6 +337,8 @@ class SimulatedSerialDaq(PtyDevice):
             fifo_frames=fifo_frames,
             n_transits=n_transits,
             idn_reply=idn_reply,
+            signal=signal,
+            prepare_timeout_s=prepare_timeout_s,
         )
         self.core = core
         super().__init__(core, link_path=link_path, replug_after_s=core.faults.reconnect_after_s)
@@ -357,10 +364,13 @@ class SimSerialDaqDriver(SerialDaqDriver):
     scene: scene name or file ("paper"); seed: seeds the flow's numpy Generator; paced:
     real-time vs free-running; frame_samples: samples per frame; faults / fault_seed: fault
     plan and the seed of its generator; noise: keep the scene's detector noise. The device
-    starts at :meth:`open` and stops at :meth:`close`; it is :attr:`device`.
+    starts at :meth:`open` and stops at :meth:`close`; it is :attr:`device`. Made with
+    :meth:`on_signal` the device samples a detector's light instead of the scene's flow.
     """
 
     name = "sim-serial"
+    #: Options that describe the simulated flow: meaningless for a device sampling a signal.
+    FLOW_OPTIONS = ("scene", "seed", "noise")
 
     def __init__(
         self,
@@ -382,7 +392,25 @@ class SimSerialDaqDriver(SerialDaqDriver):
         self._faults = faults
         self._fault_seed = int(fault_seed)
         self._noise = bool(noise)
+        self._signal: DetectorSignal | None = None
         self.device: SimulatedSerialDaq | None = None
+
+    @classmethod
+    def on_signal(cls, signal: DetectorSignal, **options: Any) -> SimSerialDaqDriver:
+        """A driver whose simulated device samples ``signal`` (a
+        :class:`~angvel.drivers.daq.sim.core.DetectorSignal`, on the host's monotonic clock) instead
+        of a scene's flow, in real time; ``options`` as for the constructor, except the flow's
+        (:data:`FLOW_OPTIONS`). At each START the device waits up to half the command timeout
+        for the light to be ready. Raises DaqConfigError naming an option it refuses."""
+        for key in cls.FLOW_OPTIONS:
+            if key in options:
+                raise DaqConfigError(f"sim-serial: option {key!r} describes a simulated flow; this device "
+                                     "samples the simulated detector's light")
+        if options.get("paced", True) is not True:
+            raise DaqConfigError("sim-serial: option 'paced' must be true: the light is made in real time")
+        driver = cls(**options)
+        driver._signal = signal
+        return driver
 
     @classmethod
     def table_option(cls, key: str, table: Mapping[str, Any], name: str) -> Any:
@@ -396,9 +424,11 @@ class SimSerialDaqDriver(SerialDaqDriver):
 
     def _open_channel(self) -> ByteChannel:
         if self.device is None:
-            scene = load_scene(self._scene_name)
-            if not self._noise:
-                scene = scene.with_detector(noise_std=0.0)
+            scene = None
+            if self._signal is None:
+                scene = load_scene(self._scene_name)
+                if not self._noise:
+                    scene = scene.with_detector(noise_std=0.0)
             self.device = SimulatedSerialDaq(
                 scene,
                 np.random.default_rng(self._seed),
@@ -406,6 +436,8 @@ class SimSerialDaqDriver(SerialDaqDriver):
                 frame_samples=self._frame_samples,
                 faults=self._faults,
                 fault_rng=np.random.default_rng(self._fault_seed),
+                signal=self._signal,
+                prepare_timeout_s=0.5 * self.command_timeout_s,
             )
             self.url = self.device.port
         return super()._open_channel()
