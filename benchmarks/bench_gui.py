@@ -25,7 +25,9 @@ make; noise seed 100 + run), walks it to the run page over the grid ``--d`` × `
 (lo:hi:count, px and rad/s; R = 1200 px, φ = 0) at ``--frame-rate`` Hz and ``--daq-rate``
 S/s, and measures the event-loop gaps with the same 5 ms timer from Start until the run has
 ended (every point, or ``--stop-after`` points and then Stop); each row also gives the grid's
-lowest correlation. ``tests/test_gui_wizard_rigs.py`` runs one such grid with a loose bound.
+lowest correlation and, apart ("page ms"), the largest gap in the second between Next and
+Start, while the run page is laid out and painted for the first time (a user sees that page
+before pressing Start). ``tests/test_gui_wizard_rigs.py`` runs one such grid with a loose bound.
 """
 
 from __future__ import annotations
@@ -127,7 +129,7 @@ def bench_wizard(args: argparse.Namespace) -> None:
     """The wizard's grid on the rig of simulated devices (module docstring): one row per run."""
     from PySide6.QtWidgets import QApplication
 
-    from angvel.gui.responsiveness import GapMeter
+    from angvel.gui.responsiveness import GapMeter, wait_in_event_loop
     from angvel.gui.wizard import ValidationWizard
     from angvel.gui.wizard.grid_fields import GridFields, RangeSpec
     from angvel.gui.wizard.screenshots import wait_for
@@ -143,7 +145,7 @@ def bench_wizard(args: argparse.Namespace) -> None:
           f"screens); grid {args.d[2]} D × {args.omega[2]} Ω = {n_points} points at {args.frame_rate:g} frames/s"
           + (f", Stop after {args.stop_after}" if args.stop_after else "") + "; gaps from Start to the run's end\n")
     head = (f"{'run':>3} {'points':>7} {'frames':>6} {'run s':>6} {'p50 ms':>6} {'p99 ms':>6} {'max ms':>6} "
-            f"{'>50 ms':>6} {'ticks':>6} {'min R':>6}")
+            f"{'>50 ms':>6} {'ticks':>6} {'min R':>6} {'page ms':>7}")
     print(head)
     print("-" * len(head))
     worst, stalls = 0.0, 0
@@ -166,11 +168,15 @@ def bench_wizard(args: argparse.Namespace) -> None:
                 w.next()
                 wait_for(lambda: preview.preview is not None or preview.message.is_error,
                          [preview.preview_ready, preview.preview_failed], "render the preview")
-                w.next()
-                port = w.state.rig.port
-                frames0 = port.frames_shown
                 meter = GapMeter()
                 meter.start()
+                t_page = time.monotonic()
+                w.next()
+                # a user sees the run page before pressing Start: its first layout and paint
+                # are measured apart from the run (the "page" column)
+                wait_in_event_loop(1.0)
+                port = w.state.rig.port
+                frames0 = port.frames_shown
                 t0 = time.monotonic()
                 run.start()
                 if args.stop_after:
@@ -188,10 +194,11 @@ def bench_wizard(args: argparse.Namespace) -> None:
                 w.deleteLater()
             outcome = w.state.outcome
             g = meter.summary(since=t0)
+            page_ms = 1e3 * max((gap for t, gap in meter.gaps if t_page <= t < t0), default=0.0)
             worst, stalls = max(worst, g["max_ms"]), stalls + g["stalls"]
             print(f"{i + 1:>3} {len(outcome.runs):>3} / {outcome.n_planned:<1} {port.frames_shown - frames0:6d} "
                   f"{t1 - t0:6.1f} {g['p50_ms']:6.1f} {g['p99_ms']:6.1f} {g['max_ms']:6.1f} {g['stalls']:6d} "
-                  f"{g['ticks']:6d} {min((r.correlation for r in outcome.runs), default=float('nan')):6.4f}"
+                  f"{g['ticks']:6d} {min((r.correlation for r in outcome.runs), default=float('nan')):6.4f} {page_ms:7.1f}"
                   + ("" if not outcome.error else f"  failed: {outcome.error}"))
     print(f"\nlargest event-loop gap over {args.runs} runs while the wizard ran its grid: {worst:.1f} ms; "
           f"{stalls} ticks over 50 ms (target: never over 50 ms)")

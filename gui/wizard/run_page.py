@@ -55,6 +55,7 @@ class RunPage(QWizardPage):
         self.corr_plot.setYRange(0.8, 1.0)
         self.corr_plot.disableAutoRange()
         self._corr_low = 0.8
+        self._corr_x: tuple[float, float] | None = None
         self.corr_plot.setMinimumHeight(140)
         self.corr_points = self.corr_plot.plot([], [], pen=None, symbol="o", symbolSize=6,
                                                symbolBrush=(20, 90, 200), symbolPen=None)
@@ -89,7 +90,23 @@ class RunPage(QWizardPage):
             self.progress.setRange(0, max(n, 1))
             self.progress.setValue(0)
             self.status.setText(f"{n} runs planned on the {self.state.config.name} rig; press Start.")
+            if n:
+                self._fix_axes(n, max(check.frames))
         self.threshold_line.setValue(self.state.settings().threshold)
+
+    def _fix_axes(self, n_runs: int, n_frames: int) -> None:
+        """Fix both plots' axes for a grid of ``n_runs`` points of at most ``n_frames`` frames.
+        Called when the page opens, so the axes are laid out and painted before Start: a range
+        change makes pyqtgraph regenerate an axis (tens of ms of Python on the GUI thread, while
+        the run's threads compete for the GIL); a range left as it is costs nothing."""
+        self.plot.set_frames(n_frames)  # one frame axis for the whole grid
+        x_range = (0.5, n_runs + 0.5)
+        if self._corr_x != x_range:
+            self._corr_x = x_range
+            self.corr_plot.setXRange(*x_range, padding=0)
+        if self._corr_low != 0.8:
+            self._corr_low = 0.8
+            self.corr_plot.setYRange(0.8, 1.0)
 
     def isComplete(self) -> bool:  # noqa: N802
         """Next once a run has ended."""
@@ -118,11 +135,8 @@ class RunPage(QWizardPage):
         self.progress.setRange(0, len(grid))
         self.progress.setValue(0)
         self.corr_points.setData([], [])
-        self.corr_plot.setXRange(0.5, len(grid) + 0.5)
-        self.corr_plot.setYRange(0.8, 1.0)
-        self._corr_low = 0.8
-        self.plot.show_bursts(None, None)
-        self.plot.set_frames(max(check.frames))  # one frame axis for the whole grid
+        self.plot.show_bursts(None, None, keep_range=True)
+        self._fix_axes(len(grid), max(check.frames))  # unchanged since the page opened: no repaint of the axes
         self.status.setText("showing the hologram and uploading the first video…")
         self.message.clear()
         self._set_running(True)
