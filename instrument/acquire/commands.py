@@ -67,6 +67,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file; 'none' stops after the fit "
                         "(default: the rig's, else 'default')")
     m.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
+    _add_flow_options(m)
+    m.add_argument("--include-flagged", action="store_true",
+                   help="the flow's Ω over every estimate, flagged ones too (default: unflagged only)")
     m.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="also write the summary as JSON to FILE (with the model's name and SHA-256)")
     m.set_defaults(func=cmd_measure)
@@ -97,10 +100,58 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     add_recording(subparsers)  # angvel recording repair
 
 
+#: The flow ``angvel measure`` on the virtual bench measures unless told otherwise.
+DEFAULT_BENCH_FLOW = {"kind": "solid-body", "omega": 400.0}
+
+
+def _add_flow_options(p: argparse.ArgumentParser) -> None:
+    from angvel.instrument.sim.flow import FLOW_KINDS
+
+    g = p.add_argument_group("the simulated flow (a simulated DAQ only; module angvel.instrument.sim.flow)")
+    g.add_argument("--flow", choices=FLOW_KINDS, default=None,
+                   help="flow kind; on the virtual bench the default is solid-body at --flow-omega 400 "
+                        "('orbits': independent draws over the scene's training ranges)")
+    g.add_argument("--flow-omega", type=_positive, default=None, metavar="RAD_S",
+                   help="Ω₀ of solid-body and rankine, Ω at R = D of free-vortex, rad/s (default 400)")
+    g.add_argument("--flow-axis-d", type=float, default=None, metavar="PX",
+                   help="distance D of the rotation axis from the probe, px (default 500)")
+    g.add_argument("--flow-axis-phi", type=float, default=None, metavar="RAD",
+                   help="angle φ of the rotation axis from the probe, rad (default π/4)")
+    g.add_argument("--flow-core-radius", type=_positive, default=None, metavar="PX",
+                   help="rankine: radius of the solid core, px (default 600)")
+    g.add_argument("--turbulence", type=float, default=None, metavar="I",
+                   help="relative rms of each particle's Ω (default 0)")
+    g.add_argument("--turbulence-time", type=float, default=None, metavar="S",
+                   help="correlation time of the fluctuation across successive particles, s (default 0)")
+
+
+def _flow_table(args: argparse.Namespace, on_virtual_bench: bool) -> dict | None:
+    """The ``flow`` option of a simulated DAQ from the command line (None: keep the rig's)."""
+    keys = {"flow_omega": "omega", "flow_axis_d": "axis_D", "flow_axis_phi": "axis_phi",
+            "flow_core_radius": "core_radius", "turbulence": "turbulence", "turbulence_time": "correlation_s"}
+    given = {k: getattr(args, a) for a, k in keys.items() if getattr(args, a, None) is not None}
+    kind = getattr(args, "flow", None)
+    if kind is None and not given:
+        return dict(DEFAULT_BENCH_FLOW) if on_virtual_bench else None
+    if kind is None:
+        kind = DEFAULT_BENCH_FLOW["kind"]
+    table: dict = {"kind": kind, **given}
+    if kind != "orbits":
+        table.setdefault("omega", DEFAULT_BENCH_FLOW["omega"])
+    return table
+
+
 def _rig(args: argparse.Namespace):
-    from angvel.instrument.acquire.rig import load_rig, virtual_bench
+    from angvel.instrument.errors import RigConfigError
+    from angvel.instrument.acquire.rig import VIRTUAL_DRIVER, load_rig, virtual_bench
 
     rig = load_rig(args.rig) if args.rig is not None else virtual_bench(seed=args.seed)
+    flow = _flow_table(args, args.rig is None) if hasattr(args, "flow") else None
+    if flow is not None:
+        if rig.daq.driver != VIRTUAL_DRIVER:
+            raise RigConfigError(f"--flow needs a simulated DAQ (driver {VIRTUAL_DRIVER!r}); rig {rig.name!r} "
+                                 f"has driver {rig.daq.driver!r}")
+        rig = replace(rig, daq=replace(rig.daq, options={**rig.daq.options, "flow": flow}))
     analysis = rig.analysis
     if getattr(args, "preset", None):
         analysis = replace(analysis, preset=args.preset)
@@ -122,7 +173,8 @@ def cmd_measure(args: argparse.Namespace) -> int:
 
     config = _rig(args)
     with build_rig(config) as rig:
-        summary = run_measure(config, args.duration, driver=rig.daq, record=args.record)
+        summary = run_measure(config, args.duration, driver=rig.daq, record=args.record,
+                              include_flagged=args.include_flagged)
     if getattr(args, "json", None) is not None:
         import json
 

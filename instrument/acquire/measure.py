@@ -8,6 +8,14 @@ when a model gives Ω, and with a simulated flow the comparison against the trut
 matched to transits by sample index (the burst core overlaps the transit), detections
 missed, split, merged and spurious, and the Ω error against the true Ω.
 
+The flow's Ω (:mod:`angvel.instrument.regress.aggregate`): over the unflagged estimates, the
+plain and the σ-weighted mean, the 95 % interval of the flow's Ω (the Student-t interval of the
+mean combined with the model's calibrated response and systematic uncertainty from its card),
+its half-width, the estimates a ±1 % mean would need, and a χ² check of the estimates against
+one Ω. On a simulated flow about one axis the summary also gives the flow's true Ω at the probe
+and the mean true Ω of the particles behind the estimates (they differ where Ω varies across
+the probe: :meth:`~angvel.instrument.sim.flow.FlowField.particle_mean_factor`).
+
 Results are tallied as they arrive (:class:`RunTally`: counts, Welford moments, log-binned
 histograms, a :class:`TruthScorer` that follows the flow's truth), so a run of any length
 takes the same memory; nothing is kept per burst.
@@ -37,6 +45,7 @@ from angvel.instrument.acquire.running import LogHistogram, RunningMoments
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
 from angvel.instrument.acquire.worker import MAX_REASONS, REASON_OTHER
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.aggregate import FlowAggregate, FlowOmega, ResponseCalibration
 from angvel.instrument.sim.stream import TransitTruth
 
 #: Confidence level of the intervals in the summary.
@@ -93,11 +102,13 @@ class OmegaErrorTally:
 
     n_matches: every match (flagged too); error: moments of estimate − true Ω (rad/s; bias,
     std, RMS); relative: histogram of |error| / |true Ω| (its median to ±0.5 %); within: matches
-    with |error| ≤ σ_Ω; std_finite: every unflagged match had a finite σ_Ω.
+    with |error| ≤ σ_Ω; std_finite: every unflagged match had a finite σ_Ω; true: moments of
+    the true Ω of the unflagged matches (rad/s).
     """
 
     n_matches: int = 0
     error: RunningMoments = field(default_factory=RunningMoments)
+    true: RunningMoments = field(default_factory=RunningMoments)
     relative: LogHistogram = field(default_factory=lambda: LogHistogram(*REL_ERROR_RANGE))
     within: int = 0
     std_finite: bool = True
@@ -109,6 +120,7 @@ class OmegaErrorTally:
             return
         e = estimate - true
         self.error.add(e)
+        self.true.add(true)
         self.relative.add(abs(e) / abs(true) if true else math.inf)
         if math.isfinite(std):
             self.within += abs(e) <= std
@@ -318,15 +330,18 @@ class RunTally:
     """What the summary needs of a run's results, in memory that does not grow with the run:
     counts by status and reason (at most :data:`MAX_REASONS` distinct reasons), running
     moments of the unflagged Ω (Welford), the flagged count, the latest :data:`RECENT`
-    estimates with their true Ω, and a :class:`TruthScorer` when the flow's truth is known
-    (``truth=True``)."""
+    estimates with their true Ω, a :class:`TruthScorer` when the flow's truth is known
+    (``truth=True``), and the flow's Ω (:class:`~angvel.instrument.regress.aggregate.FlowAggregate`)
+    over the unflagged estimates, or over every estimate with ``include_flagged``."""
 
-    def __init__(self, truth: bool = False) -> None:
+    def __init__(self, truth: bool = False, include_flagged: bool = False) -> None:
+        self.include_flagged = bool(include_flagged)
         self.bursts = 0
         self.accepted = 0
         self.rejected = 0
         self.reasons: Counter = Counter()
         self.omega = RunningMoments()
+        self.flow = FlowAggregate()
         self.flagged = 0
         self.recent: deque[tuple[ResultDigest, float | None]] = deque(maxlen=RECENT)
         self.scorer: TruthScorer | None = TruthScorer() if truth else None
@@ -355,6 +370,8 @@ class RunTally:
                 self.flagged += 1
             else:
                 self.omega.add(r.omega)
+            if not r.flags or self.include_flagged:
+                self.flow.add(r.omega, r.omega_std)
             true = self.scorer.true_omega(r) if self.scorer is not None else None
             self.recent.append((r, true))
 
@@ -398,13 +415,22 @@ class MeasureSummary:
     recent_true_omega: list[float | None] = field(default_factory=list)
     run_warning: str | None = None
     model_identity: dict | None = None
+    flow: FlowOmega | None = None
+    flow_truth: dict | None = None
+    include_flagged: bool = False
 
     def to_json(self) -> dict:
         """The summary as a JSON-ready dict (``angvel measure --json``): the counts, rates and
         latency, ``model`` and ``model_sha256`` (the model's card name and the SHA-256 of its
         .onnx file; null without a model), the Ω statistics over the unflagged estimates, the
-        truth score on a simulated flow, the recording, errors and the exit status. A value
-        that does not exist (no estimate, a CI of one value) is null, never NaN."""
+        truth score on a simulated flow, the recording, errors and the exit status; ``flow``:
+        the flow's Ω (:meth:`angvel.instrument.regress.aggregate.FlowOmega.to_json`: ``omega``,
+        ``omega_mean``, ``omega_ci95``, ``n_estimates``, ``half_width_rel``, the weighted mean,
+        χ², the estimates a ±1 % mean needs) with, on a simulated flow about one axis,
+        ``truth_omega`` (the flow's Ω at the probe), ``error_rel`` (Ω / truth_omega − 1),
+        ``ci_holds_truth``, ``particle_mean_truth`` (the mean true Ω of the unflagged matched
+        particles) and the flow's ``kind``. A value that does not exist (no estimate, a CI of
+        one value) is null, never NaN."""
 
         def num(v: float | None) -> float | None:
             return float(v) if v is not None and math.isfinite(v) else None
@@ -427,6 +453,8 @@ class MeasureSummary:
             "failure": self.failure, "recorder_error": self.recorder_error,
             "stopped_in_time": self.stopped_in_time, "run_warning": self.run_warning,
             "exit_status": self.exit_status,
+            "flow": None if self.flow is None else {**self.flow.to_json(), **self.flow_checks(),
+                                                    "include_flagged": self.include_flagged},
         }
         t = self.truth
         if t is not None:
@@ -439,6 +467,22 @@ class MeasureSummary:
                 "within_sigma": te.within / te.n if te.n and te.std_finite else None,
             }
         return out
+
+    def flow_checks(self) -> dict:
+        """The flow's Ω against a simulated flow's truth (``flow_truth``): ``kind``,
+        ``truth_omega``, ``error_rel``, ``ci_holds_truth``, ``particle_mean_truth`` and
+        ``particle_mean_factor``; empty without a flow about one axis."""
+        ft, f = self.flow_truth, self.flow
+        if not ft or f is None:
+            return {}
+        truth = ft["truth_omega"]
+        holds = None if f.low is None or f.high is None else bool(f.low <= truth <= f.high)
+        pm = self.truth.error.true if self.truth is not None else None
+        return {
+            "kind": ft["kind"], "truth_omega": truth, "error_rel": f.omega / truth - 1.0 if truth else None,
+            "ci_holds_truth": holds, "particle_mean_factor": ft.get("particle_mean_factor"),
+            "particle_mean_truth": pm.mean if pm is not None and pm.n else None,
+        }
 
     @property
     def acceptance(self) -> float:
@@ -489,6 +533,7 @@ def run_measure(
     session: LiveSession | None = None,
     line_interval_s: float = 0.5,
     handle_signals: bool = True,
+    include_flagged: bool = False,
 ) -> MeasureSummary:
     """Run ``rig`` for ``duration_s`` seconds (wall clock; Ctrl-C / SIGTERM end it early),
     print the live line to ``err`` and the summary to ``out``; returns the summary.
@@ -496,7 +541,8 @@ def run_measure(
     driver: the rig's DAQ driver, closed (``angvel measure`` makes it with
     :func:`angvel.drivers.compose.build_rig`); record: write the run to this HDF5 file (must not
     exist); session: a prepared session to run instead (tests; then ``driver`` and ``record``
-    are the session's). Raises ParameterError when neither ``driver`` nor ``session`` is given,
+    are the session's); include_flagged: the flow's Ω over every estimate, flagged ones too
+    (the default leaves them out). Raises ParameterError when neither ``driver`` nor ``session`` is given,
     and the session's start errors (AngvelError).
     """
     if session is None:
@@ -510,7 +556,7 @@ def run_measure(
         for sig in (os_signal.SIGINT, os_signal.SIGTERM):
             previous[sig] = os_signal.signal(sig, lambda *_: stop_asked.set())
     try:
-        return _run(session, rig, duration_s, out, err, line_interval_s, stop_asked)
+        return _run(session, rig, duration_s, out, err, line_interval_s, stop_asked, include_flagged)
     finally:
         for sig, handler in previous.items():
             os_signal.signal(sig, handler)
@@ -524,13 +570,14 @@ def _run(
     err: TextIO,
     line_interval_s: float,
     stop_asked: threading.Event,
+    include_flagged: bool = False,
 ) -> MeasureSummary:
     tty = hasattr(err, "isatty") and err.isatty()
     print(f"angvel measure: {rig.name} ({rig.daq.driver}), scene {rig.analysis.scene_name}, preset "
           f"{rig.analysis.preset}, model {rig.analysis.model}; starting ...", file=err, flush=True)
     results_sub = session.subscribe("measure", capacity=1 << 14, policy=FullPolicy.BLOCK)
     session.start()
-    tally = RunTally(truth=session.truth_since(0) is not None)
+    tally = RunTally(truth=session.truth_since(0) is not None, include_flagged=include_flagged)
     seen_transits = 0
 
     def take() -> None:  # the flow's new transits first: a result's transits are scheduled before it
@@ -564,7 +611,7 @@ def _run(
         take()
         if tty:
             print(file=err)
-    summary = summarize(session, tally, time.monotonic() - t0, in_time)
+    summary = summarize(session, tally, time.monotonic() - t0, in_time, model=rig.analysis.model)
     print(format_summary(summary, rig, session), file=out, flush=True)
     return summary
 
@@ -574,9 +621,13 @@ def summarize(
     results: RunTally | Iterable[ResultDigest],
     duration_s: float,
     stopped_in_time: bool,
+    model: str | None = None,
 ) -> MeasureSummary:
     """Build the :class:`MeasureSummary` of a stopped session from the tally of its results
-    (or from the results themselves, tallied here against the session's whole truth)."""
+    (or from the results themselves, tallied here against the session's whole truth); the
+    flow's Ω is calibrated with the card of ``model`` (a spec of
+    :func:`~angvel.instrument.acquire.model.check_model_spec`; None: not calibrated)."""
+    from angvel.instrument.acquire.model import model_card_of
     st = session.status()
     p = st["processing"] or {}
     n_samples = st["daq"]["samples"]
@@ -584,6 +635,10 @@ def summarize(
     score = tally.scorer.finish(n_samples) if tally.scorer is not None else None
     failure = session.failed
     rec = session.recorder
+    card = model_card_of(model) if model else None
+    calibration = ResponseCalibration.from_card(card) if card is not None else None
+    why = None if calibration is not None else (
+        "no model card" if card is None else "the model's card has no held-out evaluation to calibrate with")
     return MeasureSummary(
         duration_s=duration_s,
         samples=n_samples,
@@ -609,6 +664,9 @@ def summarize(
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
         model_identity=session.model_identity,
+        flow=tally.flow.result(calibration, why),
+        flow_truth=session.flow_truth,
+        include_flagged=tally.include_flagged,
     )
 
 
@@ -641,6 +699,44 @@ def _truth_lines(t: TruthScore, recent: list[ResultDigest], true_omega: list[flo
     return lines
 
 
+def _flow_lines(s: MeasureSummary) -> list[str]:
+    """The flow's Ω: its interval, the weighted mean, χ², the estimates a ±1 % mean needs, and
+    on a simulated flow about one axis how close it came to the truth."""
+    f = s.flow
+    if f is None:
+        return []
+    lines = []
+    if s.include_flagged:
+        lines.append(f"flow Ω over every estimate, the {s.flagged} flagged ones included (--include-flagged)")
+    if f.low is not None and f.high is not None:
+        how = (f"calibrated with the model's response, systematic ±{100 * f.systematic_rel:.1f} %" if f.calibrated
+               else f"Student t only: {f.calibration_note}")
+        lines.append(f"flow Ω: {f.omega:.1f} rad/s, {100 * f.confidence:.0f} % interval [{f.low:.1f}, {f.high:.1f}] "
+                     f"(±{100 * (f.half_width_rel or 0):.1f} %, {how})")
+    else:
+        lines.append(f"flow Ω: {f.omega:.1f} rad/s from {f.n} estimate (no interval)")
+    if f.weighted_mean is not None:
+        lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (below the plain mean {f.mean:.1f}: σ_Ω grows with Ω̂, "
+                     "so low estimates weigh more)")
+    if f.chi2 is not None:
+        verdict = ("consistent with one Ω" if f.consistent else
+                   "NOT consistent with one Ω: the flow is not steady, or σ_Ω is too small for this experiment")
+        lines.append(f"  χ² {f.chi2:.1f} on {f.dof} dof (χ²/dof {f.chi2 / max(f.dof, 1):.2f}, p {f.chi2_p:.2g}): {verdict}")
+    need = f.n_for_precision(0.01)
+    if need is not None:
+        lines.append(f"  a ±1 % mean needs ~{need} estimates from the scatter"
+                     + ("" if f.reachable(0.01) else
+                        f", but the model's systematic ±{196 * (f.systematic_rel or 0):.1f} % (95 %) is wider than ±1 %"))
+    c = s.flow_checks()
+    if c:
+        err = c["error_rel"]
+        lines.append(f"  simulated {c['kind']} flow: true Ω at the probe {c['truth_omega']:.1f} rad/s; measured "
+                     f"{f.omega:.1f} ({100 * err:+.1f} %), the interval {'holds' if c['ci_holds_truth'] else 'MISSES'} it"
+                     + (f"; the particles' mean true Ω {c['particle_mean_truth']:.1f} rad/s"
+                        if c.get("particle_mean_truth") is not None else ""))
+    return lines
+
+
 def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | None = None) -> str:
     """The end-of-run summary as text."""
     lines = []
@@ -668,6 +764,7 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
         ci = f", {100 * o.confidence:.0f} % CI of the mean (Student t) [{o.low:.1f}, {o.high:.1f}]" if o.low is not None else ""
         lines.append(f"Ω ({rig.analysis.model}): n {o.n} unflagged (+{s.flagged} flagged), mean {o.mean:.1f} rad/s, "
                      f"std {o.std:.1f} rad/s{ci}")
+        lines.extend(_flow_lines(s))
     elif s.flagged:
         lines.append(f"Ω ({rig.analysis.model}): {s.flagged} estimates, all flagged")
     else:

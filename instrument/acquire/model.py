@@ -51,11 +51,10 @@ def card_trained_preset(card: dict) -> str | None:
     return str(preset) if preset else None
 
 
-def trained_preset_of(spec: str) -> str | None:
-    """The fitter preset model ``spec`` (as :func:`check_model_spec` returns it) was trained
-    on, read from its card without loading the model — so a command or the GUI can pick the
-    preset that goes with a model. None for ``none``, or when the card is missing, unreadable
-    or does not say (loading the model then reports what is wrong)."""
+def model_card_of(spec: str) -> dict | None:
+    """The card of model ``spec`` (as :func:`check_model_spec` returns it), read without
+    loading the model; None for ``none``, or when the card is missing or unreadable (loading
+    the model then reports what is wrong)."""
     if spec == "none":
         return None
     path = bundled_model_path(spec) if spec in BUNDLED else Path(spec)
@@ -63,7 +62,16 @@ def trained_preset_of(spec: str) -> str | None:
         card = json.loads(path.with_suffix(".json").read_text())
     except (OSError, ValueError):
         return None
-    return card_trained_preset(card) if isinstance(card, dict) else None
+    return card if isinstance(card, dict) else None
+
+
+def trained_preset_of(spec: str) -> str | None:
+    """The fitter preset model ``spec`` (as :func:`check_model_spec` returns it) was trained
+    on, read from its card without loading the model — so a command or the GUI can pick the
+    preset that goes with a model. None for ``none``, or when the card is missing, unreadable
+    or does not say."""
+    card = model_card_of(spec)
+    return card_trained_preset(card) if card is not None else None
 
 
 class ModelPredictor:

@@ -37,6 +37,7 @@ from angvel.instrument.checks import positive_float
 from angvel.instrument.signal.detector import DetectorSettings
 from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.signal.presets import get_preset
+from angvel.instrument.sim.sampler import probe_reach
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.stream import TransitTruth
 
@@ -368,6 +369,20 @@ class LiveSession:
             return None
         s = sessions[0]
         return core.flows[s.flow], s.world_start
+
+    @property
+    def flow_truth(self) -> dict | None:
+        """A simulated DAQ's flow about one axis (one device session only): ``kind``,
+        ``truth_omega`` (the flow's Ω at the probe, rad/s, signed like the orbits) and
+        ``particle_mean_factor`` (:meth:`~angvel.instrument.sim.flow.FlowField.particle_mean_factor`);
+        None for independent orbits or without a simulated flow."""
+        found = self._sim_flow()
+        if found is None or found[0].probe_omega is None:
+            return None
+        stream = found[0]
+        v = stream.scene.flow.velocity
+        return {"kind": v.kind, "truth_omega": stream.probe_omega,
+                "particle_mean_factor": v.particle_mean_factor(probe_reach(stream.scene))}
 
     def truth_since(self, k: int) -> tuple[list[TransitTruth], int] | None:
         """The simulated flow's transits from the ``k``-th one scheduled on (run sample

@@ -44,13 +44,19 @@ class OrbitSet:
         return [self.trajectory(k) for k in range(len(self))]
 
 
+def probe_reach(scene: Scene) -> float:
+    """r_p + r, px: an orbit about a centre at distance D reaches the petals when
+    |R − D| < r_p + r (Sec. 2; r_p the beam's petal radius, r the particle radius)."""
+    return float(scene.beam.petal_radius + scene.particle.radius)  # type: ignore[attr-defined]
+
+
 def R_bounds(scene: Scene, D: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Allowed (low, high) orbit radius in px at orbit-centre distance D (px) for ``scene``."""
     t = scene.training
     lo = np.full_like(np.asarray(D, dtype=np.float64), t.R[0])
     hi = np.full_like(lo, t.R[1])
     if t.constrain_R:
-        reach = scene.beam.petal_radius + scene.particle.radius  # type: ignore[attr-defined]
+        reach = probe_reach(scene)
         lo = np.maximum(lo, D - reach)
         hi = np.minimum(hi, D + reach)
     return lo, hi

@@ -23,6 +23,7 @@ import numpy as np
 from angvel.instrument.errors import AngvelError, ParameterError, SceneError
 from angvel.instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
 from angvel.instrument.sim.detector import DetectorModel, LowPass
+from angvel.instrument.sim.flow import FLOW_KEYS, FlowField, flow_from_table
 from angvel.instrument.sim.grid import Grid
 from angvel.instrument.sim.nuisance import Nuisances, parse_nuisances
 from angvel.instrument.sim.particle import Particle
@@ -51,10 +52,14 @@ class TrainingRanges:
 @dataclass(frozen=True)
 class FlowSettings:
     """A stream's particle flow: Poisson arrivals at ``rate_hz`` (1/s) with gaps of at least
-    ``min_gap_fraction`` × the mean transit time between transits."""
+    ``min_gap_fraction`` × the mean transit time between transits; ``velocity``: how the
+    particles orbit (:class:`~angvel.instrument.sim.flow.FlowField`: a solid-body, free-vortex
+    or Rankine flow about one axis, or the default ``orbits``, independent draws over the
+    training ranges)."""
 
     rate_hz: float = 20.0
     min_gap_fraction: float = 0.5
+    velocity: FlowField = field(default_factory=FlowField)
 
 
 @dataclass(frozen=True)
@@ -72,6 +77,21 @@ class Scene:
     pixel_snap: bool = False
     description: str = ""
     nuisance: Nuisances = field(default_factory=Nuisances)
+
+    def with_flow(self, table: dict) -> "Scene":
+        """A copy whose flow velocity is that of a ``[flow]``-shaped table (``kind``,
+        ``omega``, ``axis_D``, …; :func:`~angvel.instrument.sim.flow.flow_from_table`), the
+        arrival rate kept unless the table has ``rate_hz``. Raises SceneError naming a bad key."""
+        if not isinstance(table, dict):
+            raise SceneError(f"a flow must be a table, got {table!r}")
+        velocity = flow_from_table(table)
+        rate = _number(table, "rate_hz", "flow", self.flow.rate_hz)
+        if rate <= 0:
+            raise SceneError(f"flow.rate_hz must be > 0, got {rate!r}")
+        gap = _number(table, "min_gap_fraction", "flow", self.flow.min_gap_fraction)
+        if gap < 0:
+            raise SceneError(f"flow.min_gap_fraction must be >= 0, got {gap!r}")
+        return replace(self, flow=replace(self.flow, rate_hz=rate, min_gap_fraction=gap, velocity=velocity))
 
     def with_detector(self, **changes: Any) -> "Scene":
         """A copy with detector parameters changed (e.g. ``noise_std=0``)."""
@@ -126,18 +146,23 @@ class Scene:
                 "constrain_R": t.constrain_R,
                 "critical_radius": t.critical_radius,
             },
-            "flow": {"rate_hz": self.flow.rate_hz, "min_gap_fraction": self.flow.min_gap_fraction},
+            "flow": {"rate_hz": self.flow.rate_hz, "min_gap_fraction": self.flow.min_gap_fraction,
+                     **({} if self.flow.velocity.is_orbits else self.flow.velocity.describe())},
             **({"nuisance": self.nuisance.describe()} if not self.nuisance.is_empty else {}),
         }
 
     def content_hash(self) -> str:
         """SHA-256 over the scene's physics (beam, grid, particle, sampling, detector,
-        training ranges, and the nuisance table when it has one — a scene without one hashes as
-        before nuisances existed); an image beam enters by the digest of its pixels."""
+        training ranges, the nuisance table when it has one — a scene without one hashes as
+        before nuisances existed — and a flow about one axis, ``[flow]`` ``kind`` other than
+        ``orbits``: a scene of independent orbits hashes as before flows existed; the arrival
+        rate does not enter); an image beam enters by the digest of its pixels."""
         d = self.to_dict()
         d.pop("name")
         d.pop("description")
         d.pop("flow")
+        if not self.flow.velocity.is_orbits:
+            d["flow_velocity"] = self.flow.velocity.describe()
         d["beam_key"] = repr(self.beam.cache_key())
         blob = json.dumps(d, sort_keys=True, separators=(",", ":")).encode()
         return hashlib.sha256(blob).hexdigest()
@@ -157,7 +182,7 @@ _SCHEMA: dict[str, set[str] | None] = {
     },
     "detector.lowpass": {"kind", "cutoff_hz", "order"},
     "training": {"D", "R", "omega", "phi", "direction", "constrain_R", "critical_radius"},
-    "flow": {"rate_hz", "min_gap_fraction"},
+    "flow": set(FLOW_KEYS),
 }
 
 _BEAM_KEYS = {
@@ -325,6 +350,7 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         flow = FlowSettings(
             rate_hz=_number(flow_t, "rate_hz", "flow", 20.0),
             min_gap_fraction=_number(flow_t, "min_gap_fraction", "flow", 0.5),
+            velocity=flow_from_table(flow_t),
         )
         if flow.rate_hz <= 0:
             raise SceneError(f"flow.rate_hz must be > 0, got {flow.rate_hz!r}")

@@ -3,7 +3,10 @@
 Particles arrive one at a time (never two in the beam at once): after each transit the
 stream waits a gap of ``min_gap + Exp(1/rate_hz)`` — the dead-time-shifted Poisson process
 of Sec. 2, where ``min_gap`` is ``flow.min_gap_fraction`` × the scene's mean transit time.
-Orbits come from the training-range sampler. The stream is produced in blocks of any size
+Orbits come from the training-range sampler, or, for a scene whose ``[flow]`` is a flow about
+one axis (:mod:`angvel.instrument.sim.flow`: solid-body, free vortex, Rankine), from that flow:
+every orbit centred on its axis, R drawn over the band that reaches the petals, Ω = Ω(R) times
+the turbulent factor (:meth:`FlowStream.probe_omega` is the flow's Ω at the probe). The stream is produced in blocks of any size
 (:meth:`FlowStream.read`); the result does not depend on the block sizes, because orbits,
 gaps and noise are drawn from three independent child generators.
 
@@ -28,11 +31,12 @@ import numpy as np
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.sim.fieldbank import FieldBank
+from angvel.instrument.sim.flow import Fluctuation
 from angvel.instrument.sim.nuisance import ConditionDrawer, Conditions, Drift, NominalValues
-from angvel.instrument.sim.sampler import sample_orbits
+from angvel.instrument.sim.sampler import probe_reach, sample_orbits
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.simulator import Simulator
-from angvel.instrument.sim.trajectory import GridPass, Trajectory
+from angvel.instrument.sim.trajectory import ArcTrajectory, GridPass, Trajectory
 
 #: Orbits simulated (noise-free) to estimate a scene's mean transit time.
 PILOT_ORBITS = 256
@@ -173,6 +177,13 @@ class FlowStream:
         self._next_start = self._gap_samples()
         self._end: int | None = None if n_transits != 0 else self._next_start
         self._det = scene.detector
+        self._velocity = scene.flow.velocity
+        self._fluctuation: Fluctuation | None = None
+        if not self._velocity.is_orbits:
+            # its own child of the orbit generator (spawning does not advance it): a flow of
+            # independent orbits draws exactly what it drew before flows existed
+            self._fluctuation = Fluctuation(self._velocity, self._orbit_rng.spawn(1)[0])
+            self._reach = probe_reach(scene)
         self._setup_conditions(rng, per_transit_runs)
         self._det_state = self._det.new_state(scene.fs)
 
@@ -248,6 +259,25 @@ class FlowStream:
         return gp, power, c
 
     @property
+    def probe_omega(self) -> float | None:
+        """The flow's true Ω at the probe, rad/s (signed like the orbits), for a flow about one
+        axis; None for independent orbits."""
+        v = self._velocity
+        if v.is_orbits:
+            return None
+        return v.probe_omega if v.direction == "ccw" else -v.probe_omega
+
+    def _draw_orbit(self, start: int) -> ArcTrajectory:
+        """The next transit's orbit (its particle arrives at sample ``start``)."""
+        v = self._velocity
+        if v.is_orbits:
+            return sample_orbits(self.scene, 1, self._orbit_rng).trajectory(0)
+        assert self._fluctuation is not None
+        R = float(v.draw_radii(self._reach, 1, self._orbit_rng)[0])
+        omega = float(v.omega_at(R)) * self._fluctuation.factor(start / self.scene.fs)
+        return ArcTrajectory(R=R, D=v.axis_D, phi=v.axis_phi, omega=omega if v.direction == "ccw" else -omega)
+
+    @property
     def position(self) -> int:
         """Index of the next sample :meth:`read` returns."""
         return self._position
@@ -269,7 +299,7 @@ class FlowStream:
     def _schedule_until(self, stop: int) -> None:
         while self._end is None and self._next_start < stop:
             while True:
-                orbit = sample_orbits(self.scene, 1, self._orbit_rng).trajectory(0)
+                orbit = self._draw_orbit(self._next_start)
                 if orbit.grid_pass(self.scene.grid) is not None:
                     break
                 self.redrawn += 1

@@ -35,6 +35,8 @@ from angvel.drivers.daq.link import ByteChannel
 from angvel.drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
 from angvel.drivers.daq.sim.core import DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
 from angvel.instrument.checks import nonnegative_float
+from angvel.instrument.errors import SceneError
+from angvel.instrument.sim.flow import flow_from_table
 from angvel.instrument.sim.scene import Scene, load_scene
 
 log = logging.getLogger(__name__)
@@ -363,14 +365,16 @@ class SimSerialDaqDriver(SerialDaqDriver):
 
     scene: scene name or file ("paper"); seed: seeds the flow's numpy Generator; paced:
     real-time vs free-running; frame_samples: samples per frame; faults / fault_seed: fault
-    plan and the seed of its generator; noise: keep the scene's detector noise. The device
+    plan and the seed of its generator; noise: keep the scene's detector noise; flow: a
+    ``[flow]``-shaped table (``kind``, ``omega``, ``axis_D``, …) that replaces the scene's flow
+    (:meth:`~angvel.instrument.sim.scene.Scene.with_flow`; checked at open). The device
     starts at :meth:`open` and stops at :meth:`close`; it is :attr:`device`. Made with
     :meth:`on_signal` the device samples a detector's light instead of the scene's flow.
     """
 
     name = "sim-serial"
     #: Options that describe the simulated flow: meaningless for a device sampling a signal.
-    FLOW_OPTIONS = ("scene", "seed", "noise")
+    FLOW_OPTIONS = ("scene", "seed", "noise", "flow")
 
     def __init__(
         self,
@@ -383,9 +387,16 @@ class SimSerialDaqDriver(SerialDaqDriver):
         noise: bool = True,
         sample_format: str = "auto",
         command_timeout_s: float = 2.0,
+        flow: Mapping[str, Any] | None = None,
     ) -> None:
         super().__init__("", DEFAULT_BAUD, sample_format=sample_format, command_timeout_s=command_timeout_s)
         self._scene_name = scene
+        self._flow = None if flow is None else dict(flow)
+        if self._flow is not None:
+            try:
+                flow_from_table(self._flow)
+            except SceneError as exc:
+                raise DaqConfigError(f"sim-serial: option 'flow': {exc}") from exc
         self._seed = int(seed)
         self._paced = bool(paced)
         self._frame_samples = frame_samples
@@ -414,9 +425,12 @@ class SimSerialDaqDriver(SerialDaqDriver):
 
     @classmethod
     def table_option(cls, key: str, table: Mapping[str, Any], name: str) -> Any:
-        """``faults`` may be given as a table (see :meth:`FaultPlan.from_table`)."""
+        """``faults`` may be given as a table (see :meth:`FaultPlan.from_table`); ``flow`` is a
+        table (a scene's ``[flow]`` keys)."""
         if key == "faults":
             return FaultPlan.from_table(table, name)
+        if key == "flow":
+            return dict(table)
         return super().table_option(key, table, name)
 
     def _describe_port(self) -> str:
@@ -427,6 +441,11 @@ class SimSerialDaqDriver(SerialDaqDriver):
             scene = None
             if self._signal is None:
                 scene = load_scene(self._scene_name)
+                if self._flow is not None:
+                    try:
+                        scene = scene.with_flow(self._flow)
+                    except SceneError as exc:
+                        raise DaqConfigError(f"sim-serial: option 'flow': {exc}") from exc
                 if not self._noise:
                     scene = scene.with_detector(noise_std=0.0)
             self.device = SimulatedSerialDaq(

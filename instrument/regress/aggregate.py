@@ -1,0 +1,269 @@
+"""A flow's Ω from many per-burst estimates: the mean, its interval, and whether one Ω fits.
+
+A steady flow gives many bursts; each unflagged estimate Ω̂ᵢ ± σᵢ (rad/s) is one particle's
+angular velocity. :class:`FlowAggregate` keeps, in fixed memory, what the flow's Ω needs:
+
+- the plain mean Ω̄ = Σ Ω̂ᵢ / n with its Student-t interval (the statistics of the estimates);
+- the σ-weighted mean Σ wᵢ Ω̂ᵢ / Σ wᵢ, wᵢ = 1/σᵢ², beside it. The two differ because σ_Ω grows
+  with Ω̂ (σ/Ω is roughly constant, paper Fig. 5): the estimates that came out low get the
+  larger weights, so the weighted mean lies below the plain one by about (σ/Ω)² × Ω̄. The
+  plain mean is the one the interval is built on;
+- a χ² consistency check of the estimates against one Ω, χ² = Σ wᵢ (Ω̂ᵢ − Ω̄_w)² on n − 1
+  degrees of freedom: a steady flow and a model whose σ_Ω holds give χ²/(n − 1) near 1 (below 1
+  when σ_Ω is conservative); a p-value below :data:`CHI2_P_WARN` says the estimates scatter more
+  than their σ_Ω allow — the flow is not steady (turbulence, a gradient across the probe) or
+  the model's σ_Ω is too small for this experiment;
+- the number of estimates that would give a chosen precision.
+
+The model's response: over the held-out transits of its card (the Fig. 5 evaluation, unflagged
+estimates binned by true |Ω|), the mean estimate is E[Ω̂ | Ω], which differs from Ω (a model
+may read a few per cent high). :class:`ResponseCalibration` fits a smooth curve through those bin
+means (a cubic in Ω, weighted by each bin's standard error, over the bins below the limit of
+linearity) and inverts it: the flow's Ω is the Ω whose expected estimate is the mean of the
+estimates. Its systematic uncertainty u_sys (relative) combines the fitted curve's own
+uncertainty there with how much the model's bias moves between the scenes of its envelope (half
+the range of the unflagged bias over the card's standard-panel rows inside its envelope). The
+95 % interval of the flow's Ω is the calibrated mean ± √(h² + (1.96 u_sys Ω)²), h the Student-t
+half-width carried through the inverse curve — so that it holds the truth and not only the
+mean of the estimates.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from angvel.instrument.errors import ParameterError
+
+#: Confidence level of the flow's interval.
+CONFIDENCE = 0.95
+#: Below this χ² p-value the estimates are called inconsistent with one Ω.
+CHI2_P_WARN = 1e-3
+#: Bins of the card's evaluation with fewer unflagged estimates are not used for the response.
+MIN_BIN_COUNT = 10
+#: Degree of the response polynomial E[Ω̂ | Ω].
+RESPONSE_DEGREE = 3
+
+
+@dataclass(frozen=True)
+class ResponseCalibration:
+    """E[Ω̂ | Ω] of a model's unflagged estimates and its uncertainty (module docstring).
+
+    coefficients: the fitted polynomial in Ω (rad/s, highest power first, as numpy.polyfit);
+    covariance: their covariance; omega_range: (lo, hi) rad/s, the bin centres it was fitted
+    over (outside it there is no correction); scene_spread: relative, half the range of the
+    model's unflagged bias over the scenes of its envelope (0 when the card has no panel);
+    source: what it was made from.
+    """
+
+    coefficients: np.ndarray
+    covariance: np.ndarray
+    omega_range: tuple[float, float]
+    scene_spread: float
+    source: str
+
+    @classmethod
+    def from_card(cls, card: dict) -> ResponseCalibration | None:
+        """The calibration of a model card's held-out evaluation (``metrics.trusted.bins``,
+        else ``metrics.bins``) and standard panel; None when the card has fewer than
+        ``RESPONSE_DEGREE + 2`` usable bins (then no correction is made and no systematic
+        uncertainty is known)."""
+        metrics = card.get("metrics") or {}
+        bins = (metrics.get("trusted") or {}).get("bins") or metrics.get("bins") or []
+        limit = metrics.get("limit_of_linearity_rad_s")
+        rows = [b for b in bins if b.get("count", 0) >= MIN_BIN_COUNT and b.get("mean") is not None
+                and b.get("std") is not None and (limit is None or b["centre"] <= limit)]
+        if len(rows) < RESPONSE_DEGREE + 2:
+            return None
+        x = np.array([b["centre"] for b in rows], dtype=np.float64)
+        y = np.array([b["mean"] for b in rows], dtype=np.float64)
+        sem = np.array([max(b["std"], 1e-9) / math.sqrt(b["count"]) for b in rows], dtype=np.float64)
+        coef, cov = np.polyfit(x, y, RESPONSE_DEGREE, w=1.0 / sem, cov=True)
+        biases = [r["unflagged"]["bias"] for r in (card.get("panels") or {}).get("standard", [])
+                  if r.get("inside_envelope") and (r.get("unflagged") or {}).get("bias") is not None]
+        spread = 0.5 * (max(biases) - min(biases)) if len(biases) >= 2 else 0.0
+        held = metrics.get("heldout") or {}
+        source = (f"{len(rows)} bins of {held.get('n_bursts', metrics.get('n_transits', '?'))} held-out transits"
+                  + (f", bias spread over {len(biases)} panel scenes" if len(biases) >= 2 else ", no panel"))
+        return cls(coef, cov, (float(x[0]), float(x[-1])), float(spread), source)
+
+    def expected(self, omega: float) -> float:
+        """E[Ω̂ | Ω], rad/s."""
+        return float(np.polyval(self.coefficients, omega))
+
+    def _slope(self, omega: float) -> float:
+        return float(np.polyval(np.polyder(self.coefficients), omega))
+
+    def invert(self, mean_estimate: float) -> tuple[float, float, float] | None:
+        """(Ω, dΩ/dΩ̂, u_sys) for a mean estimate (rad/s): the Ω whose expected estimate it is,
+        the inverse curve's slope there, and the relative systematic uncertainty; None when
+        no Ω of the fitted range gives that estimate or the curve is not increasing there."""
+        lo, hi = self.omega_range
+        grid = np.linspace(lo, hi, 2001)
+        resp = np.polyval(self.coefficients, grid)
+        if not (resp[0] <= mean_estimate <= resp[-1]) or np.any(np.diff(resp) <= 0):
+            return None
+        omega = float(np.interp(mean_estimate, resp, grid))
+        for _ in range(3):  # polish on the polynomial itself
+            omega -= (self.expected(omega) - mean_estimate) / self._slope(omega)
+        slope = self._slope(omega)
+        if not slope > 0:
+            return None
+        powers = omega ** np.arange(RESPONSE_DEGREE, -1, -1, dtype=np.float64)
+        u_curve = math.sqrt(max(float(powers @ self.covariance @ powers), 0.0)) / slope / omega
+        return omega, 1.0 / slope, math.hypot(u_curve, self.scene_spread)
+
+
+@dataclass(frozen=True)
+class FlowOmega:
+    """The flow's Ω from n unflagged estimates (module docstring). rad/s unless said.
+
+    n; mean (plain), std (of the estimates); t_low, t_high: the plain mean's Student-t interval
+    (None for n < 2); weighted_mean and weighted_sem (1/√Σw; None without finite σ);
+    omega: the flow's Ω — the calibrated mean, or the plain mean when ``calibrated`` is False;
+    low, high: its interval at ``confidence`` (None for n < 2); half_width_rel: (high − low) /
+    2 / omega; systematic_rel: u_sys (None without a calibration); calibration_note: why there
+    is no calibration, if there is none; chi2, dof, chi2_p: the consistency check (None for
+    n < 2 or without finite σ); consistent: chi2_p ≥ :data:`CHI2_P_WARN` (None when unknown).
+    """
+
+    n: int
+    mean: float
+    std: float
+    t_low: float | None
+    t_high: float | None
+    weighted_mean: float | None
+    weighted_sem: float | None
+    omega: float
+    low: float | None
+    high: float | None
+    calibrated: bool
+    systematic_rel: float | None
+    calibration_note: str | None
+    chi2: float | None
+    dof: int
+    chi2_p: float | None
+    confidence: float = CONFIDENCE
+
+    @property
+    def half_width_rel(self) -> float | None:
+        """Half the interval over Ω (None without an interval)."""
+        if self.low is None or self.high is None or self.omega == 0:
+            return None
+        return 0.5 * (self.high - self.low) / abs(self.omega)
+
+    @property
+    def consistent(self) -> bool | None:
+        """True when the estimates are consistent with one Ω (χ² p ≥ CHI2_P_WARN)."""
+        return None if self.chi2_p is None else self.chi2_p >= CHI2_P_WARN
+
+    def n_for_precision(self, relative: float) -> int | None:
+        """Estimates needed for a statistical ± ``relative`` (e.g. 0.01) 95 % half-width of the
+        mean, from the scatter seen so far (normal approximation; None for n < 2 or a zero
+        mean). The systematic part does not shrink with n: see :meth:`reachable`."""
+        if not relative > 0:
+            raise ParameterError(f"precision must be a fraction > 0, got {relative!r}")
+        if self.n < 2 or self.mean == 0:
+            return None
+        z = float(stats.norm.ppf(0.5 + self.confidence / 2))
+        return max(2, math.ceil((z * self.std / (relative * abs(self.mean))) ** 2))
+
+    def reachable(self, relative: float) -> bool:
+        """False when the systematic uncertainty alone is wider than ± ``relative``."""
+        return self.systematic_rel is None or 1.96 * self.systematic_rel < relative
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict (None where a value does not exist; never NaN)."""
+
+        def num(v: float | None) -> float | None:
+            return float(v) if v is not None and math.isfinite(v) else None
+
+        return {
+            "n_estimates": self.n, "omega_mean": num(self.mean), "omega_std": num(self.std),
+            "omega_ci95": [num(self.low), num(self.high)] if self.low is not None else None,
+            "omega": num(self.omega), "calibrated": self.calibrated,
+            "half_width_rel": num(self.half_width_rel), "systematic_rel": num(self.systematic_rel),
+            "calibration_note": self.calibration_note,
+            "student_t_ci95": [num(self.t_low), num(self.t_high)] if self.t_low is not None else None,
+            "weighted_mean": num(self.weighted_mean), "weighted_sem": num(self.weighted_sem),
+            "chi2": num(self.chi2), "dof": self.dof, "chi2_p": num(self.chi2_p), "consistent": self.consistent,
+            "n_for_1pct": self.n_for_precision(0.01), "reachable_1pct": self.reachable(0.01),
+        }
+
+
+class FlowAggregate:
+    """Running sums of unflagged estimates (Ω̂, σ) for :class:`FlowOmega`, in fixed memory.
+
+    Add estimates with :meth:`add` (rad/s; non-finite Ω̂ are refused, counted in ``skipped``);
+    :meth:`result` gives the flow's Ω with ``calibration`` (or the plain mean without one).
+    """
+
+    def __init__(self) -> None:
+        self.n = 0
+        self.skipped = 0
+        self._mean = 0.0
+        self._m2 = 0.0
+        self._n_w = 0
+        self._sw = 0.0
+        self._swx = 0.0
+        self._swxx = 0.0
+
+    def add(self, omega: float, sigma: float | None) -> None:
+        """One unflagged estimate Ω̂ ± σ (rad/s; σ None or not finite: kept out of the
+        weighted mean and χ²)."""
+        x = float(omega)
+        if not math.isfinite(x):
+            self.skipped += 1
+            return
+        self.n += 1
+        d = x - self._mean
+        self._mean += d / self.n
+        self._m2 += d * (x - self._mean)
+        if sigma is not None and math.isfinite(sigma) and sigma > 0:
+            w = 1.0 / (sigma * sigma)
+            self._n_w += 1
+            self._sw += w
+            self._swx += w * x
+            self._swxx += w * x * x
+
+    def result(self, calibration: ResponseCalibration | None, why_none: str | None = None,
+               confidence: float = CONFIDENCE) -> FlowOmega | None:
+        """The flow's Ω (module docstring), or None with no estimate. ``why_none`` is the note
+        kept when ``calibration`` is None."""
+        n = self.n
+        if n == 0:
+            return None
+        mean = self._mean
+        std = math.sqrt(self._m2 / (n - 1)) if n > 1 else 0.0
+        t_half = float(stats.t.ppf(0.5 + confidence / 2, n - 1)) * std / math.sqrt(n) if n > 1 else None
+        wmean = wsem = chi2 = p = None
+        dof = self._n_w - 1
+        if self._n_w >= 1:
+            wmean = self._swx / self._sw
+            wsem = 1.0 / math.sqrt(self._sw)
+        if self._n_w >= 2:
+            chi2 = max(self._swxx - self._swx ** 2 / self._sw, 0.0)
+            p = float(stats.chi2.sf(chi2, dof))
+        omega, low, high, sys_rel, note, calibrated = mean, None, None, None, why_none, False
+        inv = calibration.invert(mean) if calibration is not None else None
+        if calibration is not None and inv is None:
+            note = (f"the mean estimate {mean:.1f} rad/s lies outside the model's calibrated response "
+                    f"({calibration.omega_range[0]:g}–{calibration.omega_range[1]:g} rad/s): not corrected")
+        if inv is not None:
+            omega, dinv, sys_rel = inv
+            calibrated, note = True, None
+            if t_half is not None:
+                z = float(stats.norm.ppf(0.5 + confidence / 2))
+                half = math.hypot(t_half * dinv, z * sys_rel * omega)
+                low, high = omega - half, omega + half
+        elif t_half is not None:
+            low, high = mean - t_half, mean + t_half
+        return FlowOmega(
+            n=n, mean=mean, std=std, t_low=None if t_half is None else mean - t_half,
+            t_high=None if t_half is None else mean + t_half, weighted_mean=wmean, weighted_sem=wsem,
+            omega=omega, low=low, high=high, calibrated=calibrated, systematic_rel=sys_rel,
+            calibration_note=note, chi2=chi2, dof=max(dof, 0), chi2_p=p, confidence=confidence,
+        )

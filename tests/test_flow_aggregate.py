@@ -1,0 +1,136 @@
+"""The flow's Ω from many estimates (instrument/regress/aggregate.py), against synthetic truth:
+the interval's coverage with a calibrated response, the weighted mean's bias, the χ² check
+and the estimates a precision needs."""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.aggregate import CHI2_P_WARN, FlowAggregate, ResponseCalibration
+from angvel.instrument.regress.runtime import bundled_model_path
+
+
+def card_with_response(gain: float, rel_std: float = 0.1, count: int = 120, spread: tuple = ()) -> dict:
+    """A card whose held-out bins say E[Ω̂ | Ω] = gain · Ω (25 bins of 39.5 rad/s from 50)."""
+    bins = []
+    for k in range(25):
+        lo = 50.0 + 39.5 * k
+        c = lo + 19.75
+        bins.append({"lo": lo, "hi": lo + 39.5, "centre": c, "count": count, "mean": gain * c, "std": rel_std * c})
+    card = {"metrics": {"trusted": {"bins": bins}, "limit_of_linearity_rad_s": None, "heldout": {"n_bursts": 3000}}}
+    if spread:
+        card["panels"] = {"standard": [{"inside_envelope": True, "unflagged": {"bias": b}} for b in spread]}
+    return card
+
+
+def feed(values, sigmas=None) -> FlowAggregate:
+    agg = FlowAggregate()
+    for k, v in enumerate(values):
+        agg.add(v, None if sigmas is None else sigmas[k])
+    return agg
+
+
+def test_plain_mean_and_student_t_interval_without_calibration():
+    x = np.random.default_rng(0).normal(400.0, 40.0, 50)
+    r = feed(x).result(None, "no card")
+    assert r.n == 50 and r.mean == pytest.approx(x.mean()) and r.std == pytest.approx(x.std(ddof=1))
+    half = stats.t.ppf(0.975, 49) * x.std(ddof=1) / math.sqrt(50)
+    assert (r.low, r.high) == pytest.approx((x.mean() - half, x.mean() + half))
+    assert not r.calibrated and r.calibration_note == "no card" and r.systematic_rel is None
+
+
+def test_the_calibrated_interval_holds_the_truth_95_percent_of_the_time():
+    """A model reading 6 % high with 10 % scatter: the calibrated interval holds the true Ω in
+    ~95 % of 400 runs of 60 estimates, the uncalibrated Student-t interval hardly ever."""
+    cal = ResponseCalibration.from_card(card_with_response(1.06))
+    rng = np.random.default_rng(42)
+    held = raw = 0
+    for _ in range(400):
+        x = rng.normal(1.06 * 400.0, 0.1 * 1.06 * 400.0, 60)
+        r = feed(x).result(cal)
+        held += r.low <= 400.0 <= r.high
+        raw += r.t_low <= 400.0 <= r.t_high
+    assert 0.92 <= held / 400 <= 0.985
+    assert raw / 400 < 0.2
+
+
+def test_the_systematic_part_comes_from_the_panel_spread():
+    cal = ResponseCalibration.from_card(card_with_response(1.0, spread=(0.02, 0.03, 0.05)))
+    om, slope, u = cal.invert(400.0)
+    assert om == pytest.approx(400.0, rel=1e-9) and slope == pytest.approx(1.0, rel=1e-6)
+    assert u == pytest.approx(0.015, rel=0.05)  # half the range, with a small curve part
+    r = feed(np.full(4, 400.0) + np.array([-1.0, 1.0, -1.0, 1.0])).result(cal)
+    assert r.half_width_rel >= 1.96 * 0.015
+    assert not r.reachable(0.01) and r.reachable(0.1)
+
+
+def test_no_usable_bins_means_no_calibration():
+    card = card_with_response(1.0, count=5)
+    assert ResponseCalibration.from_card(card) is None
+    assert ResponseCalibration.from_card({}) is None
+
+
+def test_a_mean_outside_the_calibrated_range_is_not_corrected():
+    cal = ResponseCalibration.from_card(card_with_response(1.0))
+    r = feed([5.0, 6.0, 7.0]).result(cal)
+    assert not r.calibrated and "outside the model's calibrated response" in r.calibration_note
+    assert r.omega == pytest.approx(6.0) and r.low is not None
+
+
+def test_weighted_mean_lies_low_when_sigma_grows_with_the_estimate():
+    rng = np.random.default_rng(1)
+    x = rng.normal(400.0, 40.0, 4000)
+    r = feed(x, 0.1 * x).result(None)
+    assert r.weighted_mean < r.mean - 0.5 * 0.01 * 400.0
+    # about (σ/Ω)² × Ω̄ below it
+    assert r.mean - r.weighted_mean == pytest.approx(3 * 0.01 * 400.0, rel=0.35)
+
+
+def test_chi2_consistent_for_one_omega_and_not_for_a_turbulent_flow():
+    rng = np.random.default_rng(7)
+    sd = np.full(500, 40.0)
+    steady = feed(rng.normal(400.0, 40.0, 500), sd).result(None)
+    assert steady.consistent and steady.chi2 / steady.dof == pytest.approx(1.0, abs=0.15)
+    turbulent = feed(rng.normal(400.0, 40.0, 500) * rng.lognormal(0.0, 0.1, 500), sd).result(None)
+    assert turbulent.chi2_p < CHI2_P_WARN and turbulent.consistent is False
+
+
+def test_estimates_needed_for_a_precision():
+    x = np.random.default_rng(3).normal(400.0, 40.0, 200)
+    r = feed(x).result(None)
+    need = r.n_for_precision(0.01)
+    assert need == math.ceil((1.959964 * x.std(ddof=1) / (0.01 * x.mean())) ** 2)
+    with pytest.raises(ParameterError, match="precision"):
+        r.n_for_precision(0.0)
+
+
+@pytest.mark.parametrize("values", [[], [400.0]])
+def test_few_estimates(values):
+    r = feed(values).result(None)
+    if not values:
+        assert r is None
+        return
+    assert r.n == 1 and r.low is None and r.chi2 is None and r.n_for_precision(0.01) is None
+    assert json.dumps(r.to_json(), allow_nan=False)
+
+
+def test_non_finite_estimates_are_counted_not_averaged():
+    agg = feed([400.0, math.nan, math.inf, 410.0], [40.0, 40.0, 40.0, math.nan])
+    r = agg.result(None)
+    assert agg.skipped == 2 and r.n == 2 and r.weighted_mean == pytest.approx(400.0)
+    assert json.dumps(r.to_json(), allow_nan=False)
+
+
+@pytest.mark.parametrize("name", ["default", "paper-ideal", "paper-mlp"])
+def test_every_bundled_card_calibrates(name):
+    card = json.loads(bundled_model_path(name).with_suffix(".json").read_text())
+    cal = ResponseCalibration.from_card(card)
+    assert cal is not None
+    om, _, u = cal.invert(cal.expected(400.0))
+    assert om == pytest.approx(400.0, rel=1e-6) and 0 < u < 0.05

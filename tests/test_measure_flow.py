@@ -1,0 +1,72 @@
+"""``angvel measure`` on a flow (issue: measure a flow, not a cloud of random orbits): the
+virtual bench's default solid-body flow, every flow kind's truth in the JSON summary, the flow's
+Ω with its interval, χ² and the estimates a ±1 % mean needs, and bad flow options refused."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from angvel.instrument.cli import main as angvel
+
+DEADLINE_S = 180.0  # generous: a loaded 2-core machine
+
+
+def measure(tmp_path: Path, *args: str) -> tuple[dict, str]:
+    out = tmp_path / "s.json"
+    proc = subprocess.run([sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--duration", "6",
+                           "--json", str(out), *args], cwd=tmp_path, capture_output=True, text=True,
+                          timeout=DEADLINE_S)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return json.loads(out.read_text()), proc.stdout
+
+
+@pytest.mark.slow
+def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
+    s, text = measure(tmp_path, "--include-flagged")
+    f = s["flow"]
+    assert f["kind"] == "solid-body" and f["truth_omega"] == 400.0 and f["include_flagged"] is True
+    assert f["n_estimates"] > 20 and f["calibrated"] is True and f["particle_mean_truth"] == pytest.approx(400.0)
+    low, high = f["omega_ci95"]
+    assert low < f["omega"] < high and f["half_width_rel"] == pytest.approx((high - low) / 2 / f["omega"])
+    assert abs(f["error_rel"]) < 0.1  # loose: a few seconds of a generic model
+    assert f["n_for_1pct"] > 0 and f["chi2"] is not None and f["dof"] == f["n_estimates"] - 1
+    assert "flow Ω:" in text and "true Ω at the probe 400.0 rad/s" in text
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("kind, factor", [("free-vortex", 1.2226), ("rankine", 0.9761)])
+def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
+    s, _ = measure(tmp_path, "--flow", kind, "--flow-omega", "300", "--include-flagged")
+    f = s["flow"]
+    assert f["kind"] == kind and f["truth_omega"] == 300.0
+    assert f["particle_mean_factor"] == pytest.approx(factor, abs=1e-3)
+    assert f["n_estimates"] > 0 and f["particle_mean_truth"] is not None
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--flow", "solid-body", "--flow-omega", "-3"], "--flow-omega"),
+    (["--flow", "spiral"], "--flow"),
+])
+def test_bad_flow_options_are_refused_by_the_parser(args, message, capsys):
+    with pytest.raises(SystemExit):
+        angvel(["measure", *args])
+    assert message in capsys.readouterr().err
+
+
+def test_a_flow_needs_a_simulated_daq(tmp_path, capsys):
+    rig = tmp_path / "serial.toml"
+    rig.write_text('[rig]\nname = "serial"\n[daq]\ndriver = "serial"\n[daq.options]\nurl = "/dev/null"\n')
+    assert angvel(["measure", "--rig", str(rig), "--flow", "solid-body", "--duration", "1"]) != 0
+    assert "--flow needs a simulated DAQ" in capsys.readouterr().err
+
+
+def test_a_bad_flow_in_a_rig_file_names_the_key(tmp_path, capsys):
+    rig = tmp_path / "bench.toml"
+    rig.write_text('[rig]\nname = "bench"\n[daq]\ndriver = "sim-serial"\n[daq.options.flow]\nkind = "solid-body"\nomega = 0\n')
+    assert angvel(["measure", "--rig", str(rig), "--duration", "1"]) != 0
+    assert "flow.omega" in capsys.readouterr().err
