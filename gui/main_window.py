@@ -407,7 +407,7 @@ class MainWindow(QMainWindow):
         self.trace.reset(float(info["seconds_per_bin"]))
         self.bursts.reset(fs)
         self.omega.reset(fs)
-        self.stats.reset(fs)
+        self.stats.reset(fs, model=self.controls.model.currentText().strip())
         self._fps = (time.monotonic(), self.frames)
 
     def _on_run_state(self, state: str) -> None:

@@ -420,10 +420,12 @@ def build_parser() -> argparse.ArgumentParser:
 
     from angvel.instrument.acquire.commands import add_subcommands as add_acquire
     from angvel.instrument.regress.commands import add_subcommands as add_regress
+    from angvel.instrument.regress.tradeoff import add_subcommands as add_tradeoff
     from angvel.instrument.validate.commands import add_subcommands as add_validate
 
     add_acquire(sub)
     add_regress(sub, _float)
+    add_tradeoff(sub)
     add_validate(sub)
     add_plugin_commands(sub)
 

@@ -127,10 +127,52 @@ def test_non_finite_estimates_are_counted_not_averaged():
     assert json.dumps(r.to_json(), allow_nan=False)
 
 
-@pytest.mark.parametrize("name", ["default", "paper-ideal", "paper-mlp"])
+@pytest.mark.parametrize("name", ["default", "paper-ideal", "paper-mlp", "solid-body"])
 def test_every_bundled_card_calibrates(name):
     card = json.loads(bundled_model_path(name).with_suffix(".json").read_text())
     cal = ResponseCalibration.from_card(card)
     assert cal is not None
     om, _, u = cal.invert(cal.expected(400.0))
-    assert om == pytest.approx(400.0, rel=1e-6) and 0 < u < 0.05
+    assert om == pytest.approx(400.0, rel=1e-6) and 0 < u < 0.1
+
+
+def test_extend_is_add_for_each():
+    rng = np.random.default_rng(5)
+    x, sd = rng.normal(400.0, 40.0, 300), rng.uniform(20.0, 60.0, 300)
+    x[7], sd[9] = math.nan, math.inf
+    one = feed(x, sd).result(None)
+    agg = FlowAggregate()
+    agg.add(x[0], sd[0])
+    agg.extend(x[1:150], sd[1:150])
+    agg.extend(x[150:], sd[150:])
+    both = agg.result(None)
+    assert agg.skipped == 1
+    for key in ("n", "mean", "std", "weighted_mean", "chi2", "dof"):
+        assert getattr(both, key) == pytest.approx(getattr(one, key), rel=1e-12), key
+    with pytest.raises(ParameterError, match="same length"):
+        agg.extend(x, sd[:3])
+
+
+def test_geometry_response_sees_a_bias_that_moves_with_the_orbit_centre():
+    from angvel.instrument.regress.evaluate import geometry_response
+
+    rng = np.random.default_rng(2)
+    n = 9000
+    true = rng.uniform(100.0, 800.0, n)
+    D, phi = np.sqrt(rng.uniform(300.0 ** 2, 700.0 ** 2, n)), rng.uniform(0.4, 1.2, n)
+    flat = geometry_response(true * (1 + 0.01 * rng.standard_normal(n)), true, D, phi)
+    assert len(flat["cells"]) == 9 and flat["spread_rel"] < 0.001  # noise only: 0.01 / √1000
+    tilted = true * (1 + 0.04 * (D - 500.0) / 200.0 + 0.01 * rng.standard_normal(n))
+    g = geometry_response(tilted, true, D, phi)
+    # cell means at about −2.8 %, 0, +2.6 % of the three D terciles: rms ≈ 2.2 %
+    assert 0.015 < g["spread_rel"] < 0.03
+    assert geometry_response(true[:100], true[:100], D[:100], phi[:100]) is None
+
+
+def test_the_geometry_spread_widens_the_systematic_uncertainty():
+    card = card_with_response(1.0)
+    u0 = ResponseCalibration.from_card(card).invert(400.0)[2]
+    card["metrics"]["trusted"]["geometry"] = {"spread_rel": 0.02, "cells": []}
+    cal = ResponseCalibration.from_card(card)
+    assert cal.invert(400.0)[2] == pytest.approx(math.hypot(u0, 0.02), rel=1e-9)
+    assert "geometry spread" in cal.source

@@ -25,6 +25,19 @@ def test_bundled_models_load_and_carry_their_card(name, paper_scene):
     assert "software" in card and "dataset" in card
 
 
+def test_the_solid_body_model_serves_its_scene_only():
+    """The scene-specific model: built by ``angvel model build`` for the solid-body scene, it
+    accepts that scene and flags the paper scene's wider orbits as outside its envelope."""
+    from angvel.instrument.sim.scene import load_scene
+
+    model = OmegaModel(bundled_model_path("solid-body"))
+    assert model.card["name"] == "solid-body" and model.card["command"].startswith("angvel model build")
+    assert model.check_scene(load_scene("solid-body")).inside
+    verdict = model.check_scene(load_scene("paper"))
+    assert not verdict.inside and any(o.startswith("D ") for o in verdict.outside)
+    assert model.card["metrics"]["trusted"]["bins"] and model.card["build"]["stage_seconds"]
+
+
 def test_analyze_fills_omega_with_the_default_model(tmp_path, capsys):
     sig = tmp_path / "s.npy"
     assert main(["simulate", "stream", "--n-bursts", "10", "--seed", "9", "--out", str(sig)]) == 0

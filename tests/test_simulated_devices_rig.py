@@ -216,9 +216,13 @@ def test_the_file_drives_measure(tmp_path):
         daq = rec.config["daq"]
         assert daq["driver"] == "sim-serial" and _on_a_pty(daq["identity"]), daq
         signal_v = np.asarray(rec.signal[:])
-    # the simulated photodetector with no video playing: its dark level and noise, no flow's bursts
-    assert signal_v.size >= 50_000
-    assert abs(float(np.median(signal_v)) - 5e-3) < 1e-3 and float(signal_v.max()) < 0.05
+        lost = sum(r["stop"] - r["start"] for r in rec.lost)
+    # the simulated photodetector with no video playing: its dark level and noise, no flow's
+    # bursts; samples a loaded machine lost are NaN in the recording, each listed in `lost`
+    kept = signal_v[np.isfinite(signal_v)]
+    assert signal_v.size - kept.size == lost
+    assert kept.size >= 50_000
+    assert abs(float(np.median(kept)) - 5e-3) < 1e-3 and float(kept.max()) < 0.05
 
 
 def test_the_file_drives_the_daemon(tmp_path):

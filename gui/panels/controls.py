@@ -1,6 +1,8 @@
 """Acquisition controls: start / stop, record to file (a file dialog; a default name in the
 data directory), fitter preset, Ω model and DAQ sample rate. Emits requests; the window
-turns them into a :class:`~angvel.gui.engine.RunSpec`.
+turns them into a :class:`~angvel.gui.engine.RunSpec`. Under the model, what the chosen
+(preset, model) pair is expected to give — its avg σ/Ω and throughput from a trade-off table
+(``angvel tradeoff``; by default the one measured for the bundled models, docs/tradeoff.md).
 """
 
 from __future__ import annotations
@@ -10,9 +12,11 @@ from pathlib import Path
 
 from PySide6.QtCore import Signal
 from PySide6.QtWidgets import (QCheckBox, QComboBox, QDoubleSpinBox, QFileDialog, QFormLayout, QHBoxLayout,
-                               QLineEdit, QPushButton, QWidget)
+                               QLabel, QLineEdit, QPushButton, QWidget)
 
 from angvel.instrument.acquire.model import MODEL_NAMES, trained_preset_of
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.tradeoff import live_row, load_tradeoff
 from angvel.instrument.signal.presets import PRESETS
 
 
@@ -21,14 +25,32 @@ def default_record_name(directory: Path) -> Path:
     return Path(directory) / time.strftime("angvel-%Y%m%d-%H%M%S.h5")
 
 
+def expected_text(rows: list[dict], preset: str, model: str) -> str:
+    """What a trade-off table says a live run of ``model`` with ``preset`` gets, in words:
+    ``"±6.3 % σ/Ω, 160 bursts/s/core, 10.6 % flagged"``; or that the table has no such row."""
+    row = live_row(rows, preset, model)
+    if row is None:
+        return f"no measured trade-off for {model or 'no model'} with {preset}"
+    sigma = "σ/Ω not determined" if row["avg_rel_sigma"] is None else f"±{100 * row['avg_rel_sigma']:.1f} % σ/Ω"
+    return f"{sigma}, {row['fits_per_s_per_core']:.0f} bursts/s/core, {100 * row['flagged']:.1f} % flagged"
+
+
 class ControlsPanel(QWidget):
-    """The controls (see the module docstring)."""
+    """The controls (see the module docstring). tradeoff_table: the ``tradeoff.json`` the
+    expected σ/Ω and throughput are read from (None: the bundled one)."""
 
     startRequested = Signal()
     stopRequested = Signal()
 
-    def __init__(self, data_dir: Path, parent: QWidget | None = None) -> None:
+    def __init__(self, data_dir: Path, parent: QWidget | None = None, tradeoff_table: Path | None = None) -> None:
         super().__init__(parent)
+        try:
+            self._tradeoff: list[dict] = load_tradeoff(tradeoff_table)
+            self._tradeoff_error = ""
+        except ParameterError as exc:
+            self._tradeoff, self._tradeoff_error = [], str(exc)
+        self.expected = QLabel()
+        self.expected.setWordWrap(True)
         self.data_dir = Path(data_dir)
         self.start_button = QPushButton("Start (F5)")
         self.stop_button = QPushButton("Stop (Shift+F5)")
@@ -46,6 +68,8 @@ class ControlsPanel(QWidget):
         self.model.setEditable(True)  # a path to an .onnx model may be typed in
         self.model.addItems(list(MODEL_NAMES))
         self.model.currentTextChanged.connect(self._match_preset)
+        self.model.currentTextChanged.connect(self._show_expected)
+        self.preset.currentTextChanged.connect(self._show_expected)
         self.rate = QDoubleSpinBox()
         self.rate.setRange(1.0, 2000.0)
         self.rate.setDecimals(1)
@@ -63,7 +87,19 @@ class ControlsPanel(QWidget):
         form.addRow(rec)
         form.addRow("fitter preset", self.preset)
         form.addRow("Ω model", self.model)
+        form.addRow("expected", self.expected)
         form.addRow("sample rate", self.rate)
+        self._show_expected()
+
+    def _show_expected(self, *_: object) -> None:
+        # the chosen pair's avg σ/Ω and throughput from the trade-off table (docs/tradeoff.md)
+        if self._tradeoff_error:
+            self.expected.setText("no trade-off table")
+            self.expected.setToolTip(self._tradeoff_error)
+            return
+        self.expected.setText(expected_text(self._tradeoff, self.preset.currentText(), self.model.currentText().strip()))
+        self.expected.setToolTip("from the trade-off table (angvel tradeoff, docs/tradeoff.md): avg σ/Ω over "
+                                 "50–800 rad/s and bursts fitted and estimated per second on one core")
 
     def _match_preset(self, model: str) -> None:
         # a model only knows the features of the fitter preset it was trained on: choosing it

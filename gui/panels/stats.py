@@ -1,7 +1,10 @@
 """Statistics: counts, acceptance, rates, overruns and lost samples from the session's status
 snapshot, and the mean Ω with its Student-t confidence interval
 (:func:`angvel.instrument.acquire.measure.student_t_interval`) over a chosen window — the last N
-unflagged estimates or those of the last T seconds of run time.
+unflagged estimates or those of the last T seconds of run time — and, over the same window, the
+flow's Ω (:mod:`angvel.instrument.regress.aggregate`: the mean corrected for the run's model's
+response, its 95 % interval with the model's systematic uncertainty, and the χ² check against
+one Ω).
 
 The ``model`` row names the run's Ω model by its name and content hash (the status's ``model``
 and ``model_sha256``: its card's name and the SHA-256 of its .onnx file), as
@@ -25,7 +28,9 @@ from PySide6.QtWidgets import (QComboBox, QDoubleSpinBox, QFormLayout, QHBoxLayo
 
 from angvel.gui.panels.elided import ElidedLabel
 from angvel.instrument.acquire.measure import student_t_interval
+from angvel.instrument.acquire.model import model_card_of
 from angvel.instrument.acquire.results import LiveResult
+from angvel.instrument.regress.aggregate import FlowAggregate, FlowOmega, ResponseCalibration
 
 #: Estimates kept for the window.
 MAX_KEPT = 20_000
@@ -69,7 +74,10 @@ class StatsPanel(QWidget):
     def __init__(self, parent: QWidget | None = None) -> None:
         super().__init__(parent)
         self.fs = 1.0
-        self.estimates: deque[tuple[float, float]] = deque(maxlen=MAX_KEPT)  # (t s, Ω rad/s), unflagged
+        # (t s, Ω rad/s, σ_Ω rad/s), unflagged
+        self.estimates: deque[tuple[float, float, float]] = deque(maxlen=MAX_KEPT)
+        self.calibration: ResponseCalibration | None = None
+        self._calibration_note: str | None = "no model"
         self.last_status: dict | None = None
         self._ci_dirty = False
         self._ci_at = 0.0
@@ -95,6 +103,7 @@ class StatsPanel(QWidget):
         self.mean = QLabel("—")
         self.mean.setSizePolicy(QSizePolicy.Policy.Ignored, QSizePolicy.Policy.Fixed)
         # the run's Ω model by name and hash: one line, elided, the whole hash in its tooltip
+        self.flow = ElidedLabel("—")
         self.model = ElidedLabel(NO_RUN_YET)
         self.body = QLabel("—")
         self.body.setFont(QFontDatabase.systemFont(QFontDatabase.SystemFont.FixedFont))
@@ -105,6 +114,7 @@ class StatsPanel(QWidget):
         form = QFormLayout(self)
         form.addRow("window", win)
         form.addRow("mean Ω (95 % CI)", self.mean)
+        form.addRow("flow Ω (95 %)", self.flow)
         form.addRow("model", self.model)
         form.addRow(self.body)
         self._sync_mode()
@@ -120,28 +130,44 @@ class StatsPanel(QWidget):
         self.count.setVisible(by_n)
         self.seconds.setVisible(not by_n)
 
-    def reset(self, fs: float) -> None:
-        """A new run at ``fs`` (Hz)."""
+    def reset(self, fs: float, model: str | None = None) -> None:
+        """A new run at ``fs`` (Hz) with Ω model ``model`` (a model spec; its card's response
+        calibrates the flow's Ω; None or "none": not calibrated)."""
         self.fs = float(fs)
         self.estimates.clear()
+        card = model_card_of(model) if model and model != "none" else None
+        self.calibration = ResponseCalibration.from_card(card) if card is not None else None
+        self._calibration_note = (None if self.calibration is not None else
+                                  "no model card" if card is None else "the model's card has no held-out evaluation")
         self._ci_dirty = True
 
     def add_results(self, results: tuple[LiveResult, ...]) -> None:
         """Keep the unflagged estimates of new results."""
         for r in results:
             if r.has_omega and not r.flags:
-                self.estimates.append((r.burst.start / self.fs, float(r.omega)))
+                self.estimates.append((r.burst.start / self.fs, float(r.omega), float(r.omega_std)))
                 self._ci_dirty = True
+
+    def _window(self) -> np.ndarray:
+        """The (t, Ω, σ_Ω) rows in the chosen window."""
+        if not self.estimates:
+            return np.zeros((0, 3))
+        a = np.array(self.estimates, dtype=np.float64)
+        if self.mode.currentText() == MODE_LAST_N:
+            return a[-int(self.count.value()):]
+        t_end = a[-1, 0]
+        return a[a[:, 0] >= t_end - float(self.seconds.value())]
 
     def window_values(self) -> np.ndarray:
         """The Ω values (rad/s) in the chosen window."""
-        if not self.estimates:
-            return np.zeros(0)
-        a = np.array(self.estimates, dtype=np.float64)
-        if self.mode.currentText() == MODE_LAST_N:
-            return a[-int(self.count.value()):, 1]
-        t_end = a[-1, 0]
-        return a[a[:, 0] >= t_end - float(self.seconds.value()), 1]
+        return self._window()[:, 1]
+
+    def window_flow(self) -> FlowOmega | None:
+        """The flow's Ω over the chosen window (None without an estimate)."""
+        w = self._window()
+        agg = FlowAggregate()
+        agg.extend(w[:, 1], w[:, 2])
+        return agg.result(self.calibration, self._calibration_note)
 
     def set_status(self, st: dict) -> None:
         """Show a status snapshot (:meth:`LiveSession.status`)."""
@@ -187,4 +213,19 @@ class StatsPanel(QWidget):
             self.mean.setText(f"{ci.mean:.1f} rad/s (n = {ci.n}; the CI needs 2)")
         else:
             self.mean.setText(f"{ci.mean:.1f} rad/s  [{ci.low:.1f}, {ci.high:.1f}]  n = {ci.n}")
+        self.flow.setText(flow_text(self.window_flow()))
         return True
+
+
+def flow_text(f: FlowOmega | None) -> str:
+    """The ``flow Ω`` row: the flow's Ω with its interval and half-width, whether it is
+    calibrated, and the χ² verdict."""
+    if f is None:
+        return "—"
+    if f.low is None or f.high is None:
+        return f"{f.omega:.1f} rad/s (n = {f.n}; the interval needs 2)"
+    cal = f"calibrated, sys ±{100 * (f.systematic_rel or 0):.1f} %" if f.calibrated else "not calibrated"
+    chi = ""
+    if f.chi2 is not None and f.dof:
+        chi = f", χ²/dof {f.chi2 / f.dof:.2f}" + ("" if f.consistent else " — NOT one Ω")
+    return f"{f.omega:.1f} rad/s  [{f.low:.1f}, {f.high:.1f}]  ±{100 * (f.half_width_rel or 0):.1f} %  ({cal}{chi})"

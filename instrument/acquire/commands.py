@@ -67,6 +67,9 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
                    help=f"Ω regressor: {', '.join(MODEL_NAMES)} or an .onnx file; 'none' stops after the fit "
                         "(default: the rig's, else 'default')")
     m.add_argument("--seed", type=int, default=0, help="seed of the virtual bench's simulated flow (default 0)")
+    m.add_argument("--scene", default=None, metavar="SCENE",
+                   help="the virtual bench's scene: built-in name or .toml (default paper); its own [flow] is "
+                        "measured when it has one")
     _add_flow_options(m)
     m.add_argument("--include-flagged", action="store_true",
                    help="the flow's Ω over every estimate, flagged ones too (default: unflagged only)")
@@ -145,8 +148,19 @@ def _rig(args: argparse.Namespace):
     from angvel.instrument.errors import RigConfigError
     from angvel.instrument.acquire.rig import VIRTUAL_DRIVER, load_rig, virtual_bench
 
-    rig = load_rig(args.rig) if args.rig is not None else virtual_bench(seed=args.seed)
-    flow = _flow_table(args, args.rig is None) if hasattr(args, "flow") else None
+    scene = getattr(args, "scene", None)
+    if scene is not None and args.rig is not None:
+        raise RigConfigError("--scene is for the virtual bench; a rig file names its scene in [analysis]")
+    if args.rig is not None:
+        rig = load_rig(args.rig)
+    else:
+        rig = virtual_bench(seed=args.seed, scene=scene) if scene is not None else virtual_bench(seed=args.seed)
+    own_flow = False
+    if scene is not None:
+        from angvel.instrument.sim.scene import load_scene
+
+        own_flow = not load_scene(scene).flow.velocity.is_orbits
+    flow = _flow_table(args, args.rig is None and not own_flow) if hasattr(args, "flow") else None
     if flow is not None:
         if rig.daq.driver != VIRTUAL_DRIVER:
             raise RigConfigError(f"--flow needs a simulated DAQ (driver {VIRTUAL_DRIVER!r}); rig {rig.name!r} "

@@ -716,8 +716,8 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
     else:
         lines.append(f"flow Ω: {f.omega:.1f} rad/s from {f.n} estimate (no interval)")
     if f.weighted_mean is not None:
-        lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (below the plain mean {f.mean:.1f}: σ_Ω grows with Ω̂, "
-                     "so low estimates weigh more)")
+        why = (": σ_Ω grows with Ω̂, so the low estimates weigh more" if f.weighted_mean < f.mean else "")
+        lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (the plain mean {f.mean:.1f}{why})")
     if f.chi2 is not None:
         verdict = ("consistent with one Ω" if f.consistent else
                    "NOT consistent with one Ω: the flow is not steady, or σ_Ω is too small for this experiment")

@@ -20,7 +20,8 @@ from angvel.instrument.acquire.results import flag_bits
 from angvel.instrument.regress.runcheck import ModelExpectation, RunCheck
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.envelope import EnvelopeVerdict
-from angvel.instrument.regress.runtime import FLAG_ENVELOPE, BUNDLED, OmegaModel, bundled_model_path, resolve_model
+from angvel.instrument.regress.library import named_model_path, user_model_dir
+from angvel.instrument.regress.runtime import FLAG_ENVELOPE, BUNDLED, OmegaModel, resolve_model
 from angvel.instrument.sim.scene import Scene
 
 log = logging.getLogger(__name__)
@@ -33,7 +34,7 @@ def check_model_spec(spec: str, base_dir: Path | None = None) -> str:
     """``spec`` if it names a model (a name of :data:`MODEL_NAMES` or an existing .onnx file,
     relative paths resolved against ``base_dir``); the resolved spec is returned. Raises
     ParameterError naming the spec and the choices."""
-    if spec in MODEL_NAMES:
+    if spec in MODEL_NAMES or named_model_path(spec) is not None:
         return spec
     p = Path(spec)
     if base_dir is not None and not p.is_absolute():
@@ -41,7 +42,8 @@ def check_model_spec(spec: str, base_dir: Path | None = None) -> str:
     if p.suffix == ".onnx" and p.exists():
         return str(p)
     raise ParameterError(
-        f"unknown model {spec!r}; available: {', '.join(MODEL_NAMES)}, or the path of an existing .onnx model"
+        f"unknown model {spec!r}; available: {', '.join(MODEL_NAMES)}, a model of the user model directory "
+        f"({user_model_dir()}; angvel model list), or the path of an existing .onnx model"
     )
 
 
@@ -57,7 +59,7 @@ def model_card_of(spec: str) -> dict | None:
     the model then reports what is wrong)."""
     if spec == "none":
         return None
-    path = bundled_model_path(spec) if spec in BUNDLED else Path(spec)
+    path = named_model_path(spec) or Path(spec)
     try:
         card = json.loads(path.with_suffix(".json").read_text())
     except (OSError, ValueError):

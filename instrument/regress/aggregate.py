@@ -21,8 +21,10 @@ may read a few per cent high). :class:`ResponseCalibration` fits a smooth curve 
 means (a cubic in Ω, weighted by each bin's standard error, over the bins below the limit of
 linearity) and inverts it: the flow's Ω is the Ω whose expected estimate is the mean of the
 estimates. Its systematic uncertainty u_sys (relative) combines the fitted curve's own
-uncertainty there with how much the model's bias moves between the scenes of its envelope (half
-the range of the unflagged bias over the card's standard-panel rows inside its envelope). The
+uncertainty there, how much the model's bias moves between the scenes of its envelope (half
+the range of the unflagged bias over the card's standard-panel rows inside its envelope), and
+how much it moves with the orbit geometry (D, φ) over the held-out set (a flow's particles all
+orbit one axis, so their mean carries that geometry's bias, not the prior's average). The
 95 % interval of the flow's Ω is the calibrated mean ± √(h² + (1.96 u_sys Ω)²), h the Student-t
 half-width carried through the inverse curve — so that it holds the truth and not only the
 mean of the estimates.
@@ -56,7 +58,9 @@ class ResponseCalibration:
     covariance: their covariance; omega_range: (lo, hi) rad/s, the bin centres it was fitted
     over (outside it there is no correction); scene_spread: relative, half the range of the
     model's unflagged bias over the scenes of its envelope (0 when the card has no panel);
-    source: what it was made from.
+    source: what it was made from; geometry_spread: relative, the rms of the mean error over
+    cells of orbit geometry (D, φ) of the held-out set (the card's ``metrics.trusted.geometry``;
+    0 when the card has none) — a flow sits at one geometry.
     """
 
     coefficients: np.ndarray
@@ -64,6 +68,7 @@ class ResponseCalibration:
     omega_range: tuple[float, float]
     scene_spread: float
     source: str
+    geometry_spread: float = 0.0
 
     @classmethod
     def from_card(cls, card: dict) -> ResponseCalibration | None:
@@ -85,10 +90,13 @@ class ResponseCalibration:
         biases = [r["unflagged"]["bias"] for r in (card.get("panels") or {}).get("standard", [])
                   if r.get("inside_envelope") and (r.get("unflagged") or {}).get("bias") is not None]
         spread = 0.5 * (max(biases) - min(biases)) if len(biases) >= 2 else 0.0
+        geometry = ((metrics.get("trusted") or {}).get("geometry") or {}).get("spread_rel")
         held = metrics.get("heldout") or {}
         source = (f"{len(rows)} bins of {held.get('n_bursts', metrics.get('n_transits', '?'))} held-out transits"
-                  + (f", bias spread over {len(biases)} panel scenes" if len(biases) >= 2 else ", no panel"))
-        return cls(coef, cov, (float(x[0]), float(x[-1])), float(spread), source)
+                  + (f", bias spread over {len(biases)} panel scenes" if len(biases) >= 2 else ", no panel")
+                  + (", geometry spread" if geometry is not None else ", no geometry spread in the card"))
+        return cls(coef, cov, (float(x[0]), float(x[-1])), float(spread), source,
+                   float(geometry) if geometry is not None else 0.0)
 
     def expected(self, omega: float) -> float:
         """E[Ω̂ | Ω], rad/s."""
@@ -114,7 +122,7 @@ class ResponseCalibration:
             return None
         powers = omega ** np.arange(RESPONSE_DEGREE, -1, -1, dtype=np.float64)
         u_curve = math.sqrt(max(float(powers @ self.covariance @ powers), 0.0)) / slope / omega
-        return omega, 1.0 / slope, math.hypot(u_curve, self.scene_spread)
+        return omega, 1.0 / slope, math.hypot(u_curve, self.scene_spread, self.geometry_spread)
 
 
 @dataclass(frozen=True)
@@ -228,6 +236,37 @@ class FlowAggregate:
             self._sw += w
             self._swx += w * x
             self._swxx += w * x * x
+
+    def extend(self, omega: np.ndarray, sigma: np.ndarray | None = None) -> None:
+        """Add many estimates at once (arrays, rad/s; as :meth:`add` for each, vectorized: the
+        moments are merged with Chan's pairwise update)."""
+        x = np.asarray(omega, dtype=np.float64).ravel()
+        s = None if sigma is None else np.asarray(sigma, dtype=np.float64).ravel()
+        if s is not None and s.shape != x.shape:
+            raise ParameterError(f"omega and sigma must have the same length, got {x.size} and {s.size}")
+        ok = np.isfinite(x)
+        self.skipped += int(x.size - ok.sum())
+        if s is not None:
+            s = s[ok]
+        x = x[ok]
+        m = int(x.size)
+        if m == 0:
+            return
+        mean_b = float(x.mean())
+        m2_b = float(((x - mean_b) ** 2).sum())
+        n = self.n + m
+        d = mean_b - self._mean
+        self._m2 += m2_b + d * d * self.n * m / n
+        self._mean += d * m / n
+        self.n = n
+        if s is not None:
+            good = np.isfinite(s) & (s > 0)
+            w = 1.0 / s[good] ** 2
+            xg = x[good]
+            self._n_w += int(good.sum())
+            self._sw += float(w.sum())
+            self._swx += float((w * xg).sum())
+            self._swxx += float((w * xg * xg).sum())
 
     def result(self, calibration: ResponseCalibration | None, why_none: str | None = None,
                confidence: float = CONFIDENCE) -> FlowOmega | None:

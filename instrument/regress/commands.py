@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import json
 import shlex
 import sys
 from pathlib import Path
@@ -163,8 +164,65 @@ def _evaluate_panel(args: argparse.Namespace, scheduler) -> int:
     return 0
 
 
+def cmd_model_build(args: argparse.Namespace) -> int:
+    """``angvel model build``: dataset → training → evaluation → card for one scene
+    (:mod:`angvel.instrument.regress.build`), with progress bars and the time left."""
+    from tqdm import tqdm
+
+    from angvel.instrument.regress.aggregate import ResponseCalibration
+    from angvel.instrument.regress.build import BuildPlan, build_model
+    from angvel.instrument.regress.library import user_model_dir
+    from angvel.instrument.scheduler import parse_scheduler
+    from angvel.instrument.sim.scene import load_scene
+
+    scheduler = parse_scheduler(args.scheduler)
+    scene = load_scene(args.scene)
+    out = Path(args.out) if args.out else user_model_dir() / f"{args.name or scene.name}.onnx"
+    plan = BuildPlan(args.scene, out, n_bursts=args.n_bursts, eval_bursts=args.eval_bursts, seed=args.seed,
+                     preset=args.preset, members=args.members, hidden=args.hidden, max_epochs=args.max_epochs,
+                     patience=args.patience, name=args.name)
+    bars: dict[str, tqdm] = {}
+
+    def progress(stage: str, done: int, total: int) -> None:
+        if args.quiet:
+            return
+        bar = bars.get(stage)
+        if bar is None:
+            unit = "epoch" if stage == "training" else "transit"
+            bar = bars[stage] = tqdm(total=total, desc=stage, unit=unit, file=sys.stderr)
+        bar.update(done - bar.n)
+
+    path = build_model(plan, scheduler=scheduler, workers=args.workers, progress=progress,
+                       log=None if args.quiet else (lambda s: tqdm.write(s, file=sys.stderr)))
+    for bar in bars.values():
+        bar.close()
+    card = json.loads(path.with_suffix(".json").read_text())
+    m = card["metrics"]
+    t = m.get("trusted") or {}
+    cal = ResponseCalibration.from_card(card)
+    print(f"model {plan.model_name}: {path}")
+    print(f"  held-out ({m['heldout']['n_bursts']} transits of {scene.name!r}): avg σ/Ω (50–800) "
+          f"{100 * (m.get('average_relative_uncertainty_50_800') or float('nan')):.1f} % "
+          f"(unflagged {100 * (t.get('average_relative_uncertainty_50_800') or float('nan')):.1f} %), "
+          f"coverage {100 * (m.get('coverage_50_800') or float('nan')):.1f} %, "
+          f"median |error| {100 * (m.get('median_relative_error') or float('nan')):.1f} %, "
+          f"flagged {100 * (m.get('flagged_fraction') or 0):.1f} %")
+    if cal is not None:
+        print(f"  response calibrated over {cal.omega_range[0]:g}–{cal.omega_range[1]:g} rad/s ({cal.source})")
+    print(f"  use it: angvel measure --model {path if args.out else plan.model_name} …")
+    return 0
+
+
+def cmd_model_list(args: argparse.Namespace) -> int:
+    """``angvel model list``: the bundled and the user's models."""
+    from angvel.instrument.regress.library import format_models, list_models
+
+    print(format_models(list_models()))
+    return 0
+
+
 def add_subcommands(sub, float_type) -> None:
-    """Register dataset, train and evaluate on the ``angvel`` subparsers."""
+    """Register dataset, train, evaluate and model (build, list) on the ``angvel`` subparsers."""
     from angvel.instrument.scheduler import add_scheduler_arguments
     from angvel.instrument.signal.presets import PRESETS
 
@@ -212,3 +270,24 @@ def add_subcommands(sub, float_type) -> None:
     e.add_argument("--cache", default=None,
                    help="folder of cached held-out sets for --panel (default: OUT/heldout)")
     e.set_defaults(func=cmd_evaluate)
+
+    mp = sub.add_parser("model", help="models for a scene: build one, list them")
+    msub = mp.add_subparsers(dest="model_command", required=True)
+    b = msub.add_parser("build", help="dataset → training → evaluation → card for one scene ('train' extra)")
+    b.add_argument("--scene", required=True, help="built-in scene name or scene .toml (its training ranges or flow)")
+    b.add_argument("--out", default=None,
+                   help="output .onnx (default: NAME.onnx in the user model directory; angvel model list)")
+    b.add_argument("--name", default=None, help="the model's name (default: the output's stem, else the scene's name)")
+    b.add_argument("--n-bursts", type=int, default=20_000, help="training transits (default 20000)")
+    b.add_argument("--eval-bursts", type=int, default=2000, help="held-out transits (default 2000)")
+    b.add_argument("--seed", type=int, default=0)
+    b.add_argument("--preset", default="fast", choices=list(PRESETS), help="fitter preset (default fast, the live one)")
+    b.add_argument("--members", type=int, default=1, help="ensemble members (default 1)")
+    b.add_argument("--hidden", type=int, default=256, help="units per hidden layer (default 256)")
+    b.add_argument("--max-epochs", type=int, default=60)
+    b.add_argument("--patience", type=int, default=8)
+    add_scheduler_arguments(b)
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(func=cmd_model_build)
+    ls = msub.add_parser("list", help="the bundled and the user's models: scenes, ranges, presets, hashes")
+    ls.set_defaults(func=cmd_model_list)

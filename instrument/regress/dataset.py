@@ -4,7 +4,9 @@ A set of N transits is split in chunks of ``chunk_size``; chunk k draws everythi
 generator seeded by SeedSequence([seed, k]), so the content does not depend on how many
 workers computed it, on which scheduler (local processes, a Dask LocalCluster or a Dask
 scheduler: :mod:`angvel.instrument.scheduler`), or in which order. Each chunk is a
-paper-scene flow (:class:`FlowStream`) run through :func:`detect_bursts`; every detected burst
+scene's flow (:class:`FlowStream` with ``training_draws``: orbits over the training ranges, or a
+``training.orbits = "flow"`` scene's flow with its axis and Ω drawn over them) run through
+:func:`detect_bursts`; every detected burst
 is parameterized up to ``n_reparam`` times with different random tails (the paper's
 augmentation, Sec. 4.2). The HDF5 file holds one group per chunk, written when the chunk is
 complete, so an interrupted run resumes where it stopped.
@@ -131,7 +133,7 @@ def _simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec,
     n = spec.chunk_transits(k)
     # every transit draws the scene's per-run nuisances anew, so a set covers the envelope
     stream = FlowStream(scene, stream_rng, n_transits=n, simulator=_simulator(scene), per_transit_runs=True,
-                        flank_cut=spec.flank_cut)
+                        flank_cut=spec.flank_cut, training_draws=True)
     signal = stream.read_to_end()
     bursts = detect_bursts(signal, settings)
     schema = FeatureSchema(scene.fit_slots, spec.schema_version)

@@ -135,10 +135,43 @@ def estimate_bursts(model: OmegaModel, ts: TrainingSet) -> BurstEstimates:
     )
 
 
+#: Cells per axis (quantiles of the orbit-centre distance D and angle φ) of the geometry check.
+GEOMETRY_CELLS = 3
+
+
+def geometry_response(pred: np.ndarray, true: np.ndarray, D: np.ndarray, phi: np.ndarray) -> dict | None:
+    """How the mean relative error Ω̂/Ω − 1 moves with the orbit's geometry: the estimates are
+    split into :data:`GEOMETRY_CELLS` × :data:`GEOMETRY_CELLS` cells by the quantiles of D (px)
+    and φ (rad) (Ω is drawn independently of them, so a cell's mean differs from another's by
+    the geometry alone, and by noise); ``spread_rel`` is the rms of the cell means about their
+    mean, noise included — the standard systematic uncertainty of a mean of estimates from one
+    geometry that the model was not told. None with fewer than 20 estimates per cell."""
+    n = GEOMETRY_CELLS
+    if true.size < 20 * n * n:
+        return None
+    e = pred / true - 1.0
+    d_edges = np.quantile(D, np.linspace(0.0, 1.0, n + 1))
+    p_edges = np.quantile(phi, np.linspace(0.0, 1.0, n + 1))
+    di = np.clip(np.searchsorted(d_edges, D, side="right") - 1, 0, n - 1)
+    pi = np.clip(np.searchsorted(p_edges, phi, side="right") - 1, 0, n - 1)
+    cells = []
+    for a in range(n):
+        for b in range(n):
+            m = (di == a) & (pi == b)
+            if m.sum() < 20:
+                return None
+            cells.append({"D": [float(d_edges[a]), float(d_edges[a + 1])], "phi": [float(p_edges[b]), float(p_edges[b + 1])],
+                          "count": int(m.sum()), "mean_rel_error": float(e[m].mean()),
+                          "sem": float(e[m].std(ddof=1) / np.sqrt(m.sum()))})
+    means = np.array([c["mean_rel_error"] for c in cells])
+    return {"cells": cells, "spread_rel": float(np.sqrt(np.mean((means - means.mean()) ** 2)))}
+
+
 def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
     over every estimated burst, and under ``trusted`` the same over the estimates without a
-    flag (what the instrument reports as trustworthy), with the fraction of transits they are;
+    flag (what the instrument reports as trustworthy), with the fraction of transits they are
+    and how their mean error moves with the geometry (:func:`geometry_response`);
     under ``single_parameterization`` both again from each burst's first parameterization
     alone (what a live run with one fit per burst gets)."""
     b = estimate_bursts(model, ts)
@@ -147,6 +180,7 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     ok = ~flagged
     trusted = fig5_metrics(pred[ok], sd[ok], true[ok])
     trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))
+    trusted["geometry"] = geometry_response(pred[ok], true[ok], ts.D[first][ok], ts.phi[first][ok])
     # One parameterization per burst, as the live path fits with a preset of n_reparam = 1.
     one = model.estimate([f[:1] for f in sets], n_samples=[int(ts.core_samples[j]) for j in first])
     p1 = np.array([e.omega for e in one])

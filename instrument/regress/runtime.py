@@ -42,11 +42,12 @@ FLAG_UNLIKE = "features unlike the training set"
 FLAG_ENVELOPE = "scene outside the model's envelope"
 FLAG_RUN = "run unlike the model's scene"
 
-BUNDLED = ("default", "paper-ideal", "paper-mlp")
+BUNDLED = ("default", "paper-ideal", "paper-mlp", "solid-body")
 
 
 def bundled_model_path(name: str) -> Path:
-    """Path of a model shipped in ``models/`` (``default``, ``paper-ideal`` or ``paper-mlp``)."""
+    """Path of a model shipped in ``models/`` (``default``, ``paper-ideal``, ``paper-mlp`` or
+    ``solid-body``, the scene-specific model of the built-in ``solid-body`` scene)."""
     if name not in BUNDLED:
         raise ModelError(f"unknown bundled model {name!r}; bundled: {', '.join(BUNDLED)}")
     return Path(str(resources.files("angvel.models") / f"{name}.onnx"))
@@ -218,9 +219,14 @@ class OmegaModel:
 
 
 def resolve_model(spec: str) -> OmegaModel | None:
-    """``none`` → None; ``default`` / ``paper-ideal`` / ``paper-mlp`` → the bundled model; else a file path."""
+    """``none`` → None; ``default`` / ``paper-ideal`` / ``paper-mlp`` → the bundled model; the
+    name of a model in the user's model directory (:mod:`angvel.instrument.regress.library`)
+    → that model; else a file path."""
     if spec == "none":
         return None
     if spec in BUNDLED:
         return OmegaModel(bundled_model_path(spec))
-    return OmegaModel(spec)
+    from angvel.instrument.regress.library import named_model_path  # it imports this module
+
+    named = named_model_path(spec)
+    return OmegaModel(named if named is not None else spec)

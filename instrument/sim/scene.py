@@ -37,7 +37,10 @@ class TrainingRanges:
 
     D, R: px; omega: rad/s (magnitudes, > 0); phi: rad; direction: "ccw", "cw" or "both";
     constrain_R: also require D − r_p − r < R < D + r_p + r (Sec. 2); critical_radius: R_c, px
-    (Sec. 6.1), above which an estimate is ambiguous.
+    (Sec. 6.1), above which an estimate is ambiguous; orbits: ``"ranges"`` — training orbits
+    drawn independently over these ranges (Sec. 4.2) — or ``"flow"`` — drawn from the scene's
+    ``[flow]`` kind with its axis distance over D, its axis angle over phi and its Ω parameter
+    over omega (R from the flow's crossing band; "model only what a scene requires").
     """
 
     D: tuple[float, float] = (300.0, 700.0)
@@ -47,6 +50,7 @@ class TrainingRanges:
     direction: str = "ccw"
     constrain_R: bool = True
     critical_radius: float = 1000.0
+    orbits: str = "ranges"
 
 
 @dataclass(frozen=True)
@@ -88,6 +92,9 @@ class Scene:
         rate = _number(table, "rate_hz", "flow", self.flow.rate_hz)
         if rate <= 0:
             raise SceneError(f"flow.rate_hz must be > 0, got {rate!r}")
+        if velocity.is_orbits and self.training.orbits == "flow":
+            raise SceneError(f"scene {self.name!r} trains on its flow (training.orbits = 'flow'): its flow.kind "
+                             "cannot be 'orbits'")
         gap = _number(table, "min_gap_fraction", "flow", self.flow.min_gap_fraction)
         if gap < 0:
             raise SceneError(f"flow.min_gap_fraction must be >= 0, got {gap!r}")
@@ -145,6 +152,7 @@ class Scene:
                 "direction": t.direction,
                 "constrain_R": t.constrain_R,
                 "critical_radius": t.critical_radius,
+                **({"orbits": t.orbits} if t.orbits != "ranges" else {}),
             },
             "flow": {"rate_hz": self.flow.rate_hz, "min_gap_fraction": self.flow.min_gap_fraction,
                      **({} if self.flow.velocity.is_orbits else self.flow.velocity.describe())},
@@ -181,7 +189,7 @@ _SCHEMA: dict[str, set[str] | None] = {
         "gain", "offset", "noise_std", "shot_counts_per_unit", "lowpass", "adc_bits", "adc_range",
     },
     "detector.lowpass": {"kind", "cutoff_hz", "order"},
-    "training": {"D", "R", "omega", "phi", "direction", "constrain_R", "critical_radius"},
+    "training": {"D", "R", "omega", "phi", "direction", "constrain_R", "critical_radius", "orbits"},
     "flow": set(FLOW_KEYS),
 }
 
@@ -356,6 +364,9 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
             raise SceneError(f"flow.rate_hz must be > 0, got {flow.rate_hz!r}")
         if flow.min_gap_fraction < 0:
             raise SceneError(f"flow.min_gap_fraction must be >= 0, got {flow.min_gap_fraction!r}")
+        if training.orbits == "flow" and flow.velocity.is_orbits:
+            raise SceneError("training.orbits = 'flow' needs a [flow] kind about one axis (solid-body, "
+                             "free-vortex or rankine)")
         description = d.get("description", "")
         if not isinstance(description, str):
             raise SceneError(f"scene.description must be a string, got {description!r}")
@@ -402,8 +413,11 @@ def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
     rc = _number(t, "critical_radius", "training", 1000.0)
     if rc <= 0:
         raise SceneError(f"training.critical_radius must be > 0 px, got {rc!r}")
+    orbits = t.get("orbits", "ranges")
+    if orbits not in ("ranges", "flow"):
+        raise SceneError(f"training.orbits must be 'ranges' or 'flow', got {orbits!r}")
     return TrainingRanges(D=D, R=R, omega=omega, phi=phi, direction=direction,
-                          constrain_R=constrain, critical_radius=float(rc))
+                          constrain_R=constrain, critical_radius=float(rc), orbits=orbits)
 
 
 def _toml_value(v: Any) -> str:

@@ -31,7 +31,7 @@ import numpy as np
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.sim.fieldbank import FieldBank
-from angvel.instrument.sim.flow import Fluctuation
+from angvel.instrument.sim.flow import FlowField, Fluctuation
 from angvel.instrument.sim.nuisance import ConditionDrawer, Conditions, Drift, NominalValues
 from angvel.instrument.sim.sampler import probe_reach, sample_orbits
 from angvel.instrument.sim.scene import Scene
@@ -132,6 +132,10 @@ class FlowStream:
     n_transits: stop scheduling after this many (None: endless); rate_hz: overrides the
     scene's ``flow.rate_hz``; simulator: share a field cache; per_transit_runs: draw the run's
     nuisance conditions anew for every transit (training sets; see the module docstring);
+    training_draws: draw orbits as a training set does — over the scene's training ranges, or,
+    for a scene with ``training.orbits = "flow"``, from its flow kind with the axis and Ω drawn
+    per transit over those ranges; False (a measurement): the flow's own fixed values, or the
+    training ranges for a scene of independent orbits;
     flank_cut: a fraction f in (0, 1) — every sample of a transit's collected power below f × its
     peak is set to zero before the detector, so the faint flanks hold noise only (the flank test:
     estimates must not depend on them); None keeps the flanks.
@@ -150,6 +154,7 @@ class FlowStream:
         simulator: Simulator | None = None,
         per_transit_runs: bool = False,
         flank_cut: float | None = None,
+        training_draws: bool = False,
     ) -> None:
         if not isinstance(rng, np.random.Generator):
             raise ParameterError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
@@ -178,6 +183,9 @@ class FlowStream:
         self._end: int | None = None if n_transits != 0 else self._next_start
         self._det = scene.detector
         self._velocity = scene.flow.velocity
+        self._flow_training = bool(training_draws) and scene.training.orbits == "flow"
+        if training_draws and not self._flow_training:
+            self._velocity = FlowField()  # a training set of independent orbits
         self._fluctuation: Fluctuation | None = None
         if not self._velocity.is_orbits:
             # its own child of the orbit generator (spawning does not advance it): a flow of
@@ -273,9 +281,22 @@ class FlowStream:
         if v.is_orbits:
             return sample_orbits(self.scene, 1, self._orbit_rng).trajectory(0)
         assert self._fluctuation is not None
+        if self._flow_training:
+            v = self._training_flow()
         R = float(v.draw_radii(self._reach, 1, self._orbit_rng)[0])
         omega = float(v.omega_at(R)) * self._fluctuation.factor(start / self.scene.fs)
         return ArcTrajectory(R=R, D=v.axis_D, phi=v.axis_phi, omega=omega if v.direction == "ccw" else -omega)
+
+    def _training_flow(self) -> FlowField:
+        """One transit's flow of a ``training.orbits = "flow"`` scene: the axis at D uniform in
+        area over training.D and φ uniform over training.phi, the flow's Ω parameter uniform
+        over training.omega, the direction as training.direction says."""
+        t, rng = self.scene.training, self._orbit_rng
+        D = math.sqrt(rng.uniform(t.D[0] ** 2, t.D[1] ** 2))
+        phi = float(rng.uniform(*t.phi))
+        omega = float(rng.uniform(*t.omega))
+        direction = t.direction if t.direction != "both" else ("ccw" if rng.uniform() < 0.5 else "cw")
+        return replace(self._velocity, omega=omega, axis_D=D, axis_phi=phi, direction=direction)
 
     @property
     def position(self) -> int:
