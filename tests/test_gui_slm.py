@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 # Offscreen screens (tests/rig_helpers.OFFSCREEN_SCREENS), set before Qt is imported.
-from rig_helpers import use_offscreen_screens  # noqa: E402
+from rig_helpers import require_screens, use_offscreen_screens  # noqa: E402
 
 _CONFIG = use_offscreen_screens()
 
@@ -25,7 +25,6 @@ pytest.importorskip("pyqtgraph")
 pytest.importorskip("pytestqt")
 
 from PySide6.QtCore import QSettings  # noqa: E402
-from PySide6.QtGui import QGuiApplication  # noqa: E402
 
 from angvel.gui.devices import ABSENT, CONNECTED, DISCONNECTED, FAILED  # noqa: E402
 from angvel.gui.gui_thread import GuiThreadCaller, GuiThreadError  # noqa: E402
@@ -42,10 +41,7 @@ STEP_MS = 60_000
 
 @pytest.fixture
 def screens(qapp):
-    names = [s.name() for s in QGuiApplication.screens()]
-    if "SLM" not in names:
-        pytest.skip(f"a Qt application with other screens ({names}) was started before this module")
-    return names
+    return require_screens(("SLM",))
 
 
 @pytest.fixture

@@ -13,13 +13,13 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import h5py
 import pytest
 
 from angvel.instrument.acquire.recording import open_recording
+from rig_helpers import wait_for_running_daemon
 from angvel.instrument.cli import main as angvel
 from angvel.instrument.regress.runtime import OmegaModel, bundled_model_path, resolve_model
 
@@ -88,15 +88,7 @@ def test_the_daemons_status_file_names_the_model(tmp_path):
     status = tmp_path / "status.json"
     proc = live_command("daemon", "--status-file", str(status), "--model", "paper-mlp", cwd=tmp_path)
     try:
-        deadline = time.monotonic() + DEADLINE_S
-        st = None
-        while time.monotonic() < deadline:
-            assert proc.poll() is None, proc.communicate()
-            if status.exists():
-                st = json.loads(status.read_text())  # written atomically: always whole
-                if st["state"] == "running":
-                    break
-            time.sleep(0.1)
+        st = wait_for_running_daemon(proc, status, DEADLINE_S)
         assert st is not None and st["state"] == "running", st
         assert st["model"] == "paper-mlp" and st["model_sha256"] == sha256_of("paper-mlp")
     finally:

@@ -162,9 +162,10 @@ class StatsPanel(QWidget):
         """The Ω values (rad/s) in the chosen window."""
         return self._window()[:, 1]
 
-    def window_flow(self) -> FlowOmega | None:
-        """The flow's Ω over the chosen window (None without an estimate)."""
-        w = self._window()
+    def window_flow(self, w: np.ndarray | None = None) -> FlowOmega | None:
+        """The flow's Ω over the chosen window (None without an estimate); ``w``: the window's
+        rows if already taken."""
+        w = self._window() if w is None else w
         agg = FlowAggregate()
         agg.extend(w[:, 1], w[:, 2])
         return agg.result(self.calibration, self._calibration_note)
@@ -206,14 +207,15 @@ class StatsPanel(QWidget):
             return False
         self._ci_dirty = False
         self._ci_at = now
-        ci = student_t_interval(self.window_values())
+        w = self._window()  # once per render: both rows read it
+        ci = student_t_interval(w[:, 1])
         if ci is None:
             self.mean.setText("— (no unflagged estimate in the window)")
         elif ci.low is None:
             self.mean.setText(f"{ci.mean:.1f} rad/s (n = {ci.n}; the CI needs 2)")
         else:
             self.mean.setText(f"{ci.mean:.1f} rad/s  [{ci.low:.1f}, {ci.high:.1f}]  n = {ci.n}")
-        self.flow.setText(flow_text(self.window_flow()))
+        self.flow.setText(flow_text(self.window_flow(w)))
         return True
 
 

@@ -83,13 +83,13 @@ class BuildPlan:
         out = Path(self.out)
         return out.with_name(out.stem + ".build")
 
-    def training_key(self) -> str:
-        """A digest of what the trained network depends on (a finished training with the same
-        key is reused)."""
+    def training_key(self, scene_hash: str) -> str:
+        """A digest of what the trained network depends on, the scene by its content hash (a
+        finished training with the same key is reused)."""
         d = asdict(self)
         d.pop("out")
         d.pop("eval_bursts")
-        d["scene_hash"] = load_scene(self.scene).content_hash()
+        d["scene_hash"] = scene_hash
         return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()
 
 
@@ -130,7 +130,7 @@ def build_model(plan: BuildPlan, scheduler=None, workers: int | None = None,
     ts = load_dataset(train_path)
 
     trained = work / "trained.onnx"
-    key = plan.training_key()
+    key = plan.training_key(scene.content_hash())
     key_file = work / "trained.key"
     if trained.exists() and trained.with_suffix(".json").exists() and key_file.exists() \
             and key_file.read_text().strip() == key:

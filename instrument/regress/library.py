@@ -12,7 +12,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 from angvel.instrument.regress.runtime import BUNDLED, bundled_model_path
@@ -88,7 +88,7 @@ def list_models() -> list[ModelEntry]:
                 continue
             e = _entry(p.stem, "user", p)
             if p.stem in BUNDLED:
-                e = ModelEntry(**{**e.__dict__, "problem": "shadowed by the bundled model of that name"})
+                e = replace(e, problem="shadowed by the bundled model of that name")
             out.append(e)
     return out
 

@@ -88,17 +88,11 @@ class Scene:
         arrival rate kept unless the table has ``rate_hz``. Raises SceneError naming a bad key."""
         if not isinstance(table, dict):
             raise SceneError(f"a flow must be a table, got {table!r}")
-        velocity = flow_from_table(table)
-        rate = _number(table, "rate_hz", "flow", self.flow.rate_hz)
-        if rate <= 0:
-            raise SceneError(f"flow.rate_hz must be > 0, got {rate!r}")
-        if velocity.is_orbits and self.training.orbits == "flow":
+        flow = _flow_from(table, self.flow)
+        if flow.velocity.is_orbits and self.training.orbits == "flow":
             raise SceneError(f"scene {self.name!r} trains on its flow (training.orbits = 'flow'): its flow.kind "
                              "cannot be 'orbits'")
-        gap = _number(table, "min_gap_fraction", "flow", self.flow.min_gap_fraction)
-        if gap < 0:
-            raise SceneError(f"flow.min_gap_fraction must be >= 0, got {gap!r}")
-        return replace(self, flow=replace(self.flow, rate_hz=rate, min_gap_fraction=gap, velocity=velocity))
+        return replace(self, flow=flow)
 
     def with_detector(self, **changes: Any) -> "Scene":
         """A copy with detector parameters changed (e.g. ``noise_std=0``)."""
@@ -354,16 +348,7 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         if lowpass is not None:
             lowpass.sos(fs)  # the cutoff must lie below Nyquist
         training = _training_from(_table(d, "training"), beam, particle)
-        flow_t = _table(d, "flow")
-        flow = FlowSettings(
-            rate_hz=_number(flow_t, "rate_hz", "flow", 20.0),
-            min_gap_fraction=_number(flow_t, "min_gap_fraction", "flow", 0.5),
-            velocity=flow_from_table(flow_t),
-        )
-        if flow.rate_hz <= 0:
-            raise SceneError(f"flow.rate_hz must be > 0, got {flow.rate_hz!r}")
-        if flow.min_gap_fraction < 0:
-            raise SceneError(f"flow.min_gap_fraction must be >= 0, got {flow.min_gap_fraction!r}")
+        flow = _flow_from(_table(d, "flow"), FlowSettings())
         if training.orbits == "flow" and flow.velocity.is_orbits:
             raise SceneError("training.orbits = 'flow' needs a [flow] kind about one axis (solid-body, "
                              "free-vortex or rankine)")
@@ -388,6 +373,21 @@ def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
         description=description,
         nuisance=nuisance,
     )
+
+
+def _flow_from(t: dict, base: FlowSettings) -> FlowSettings:
+    """The :class:`FlowSettings` of a ``[flow]`` table, ``base``'s arrival keys where it has
+    none. Raises SceneError naming a bad key."""
+    flow = FlowSettings(
+        rate_hz=_number(t, "rate_hz", "flow", base.rate_hz),
+        min_gap_fraction=_number(t, "min_gap_fraction", "flow", base.min_gap_fraction),
+        velocity=flow_from_table(t),
+    )
+    if flow.rate_hz <= 0:
+        raise SceneError(f"flow.rate_hz must be > 0, got {flow.rate_hz!r}")
+    if flow.min_gap_fraction < 0:
+        raise SceneError(f"flow.min_gap_fraction must be >= 0, got {flow.min_gap_fraction!r}")
+    return flow
 
 
 def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
