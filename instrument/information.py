@@ -392,8 +392,17 @@ class InformationLimit:
         if noise_std is not None and not (math.isfinite(noise_std) and noise_std >= 0):
             raise ParameterError(f"noise_std must be >= 0 V, got {noise_std!r}")
         mu, J, P = self.model.mean_and_jacobian(p, self.parameters)
+        peak = self.model.field_peak(p.particle_radius / p.waist) * p.waist**2
+        return self.bound_of_signal(p, mu, J, P, peak, noise_std)
+
+    def bound_of_signal(self, p: BurstParameters, mu: np.ndarray, J: np.ndarray, P: np.ndarray,
+                        field_peak: float, noise_std: float | None = None) -> BurstBound:
+        """The bound from a burst's mean μ (V), Jacobian J (columns: :attr:`parameters`) and
+        collected power P (px²) — for signals this class's model does not make itself (a probe
+        whose pattern changes within the burst); field_peak: the peak collected power (px²) that
+        :data:`SIGNAL_LEVEL` is a fraction of; noise_std: σ, V (the scene's when None)."""
         var = self.model.variance(p, P, noise_std)
-        level = SIGNAL_LEVEL * self.model.field_peak(p.particle_radius / p.waist) * p.waist**2
+        level = SIGNAL_LEVEL * field_peak
         n_signal = int(np.count_nonzero(P > level))
         baseline = self.scene.detector.offset + p.offset
         peak = float(np.max(np.abs(mu - baseline))) if mu.size else 0.0

@@ -215,3 +215,28 @@ def test_scene_limit_bins_like_fig5_and_repeats_from_its_seed(paper):
     one = scene_limit(paper, 1, np.random.default_rng(3))
     assert len(one.bounds) == 1
     assert a.nuisances == DEFAULT_NUISANCES and a.bounds[0].parameters[: len(ORBIT_PARAMETERS)] == ORBIT_PARAMETERS
+
+
+@pytest.mark.slow
+def test_evaluate_prints_each_models_spread_beside_the_bound_on_the_same_transits(tmp_path, capsys):
+    import json
+
+    from angvel.instrument.cli import main as angvel
+
+    out = tmp_path / "eval"
+    assert angvel(["evaluate", "--model", "default", "--n-bursts", "30", "--seed", "9002", "--workers", "1",
+                   "--out", str(out)]) == 0
+    printed = capsys.readouterr().out
+    assert "CRB σ/Ω" in printed and "information limit (local Cramér–Rao bound" in printed
+    report = json.loads((out / "report.json").read_text())
+    limit = report["information_limit"]
+    assert limit["n_bursts"] == report["n_bursts_estimated"]  # every estimated burst has its bound
+    assert sum(b["count"] for b in limit["bins"]) + sum(limit["unbounded"].values()) == limit["n_bursts"]
+    with_bound = [b for b in report["bins"] if "bound_rms_relative" in b]
+    assert with_bound and all(0 < b["bound_rms_relative"] < 1 for b in with_bound)
+    assert report["limit_ratio"] == pytest.approx(
+        report["average_relative_uncertainty_50_800"] / limit["average_relative_50_800"])
+    assert angvel(["evaluate", "--model", "default", "--n-bursts", "30", "--seed", "9002", "--workers", "1",
+                   "--out", str(out), "--no-limit"]) == 0
+    assert "CRB" not in capsys.readouterr().out
+    assert "information_limit" not in json.loads((out / "report.json").read_text())

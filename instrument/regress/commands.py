@@ -68,7 +68,8 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     from angvel.instrument.regress.card import write_card
     from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
     from angvel.instrument.regress.errors import ModelMismatchError
-    from angvel.instrument.regress.evaluate import evaluate_model, format_comparison, format_table, write_comparison, write_report
+    from angvel.instrument.regress.evaluate import (attach_limit, evaluate_model, format_comparison, format_table,
+                                                    heldout_limit, write_comparison, write_report)
     from angvel.instrument.regress.runtime import resolve_model
     from angvel.instrument.scheduler import parse_scheduler
     from angvel.instrument.signal.features import FeatureSchema
@@ -114,7 +115,10 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         data = out / f"heldout_seed{args.seed}_v{schema.version}_{train['preset']}_r{train['n_reparam']}.h5"
         build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
                                   schema.version), data, workers=args.workers, scheduler=scheduler)
-        report = evaluate_model(model, load_dataset(data))
+        heldout = load_dataset(data)
+        report = evaluate_model(model, heldout)
+        if not args.no_limit:
+            attach_limit(report, heldout_limit(heldout, scene))
         report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
         where = out if len(models) == 1 else out / model.name
         rj, png = write_report(report, where)
@@ -264,6 +268,9 @@ def add_subcommands(sub, float_type) -> None:
     e.add_argument("--out", required=True, help="output folder (report.json, fig5.png, the held-out set)")
     add_scheduler_arguments(e)
     e.add_argument("--update-card", action="store_true", help="store the metrics in the model card")
+    e.add_argument("--no-limit", action="store_true",
+                   help="skip the information limit (the Cramér–Rao bound on Ω of every held-out burst, "
+                        "printed beside the model's spread per bin)")
     e.add_argument("--panel", default=None,
                    help="evaluate on a panel of scenes that differ from the model's own: standard, beyond, "
                         "or a panel TOML file (instrument/regress/panel.py); --scene is then ignored")

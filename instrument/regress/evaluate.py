@@ -203,6 +203,50 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     }
 
 
+def heldout_limit(ts: TrainingSet, scene, nuisances: tuple[str, ...] | None = None) -> dict:
+    """The information limit (:mod:`angvel.instrument.information`) on the transits of the held-out
+    set ``ts``: the Cramér–Rao bound on Ω of every estimated burst, from its true orbit and its
+    detector noise σ, binned as Fig. 5 (JSON-ready: ``bins`` with ``rms_relative`` per bin,
+    ``average_relative_50_800``, ``unbounded`` counts by reason). ``scene`` (a Scene) gives the
+    beam, particle, detector gain and f_s; the particle radius is the scene's nominal one (the
+    set does not store each transit's); nuisances: the unknowns besides the orbit (the
+    module's default when None)."""
+    from angvel.instrument.errors import TrajectoryError
+    from angvel.instrument.information import DEFAULT_NUISANCES, InformationLimit, bin_bounds
+    from angvel.instrument.sim.trajectory import ArcTrajectory
+
+    nu = DEFAULT_NUISANCES if nuisances is None else tuple(nuisances)
+    limit = InformationLimit(scene, nu)
+    _, first = np.unique(ts.burst, return_index=True)
+    bounds = []
+    for j in first:
+        sigma = None if ts.noise_sigma is None else float(ts.noise_sigma[j])
+        tr = ArcTrajectory(R=float(ts.R[j]), D=float(ts.D[j]), phi=float(ts.phi[j]), omega=float(ts.omega[j]))
+        try:
+            bounds.append(limit.bound_of(tr, noise_std=sigma))
+        except TrajectoryError:  # pragma: no cover - a held-out burst always crossed the grid
+            continue
+    out = bin_bounds(bounds, nu).to_json()
+    out["particle_radius"] = "the scene's nominal radius (the held-out set does not store each transit's)"
+    return out
+
+
+def attach_limit(report: dict, limit: dict) -> dict:
+    """``report`` with the information limit ``limit`` (:func:`heldout_limit`) under
+    ``information_limit`` and each Fig. 5 bin's ``bound_rms_relative`` beside its ``rel_std``;
+    ``limit_ratio`` is the model's average relative uncertainty over the limit's (how far the
+    model is from what the bursts hold; None when either is undetermined)."""
+    by_lo = {b["lo"]: b for b in limit["bins"]}
+    for b in report["bins"]:
+        got = by_lo.get(b["lo"], {})
+        if "rms_relative" in got:
+            b["bound_rms_relative"] = got["rms_relative"]
+    report["information_limit"] = limit
+    a, L = report.get("average_relative_uncertainty_50_800"), limit.get("average_relative_50_800")
+    report["limit_ratio"] = (a / L) if (a is not None and L) else None
+    return report
+
+
 def agg_pyplot():
     """matplotlib's pyplot on the file-only Agg backend, or None where matplotlib is missing."""
     try:
@@ -229,6 +273,12 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
     ax.errorbar(c, [b["mean"] for b in full], yerr=[b["std"] for b in full], fmt="o", ms=4, capsize=2, label="mean ± std per bin")
     if report["limit_of_linearity_rad_s"]:
         ax.axvline(report["limit_of_linearity_rad_s"], color="grey", lw=0.8, ls=":", label="limit of linearity")
+    lim = [b for b in report["bins"] if "bound_rms_relative" in b]
+    if lim:
+        cc = np.array([b["centre"] for b in lim])
+        half = cc * np.array([b["bound_rms_relative"] for b in lim])
+        ax.fill_between(cc, cc - half, cc + half, color="tab:green", alpha=0.3, lw=0,
+                        label="Ω ± information limit (CRB, rms per bin)")
     ax.set_title(f"{report['model']}: ±{_short_average(report)} (50–800 rad/s)")
     return rj, _finish_fig5(plt, fig, ax, out_dir / "fig5.png", legend_size=8)
 
@@ -279,13 +329,16 @@ def _short_linearity(metrics: dict) -> str:
 
 def format_table(report: dict) -> str:
     """The per-bin table and the summary, for the terminal."""
-    lines = [f"{'bin (rad/s)':>16s} {'n':>5s} {'mean':>8s} {'std':>8s} {'std/Ω':>7s} {'σ̂':>8s} {'cover':>6s}"]
+    crb = "information_limit" in report
+    lines = [f"{'bin (rad/s)':>16s} {'n':>5s} {'mean':>8s} {'std':>8s} {'std/Ω':>7s} {'σ̂':>8s} {'cover':>6s}"
+             + (f" {'CRB σ/Ω':>8s}" if crb else "")]
     for b in report["bins"]:
+        bound = (f" {100 * b['bound_rms_relative']:7.2f}%" if "bound_rms_relative" in b else f" {'—':>8s}") if crb else ""
         if "mean" in b:
             lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d} {b['mean']:8.1f} {b['std']:8.1f} "
-                         f"{100 * b['rel_std']:6.1f}% {b['mean_sigma']:8.1f} {100 * b['coverage']:5.1f}%")
+                         f"{100 * b['rel_std']:6.1f}% {b['mean_sigma']:8.1f} {100 * b['coverage']:5.1f}%" + bound)
         else:
-            lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}")
+            lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}" + (f" {'':47s}" + bound if crb else ""))
     lines.append(
         f"average relative uncertainty (50–800 rad/s): {format_average(report)}; "
         f"limit of linearity: {format_linearity(report)}; coverage of ±σ_Ω (50–800): "
@@ -298,6 +351,18 @@ def format_table(report: dict) -> str:
             f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
             f"uncertainty {format_average(t)}; limit of linearity "
             f"{format_linearity(t)}; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
+        )
+    lim = report.get("information_limit")
+    if lim:
+        avg = lim.get("average_relative_50_800")
+        ratio = report.get("limit_ratio")
+        unb = ", ".join(f"{k}: {v}" for k, v in sorted(lim.get("unbounded", {}).items())) or "none"
+        lines.append(
+            f"information limit (local Cramér–Rao bound, rms σ/Ω per bin, unknown per burst: orbit, arrival, "
+            f"{', '.join(lim.get('nuisances', []))}): "
+            + (f"{100 * avg:.2f} % on average over 50–800 rad/s" if avg is not None else str(lim.get("average_reason")))
+            + (f"; the model's spread is {ratio:.1f}× the limit" if ratio is not None else "")
+            + f"; bursts without a bound: {unb}"
         )
     one = report.get("single_parameterization")
     if one:
