@@ -11,6 +11,8 @@ Modules, one job each:
 - :mod:`~angvel.instrument.optics.carrier` — the blazed carrier grating.
 - :mod:`~angvel.instrument.optics.hologram` — target → hologram gray levels, with input checks.
 - :mod:`~angvel.instrument.optics.relay` — SLM → Fourier plane → iris → 4f image at the DMD.
+- :mod:`~angvel.instrument.optics.probe_holograms` — the hologram and efficiency of each
+  candidate probe beam of a beam-design study (paper Sec. 6.3).
 - :mod:`~angvel.instrument.optics.hologram_png` — 8-bit grayscale PNG writer/reader.
 - :mod:`~angvel.instrument.optics.commands` — ``hologram_command`` for ``angvel hologram``.
 - :mod:`~angvel.instrument.optics.dmd_geometry` — where the beam frame lies on the DLP4500's

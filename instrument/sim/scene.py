@@ -21,7 +21,16 @@ from typing import Any
 import numpy as np
 
 from angvel.instrument.errors import AngvelError, ParameterError, SceneError
-from angvel.instrument.sim.beams import Beam, FringeBeam, ImageBeam, PetalBeam, RingBeam
+from angvel.instrument.sim.beams import (
+    Beam,
+    FringeBeam,
+    ImageBeam,
+    PetalBeam,
+    RandomPhaseBeam,
+    RingBeam,
+    SuperpositionBeam,
+    lg_modes,
+)
 from angvel.instrument.sim.detector import DetectorModel, LowPass
 from angvel.instrument.sim.flow import FLOW_KEYS, FlowField, flow_from_table
 from angvel.instrument.sim.grid import Grid
@@ -101,7 +110,8 @@ class Scene:
     @property
     def fit_slots(self) -> int:
         """How many Gaussians the burst fit may use (the feature schema's slots): 2·|l| for an
-        LG beam, the beam's ``gaussians`` for an image or fringe beam.
+        LG beam, the beam's ``gaussians`` for an image, fringe, superposition or random-phase
+        beam (the last two always have one: by default derived from the pattern).
 
         Raises SceneError for an image or fringe beam that does not declare ``gaussians``.
         """
@@ -175,7 +185,8 @@ class Scene:
 _SCHEMA: dict[str, set[str] | None] = {
     "": {"name", "description", "beam", "grid", "particle", "sampling", "detector", "training", "flow",
          "nuisance"},
-    "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale", "gaussians", "petal_radius"},
+    "beam": {"kind", "l", "p", "w0", "phase", "fringe_spacing", "angle", "path", "scale", "gaussians", "petal_radius",
+             "modes", "seed", "radius", "correlation_length", "phase_std", "aperture", "input_waist", "field_stop"},
     "grid": {"width", "height", "pixel_pitch_um"},
     "particle": {"radius", "kernel"},
     "sampling": {"fs", "pixel_snap"},
@@ -192,7 +203,15 @@ _BEAM_KEYS = {
     "ring": ({"l", "w0"}, {"p"}),
     "fringe": ({"fringe_spacing", "w0"}, {"angle", "gaussians"}),
     "image": ({"path"}, {"scale", "gaussians", "petal_radius"}),
+    "superposition": ({"w0", "modes"}, {"gaussians"}),
+    "random_phase": (
+        {"seed", "radius"},
+        {"correlation_length", "phase_std", "aperture", "input_waist", "field_stop", "gaussians"},
+    ),
 }
+
+#: Keys of one ``[beam] modes`` entry of a superposition beam.
+_MODE_KEYS = ({"l"}, {"p", "weight", "phase"})
 
 
 def _check_keys(table: dict, where: str) -> None:
@@ -262,6 +281,23 @@ def _beam_from(table: dict, base_dir: Path | None) -> Beam:
             w0=_number(table, "w0", "beam"),
             gaussians=table.get("gaussians"),
         )
+    if kind == "superposition":
+        return SuperpositionBeam(
+            w0=_number(table, "w0", "beam"),
+            modes=lg_modes(_modes_from(table["modes"])),
+            gaussians=table.get("gaussians"),
+        )
+    if kind == "random_phase":
+        return RandomPhaseBeam(
+            seed=table["seed"],
+            radius=_number(table, "radius", "beam"),
+            correlation_length=_number(table, "correlation_length", "beam", 32.0),
+            phase_std=_number(table, "phase_std", "beam", math.pi),
+            aperture=_number(table, "aperture", "beam", 64.0),
+            input_waist=_number(table, "input_waist", "beam", 64.0),
+            field_stop=_number(table, "field_stop", "beam", 3.0),
+            gaussians=table.get("gaussians"),
+        )
     path = Path(str(table["path"]))
     if not path.is_absolute() and base_dir is not None:
         path = base_dir / path
@@ -273,6 +309,29 @@ def _beam_from(table: dict, base_dir: Path | None) -> Beam:
         image=image, scale=_number(table, "scale", "beam", 1.0), source=str(path),
         gaussians=table.get("gaussians"), petal_radius=_number(table, "petal_radius", "beam"),
     )
+
+
+def _modes_from(value: Any) -> list[dict]:
+    """The ``modes`` of a superposition beam: a non-empty array of tables ``{l, p, weight,
+    phase}`` (l required). Raises SceneError naming ``beam.modes[i].key`` for a bad entry."""
+    if not isinstance(value, list) or not value:
+        raise SceneError(f"beam.modes must be a non-empty array of tables {{ l, p, weight, phase }}, got {value!r}")
+    required, optional = _MODE_KEYS
+    out = []
+    for i, entry in enumerate(value):
+        where = f"beam.modes[{i}]"
+        if not isinstance(entry, dict):
+            raise SceneError(f"{where} must be a table {{ l, p, weight, phase }}, got {entry!r}")
+        for key in entry:
+            if key not in required | optional:
+                raise SceneError(f"unknown key {where}.{key!r}; allowed: {sorted(required | optional)}")
+        for key in required:
+            if key not in entry:
+                raise SceneError(f"{where}.{key} is required")
+        for key in ("weight", "phase"):
+            _number(entry, key, where)
+        out.append(dict(entry))
+    return out
 
 
 def scene_from_dict(d: dict, base_dir: Path | None = None) -> Scene:
@@ -405,11 +464,14 @@ def _training_from(t: dict, beam: Beam, particle: Particle) -> TrainingRanges:
     if direction not in DIRECTIONS:
         raise SceneError(f"training.direction must be one of {DIRECTIONS}, got {direction!r}")
     is_lg = getattr(beam, "petal_radius", None) is not None
-    constrain = t.get("constrain_R", is_lg)
+    # a fringe beam has an r_p (its envelope's w0) but, as before it had one, is not constrained
+    # unless its scene says so: fringe scenes written without constrain_R keep their orbits
+    constrain = t.get("constrain_R", is_lg and not isinstance(beam, FringeBeam))
     if not isinstance(constrain, bool):
         raise SceneError(f"training.constrain_R must be true or false, got {constrain!r}")
     if constrain and not is_lg:
-        raise SceneError("training.constrain_R needs an LG beam (petal or ring), or an image beam with petal_radius, to define r_p")
+        raise SceneError("training.constrain_R needs a beam with an r_p (petal, ring, superposition, random_phase, "
+                         "fringe, or an image beam with petal_radius)")
     rc = _number(t, "critical_radius", "training", 1000.0)
     if rc <= 0:
         raise SceneError(f"training.critical_radius must be > 0 px, got {rc!r}")
