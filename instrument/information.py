@@ -460,7 +460,9 @@ class SceneLimit:
     burst has ``reason`` instead; average_relative_50_800: the mean of ``rms_relative`` over
     bins centred at or below 800 rad/s (None with ``average_reason`` when there is none);
     unbounded: count of bursts per reason they have no bound; bounds: every burst's bound;
-    nuisances: the unknowns besides the orbit.
+    nuisances: the unknowns besides the orbit; median_relative_50_800: the median σ_CRB/|Ω| of the
+    bounded bursts with 50 ≤ |Ω| ≤ 800 rad/s (the rms is dominated by the few bursts whose bound
+    is large; the median says what a typical burst holds).
     """
 
     bins: list
@@ -469,11 +471,13 @@ class SceneLimit:
     unbounded: dict
     bounds: list = field(repr=False)
     nuisances: tuple[str, ...] = ()
+    median_relative_50_800: float | None = None
 
     def to_json(self) -> dict:
         """The limit as a JSON-ready dict (without the per-burst bounds)."""
         return {"bins": self.bins, "average_relative_50_800": self.average_relative_50_800,
-                "average_reason": self.average_reason, "unbounded": self.unbounded,
+                "average_reason": self.average_reason, "median_relative_50_800": self.median_relative_50_800,
+                "unbounded": self.unbounded,
                 "n_bursts": len(self.bounds), "nuisances": list(self.nuisances),
                 "note": "local Cramér–Rao bound: the discrete ambiguities of paper Fig. 6 lie beyond it"}
 
@@ -505,7 +509,9 @@ def bin_bounds(bounds: list[BurstBound], nuisances: tuple[str, ...] = ()) -> Sce
     in_range = [b["rms_relative"] for b in bins if "rms_relative" in b and b["centre"] <= 800.0]
     avg = float(np.mean(in_range)) if in_range else None
     why = None if in_range else "no bin centred at or below 800 rad/s holds a bounded burst"
-    return SceneLimit(bins, avg, why, unbounded, list(bounds), tuple(nuisances))
+    mid = ok & (om >= BIN_LOW) & (om <= 800.0)
+    median = float(np.median(rel[mid])) if mid.any() else None
+    return SceneLimit(bins, avg, why, unbounded, list(bounds), tuple(nuisances), median)
 
 
 def scene_limit(scene: Scene, n_transits: int, rng: np.random.Generator,

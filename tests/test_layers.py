@@ -42,6 +42,7 @@ SUBPACKAGES = tuple(
         "instrument.regress",
         "instrument.acquire",
         "instrument.validate",
+        "instrument.design",
         "drivers.daq",
         "drivers.dmd",
         "drivers.slm",
