@@ -140,13 +140,15 @@ def cmd_simulate_stream(args: argparse.Namespace) -> int:
 
 
 def _load_signal(path: str) -> np.ndarray:
+    """The samples of a .npy signal file, memory-mapped (read block by block, never all held).
+    Raises ParameterError naming the file if it is missing, not .npy or unreadable."""
     p = Path(path)
     if not p.exists():
         raise ParameterError(f"input {path!r} does not exist")
     if p.suffix != ".npy":
         raise ParameterError(f"input {path!r}: expected a .npy signal or an .h5 recording")
     try:
-        return np.load(p, allow_pickle=False)
+        return np.load(p, mmap_mode="r", allow_pickle=False)
     except (OSError, ValueError) as exc:
         raise ParameterError(f"input {path!r} could not be read as .npy: {exc}") from exc
 
@@ -162,27 +164,136 @@ def _sidecar_fs(path: str) -> float | None:
     return None
 
 
+#: A progress bar is shown (unless --quiet) for an input of at least this many samples (10 s at
+#: 100 kS/s); a shorter one is analyzed in about a second.
+PROGRESS_MIN_SAMPLES = 1_000_000
+
+
+def progress_bar(total: int, quiet: bool, desc: str = "analyze"):
+    """A tqdm bar over ``total`` samples on stderr, or None when ``quiet`` or the input is shorter
+    than :data:`PROGRESS_MIN_SAMPLES`; ``bar.update(n)`` counts n more samples analyzed."""
+    if quiet or total < PROGRESS_MIN_SAMPLES:
+        return None
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="S", unit_scale=True, desc=desc, file=sys.stderr)
+
+
+def _analyze_outputs(args: argparse.Namespace) -> list[tuple[str, Path]]:
+    """(input, output file) of every input of ``angvel analyze``: ``--out`` for a single input,
+    else ``--out-dir DIR`` with ``DIR/<input's stem>.jsonl``. Raises ParameterError for a
+    missing or doubled choice, ``--out`` with several inputs, an input that is missing, not a
+    .npy signal or an .h5 recording, a signal without a sample rate (``--fs`` or a sidecar),
+    ``--fs`` with a recording, or two inputs that would write the same output file."""
+    inputs = list(args.inputs)
+    if args.out is not None and args.out_dir is not None:
+        raise ParameterError(f"give --out {args.out!r} or --out-dir {args.out_dir!r}, not both")
+    if args.out is None and args.out_dir is None:
+        raise ParameterError("give --out FILE.jsonl (one input) or --out-dir DIR (one DIR/<input>.jsonl per input)")
+    for name in inputs:
+        if Path(name).suffix not in (".npy", *RECORDING_SUFFIXES):
+            raise ParameterError(f"input {name!r}: expected a .npy signal or an .h5 recording")
+        if not Path(name).exists():
+            raise ParameterError(f"input {name!r} does not exist")
+        if args.fs is not None and Path(name).suffix in RECORDING_SUFFIXES:
+            raise ParameterError(f"--fs does not apply to the recording {name!r} (it records its rate)")
+        if args.fs is None and Path(name).suffix == ".npy" and _sidecar_fs(name) is None:
+            raise ParameterError(f"--fs is required for {name!r} (no sidecar .json with fs_hz)")
+    if args.out is not None:
+        if len(inputs) > 1:
+            raise ParameterError(f"--out {args.out!r} names one output, but {len(inputs)} inputs were given: use --out-dir DIR")
+        return [(inputs[0], Path(args.out))]
+    out_dir = Path(args.out_dir)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise ParameterError(f"--out-dir {args.out_dir!r} is not a directory")
+    outputs: dict[Path, str] = {}
+    for name in inputs:
+        out = out_dir / (Path(name).stem + ".jsonl")
+        if out in outputs:
+            raise ParameterError(f"inputs {outputs[out]!r} and {name!r} would both write {str(out)!r}")
+        outputs[out] = name
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return [(name, out) for out, name in outputs.items()]
+
+
+def _analyze_scheduler(args: argparse.Namespace):
+    """(scheduler spec, workers) of ``angvel analyze``: ``--scheduler`` parsed, ``--workers``
+    (default 1 with ``processes``: everything in this process; None — all cores — with
+    ``local``). Raises SchedulerError (a ParameterError) naming a bad ``--scheduler`` or
+    ``--workers`` value."""
+    from angvel.instrument.scheduler import SchedulerError, parse_scheduler
+
+    spec = parse_scheduler(args.scheduler)
+    workers = args.workers
+    if workers is not None and workers < 1:
+        raise SchedulerError(f"--workers must be >= 1, got {workers}")
+    if workers is None and spec.kind == "processes":
+        workers = 1
+    return spec, workers
+
+
+def _analyze_pool(args: argparse.Namespace):
+    """The work pool of ``angvel analyze``: :func:`angvel.instrument.scheduler.open_pool` (a
+    context manager) on :func:`_analyze_scheduler`'s choice. Raises SchedulerError for a bad
+    value, a missing ``dist`` extra, ``--workers`` with an address or an address that does
+    not answer."""
+    from angvel.instrument.scheduler import open_pool
+
+    return open_pool(*_analyze_scheduler(args))
+
+
 def cmd_analyze(args: argparse.Namespace) -> int:
+    """``angvel analyze INPUT... (--out FILE | --out-dir DIR)``: detect, fit and parameterize
+    (and with a model, estimate Ω for) every burst of each input — a .npy signal or an .h5
+    recording — with the fits on ``--workers`` / ``--scheduler``'s pool; the output of each
+    input is the same whatever the pool (up to the round-off of rare ill-conditioned fits,
+    which differs from run to run anyway: :mod:`angvel.instrument.signal.batch`). Prints a
+    summary per input (one line each with ``--out-dir``). Returns 0. Raises ParameterError
+    (SchedulerError, RecordingFormatError, ModelError, ModelMismatchError) for bad arguments
+    or inputs; ``cli.main`` turns them into exit status 2."""
+    _analyze_scheduler(args)  # every argument is checked before anything is written or started
+    jobs = _analyze_outputs(args)
+    many = args.out_dir is not None
+    settings_cache: dict = {}
+    with _analyze_pool(args) as pool:
+        for name, out in jobs:
+            desc = Path(name).name if many else "analyze"
+            if Path(name).suffix in RECORDING_SUFFIXES:
+                from angvel.instrument.acquire.commands import analyze_recording_file
+
+                lines = analyze_recording_file(args, name, out, pool, desc)
+            else:
+                lines = _analyze_signal_file(args, name, out, pool, desc, settings_cache)
+            if many:
+                print(f"{name}: " + "; ".join(lines), flush=True)
+            else:
+                for line in lines:
+                    print(line)
+    return 0
+
+
+def _analyze_signal_file(args: argparse.Namespace, name: str, out: Path, pool, desc: str,
+                         settings_cache: dict) -> list[str]:
+    """Analyze the .npy signal ``name`` into ``out`` (one JSON line per burst) with the fits on
+    ``pool``; returns the summary lines (bursts, then Ω with a model). settings_cache: detector
+    settings already derived in this command, by (scene hash, fs, tail seed)."""
     from angvel.instrument.signal.analysis import AnalysisSummary, analyze_signal, check_signal
     from angvel.instrument.signal.detector import DetectorSettings
     from angvel.instrument.signal.features import FeatureSchema
     from angvel.instrument.signal.presets import get_preset
     from angvel.instrument.sim.scene import load_scene
 
-    if Path(args.input).suffix in RECORDING_SUFFIXES:
-        from angvel.instrument.acquire.commands import cmd_analyze_recording
-
-        if args.fs is not None:
-            raise ParameterError(f"--fs does not apply to the recording {args.input!r} (it records its rate)")
-        return cmd_analyze_recording(args)
-    signal = _load_signal(args.input)
-    fs = args.fs if args.fs is not None else _sidecar_fs(args.input)
+    signal = _load_signal(name)
+    fs = args.fs if args.fs is not None else _sidecar_fs(name)
     if fs is None:
-        raise ParameterError(f"--fs is required for {args.input!r} (no sidecar .json with fs_hz)")
+        raise ParameterError(f"--fs is required for {name!r} (no sidecar .json with fs_hz)")
     signal, fs = check_signal(signal, fs)
     preset = get_preset(args.preset or "balanced")
     scene = load_scene(args.scene or "paper")
-    settings = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed or 0)
+    key = (scene.content_hash(), fs, args.seed or 0)
+    if key not in settings_cache:
+        settings_cache[key] = DetectorSettings.for_scene(scene, fs=fs, tail_seed=args.seed or 0)
+    settings = settings_cache[key]
     from angvel.instrument.regress.runtime import resolve_model
 
     model = resolve_model(args.model)
@@ -209,17 +320,12 @@ def cmd_analyze(args: argparse.Namespace) -> int:
                 f"--preset {preset.name} gives features it has never seen (use --preset {trained}, "
                 "or a model trained on that preset)"
             )
-    out = Path(args.out)
     summary = AnalysisSummary()
     omegas: list[float] = []
     # records wait here until the run check has judged the run's first bursts, so that a run
     # unlike the model's scene has every estimate flagged, the first ones included
     held: list[tuple[dict, object]] = []
-    bar = None
-    if not args.quiet and signal.size >= 1_000_000:
-        from tqdm import tqdm
-
-        bar = tqdm(total=signal.size, unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
+    bar = progress_bar(signal.size, args.quiet, desc)
 
     def flush(batch: list, fh, final: bool = False) -> None:
         accepted = [r for r in batch if r.accepted]
@@ -256,23 +362,25 @@ def cmd_analyze(args: argparse.Namespace) -> int:
             fh.write(json.dumps(rec) + "\n")
         held.clear()
 
-    with open(out, "w") as fh:
-        batch: list = []
-        for res in analyze_signal(signal, settings, schema, preset, progress=bar.update if bar else None):
-            batch.append(res)
-            if len(batch) >= 256:
-                flush(batch, fh)
-        flush(batch, fh, final=True)
-    if bar is not None:
-        bar.close()
+    try:
+        with open(out, "w") as fh:
+            batch: list = []
+            for res in analyze_signal(signal, settings, schema, preset, progress=bar.update if bar else None, pool=pool):
+                batch.append(res)
+                if len(batch) >= 256:
+                    flush(batch, fh)
+            flush(batch, fh, final=True)
+    finally:
+        if bar is not None:
+            bar.close()
     rejected = ", ".join(f"{k}: {v}" for k, v in sorted((summary.reasons or {}).items())) or "none"
-    print(
+    lines = [
         f"{summary.n_bursts} bursts in {signal.size / fs:.4g} s of signal; {summary.n_accepted} accepted "
         f"({100 * summary.acceptance:.1f} %), preset {preset.name}; rejected: {rejected}; wrote {out}"
-    )
+    ]
     if model is not None:
-        print(omega_summary(omegas, model.name))
-    return 0
+        lines.append(omega_summary(omegas, model.name))
+    return lines
 
 
 def omega_summary(omegas: list[float], name: str, flagged: int | None = None) -> str:
@@ -403,7 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
         "(schema angvel.features.v1)\n",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    analyze.add_argument("input", help="1-D .npy signal (V), or an .h5 recording of `angvel measure`/`daemon`")
+    analyze.add_argument("inputs", nargs="+", metavar="INPUT",
+                         help="1-D .npy signal (V), or an .h5 recording of `angvel measure`/`daemon`; several with --out-dir")
     analyze.add_argument("--fs", type=_float, default=None, metavar="HZ",
                          help="sample rate, Hz (default: fs_hz of a sidecar INPUT.json, as `simulate stream` writes)")
     analyze.add_argument("--preset", default=None, choices=list(PRESETS),
@@ -414,11 +523,22 @@ def build_parser() -> argparse.ArgumentParser:
                          help="Ω regressor: default | paper-ideal | paper-mlp | FILE.onnx | none (stop after the fit)")
     analyze.add_argument("--seed", type=int, default=None,
                          help="seed of the random tails (default 0; for a recording, the recorded one)")
+    analyze.add_argument("--workers", type=int, default=None, metavar="N",
+                         help="processes that fit the bursts (N >= 1; default 1 with --scheduler processes: all "
+                              "in this process; all cores with local); the same bursts, order and results for every N")
+    analyze.add_argument("--scheduler", default="processes", metavar="SCHEDULER",
+                         help="where the fits run: processes (local worker processes, default) | local (a Dask "
+                              "LocalCluster) | tcp://host:port (a Dask scheduler); Dask needs the 'dist' extra")
     analyze.add_argument("--quiet", action="store_true", help="no progress bar")
-    analyze.add_argument("--out", required=True, help="output .jsonl")
+    out_group = analyze.add_mutually_exclusive_group()
+    out_group.add_argument("--out", default=None, metavar="FILE", help="output .jsonl of a single INPUT")
+    out_group.add_argument("--out-dir", default=None, metavar="DIR",
+                           help="write DIR/<input stem>.jsonl for every INPUT (created if missing) and print one "
+                                "summary line per input")
     analyze.set_defaults(func=cmd_analyze)
 
     from angvel.instrument.acquire.commands import add_subcommands as add_acquire
+    from angvel.instrument.design.commands import add_subcommands as add_design
     from angvel.instrument.regress.commands import add_subcommands as add_regress
     from angvel.instrument.regress.tradeoff import add_subcommands as add_tradeoff
     from angvel.instrument.validate.commands import add_subcommands as add_validate
@@ -426,6 +546,7 @@ def build_parser() -> argparse.ArgumentParser:
     add_acquire(sub)
     add_regress(sub, _float)
     add_tradeoff(sub)
+    add_design(sub)
     add_validate(sub)
     add_plugin_commands(sub)
 

@@ -207,23 +207,26 @@ def cmd_daemon(args: argparse.Namespace) -> int:
         return run_daemon(config, driver=rig.daq, record_dir=args.record_dir, status_file=args.status_file)
 
 
-def cmd_analyze_recording(args: argparse.Namespace) -> int:
-    """``angvel analyze RECORDING.h5``: re-analyze a recording with the live path's code and
-    any preset, scene or model; writes one JSON line per burst to ``args.out`` and prints a
-    summary. Returns 0. Raises RecordingFormatError, ParameterError, ModelError or
-    ModelMismatchError (the caller turns them into exit status 2)."""
+def analyze_recording_file(args: argparse.Namespace, path: str, out: Path, pool=None, desc: str = "analyze") -> list[str]:
+    """``angvel analyze RECORDING.h5``: re-analyze the recording ``path`` with the live path's
+    code and any preset, scene or model (``args``), the fits on ``pool`` (an open
+    :class:`~angvel.instrument.scheduler.WorkPool`; None: in this process); writes one JSON
+    line per burst to ``out`` — the same whatever the pool — and returns the summary lines
+    (bursts, then Ω with a model); a progress bar named ``desc`` unless ``args.quiet``.
+    Raises RecordingFormatError, ParameterError, ModelError or ModelMismatchError (the caller
+    turns them into exit status 2)."""
     import json
 
     from angvel.instrument.acquire.model import check_model_spec, load_predictor
-    from angvel.instrument.acquire.recording import analyze_recording, open_recording
-    from angvel.instrument.cli import omega_summary
+    from angvel.instrument.acquire.offline import analysis_plan, analyze_recording_on
+    from angvel.instrument.acquire.recording import open_recording
+    from angvel.instrument.cli import omega_summary, progress_bar
     from angvel.instrument.signal.features import FeatureSchema
     from angvel.instrument.signal.presets import FitPreset
     from angvel.instrument.sim.scene import load_scene
 
     predictor = load_predictor(check_model_spec(args.model))
-    out = Path(args.out)
-    with open_recording(args.input) as rec:
+    with open_recording(path) as rec:
         cfg = rec.config
         recorded_preset = FitPreset(**cfg["preset"]).name
         preset = args.preset
@@ -252,44 +255,42 @@ def cmd_analyze_recording(args: argparse.Namespace) -> int:
                           f"({'; '.join(verdict.outside)}): every estimate is flagged", file=sys.stderr)
             else:
                 predictor.check_scene(cfg["scene"]["hash"], cfg["scene"]["name"])
-        bar = None
-        if not args.quiet and len(rec.signal) >= 1_000_000:
-            from tqdm import tqdm
-
-            bar = tqdm(total=len(rec.signal), unit="S", unit_scale=True, desc="analyze", file=sys.stderr)
+        plan = analysis_plan(rec, preset, args.scene, seed=args.seed, predictor=predictor)
         n = accepted = 0
         reasons: dict[str, int] = {}
         omegas: list[float] = []
         flagged = 0
         schema_id = FeatureSchema.from_id(predictor.schema_id).id if predictor is not None else cfg["schema"]["id"]
         ident = predictor.identity if predictor is not None else {}
-        with open(out, "w") as fh:
-            for r in analyze_recording(rec, preset, args.scene, seed=args.seed, predictor=predictor,
-                                       progress=bar.update if bar else None):
-                rec_json = r.to_json(rec.fs)
-                rec_json["schema"] = schema_id
-                rec_json["model"], rec_json["model_sha256"] = ident.get("name"), ident.get("sha256")
-                fh.write(json.dumps(rec_json) + "\n")
-                n += 1
-                if r.accepted:
-                    accepted += 1
-                else:
-                    reasons[r.reason] = reasons.get(r.reason, 0) + 1
-                if r.has_omega:
-                    if r.flags:
-                        flagged += 1
+        bar = progress_bar(len(rec.signal), args.quiet, desc)
+        try:
+            with open(out, "w") as fh:
+                for r in analyze_recording_on(rec, plan, pool, predictor=predictor, progress=bar.update if bar else None):
+                    rec_json = r.to_json(rec.fs)
+                    rec_json["schema"] = schema_id
+                    rec_json["model"], rec_json["model_sha256"] = ident.get("name"), ident.get("sha256")
+                    fh.write(json.dumps(rec_json) + "\n")
+                    n += 1
+                    if r.accepted:
+                        accepted += 1
                     else:
-                        omegas.append(float(r.omega))  # type: ignore[arg-type]
-        if bar is not None:
-            bar.close()
+                        reasons[r.reason] = reasons.get(r.reason, 0) + 1
+                    if r.has_omega:
+                        if r.flags:
+                            flagged += 1
+                        else:
+                            omegas.append(float(r.omega))  # type: ignore[arg-type]
+        finally:
+            if bar is not None:
+                bar.close()
         dur = len(rec.signal) / rec.fs
     rejected = ", ".join(f"{k}: {v}" for k, v in sorted(reasons.items())) or "none"
     pct = 100 * accepted / n if n else 0.0
-    print(f"{n} bursts in {dur:.4g} s of recorded signal; {accepted} accepted ({pct:.1f} %), preset "
-          f"{chosen}; rejected: {rejected}; wrote {out}")
+    lines = [f"{n} bursts in {dur:.4g} s of recorded signal; {accepted} accepted ({pct:.1f} %), preset "
+             f"{chosen}; rejected: {rejected}; wrote {out}"]
     if predictor is not None:
-        print(omega_summary(omegas, predictor.name, flagged))
-    return 0
+        lines.append(omega_summary(omegas, predictor.name, flagged))
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:

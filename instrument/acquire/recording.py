@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import logging
-import math
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -24,13 +23,11 @@ import h5py
 import numpy as np
 
 from angvel.instrument.acquire.errors import RecordingFormatError
-from angvel.instrument.acquire.h5layout import FORMAT_NAME, FORMAT_VERSION, STATUS_NAMES, detector_settings_from_dict
-from angvel.instrument.acquire.results import FitTask, LiveResult, OmegaPredictor, attach_estimates, fit_task, flag_names
+from angvel.instrument.acquire.h5layout import FORMAT_NAME, FORMAT_VERSION, STATUS_NAMES
+from angvel.instrument.acquire.results import LiveResult, OmegaPredictor, flag_names
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.signal.analysis import BurstResult
-from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
-from angvel.instrument.signal.features import FeatureSchema
-from angvel.instrument.signal.presets import FitPreset, get_preset
+from angvel.instrument.signal.detector import Burst
+from angvel.instrument.signal.presets import FitPreset
 
 log = logging.getLogger(__name__)
 
@@ -304,90 +301,18 @@ def analyze_recording(
     detector starts afresh at its first sample), so bursts near its start may differ.
     Raises RecordingFormatError for an unreadable file, ParameterError for a bad preset/scene.
     """
+    # one implementation of the rules, shared with the pooled re-analysis (angvel analyze --workers)
+    from angvel.instrument.acquire.offline import analysis_plan, analyze_recording_on
+
     rec = source if isinstance(source, Recording) else open_recording(source)
     own = not isinstance(source, Recording)
     try:
-        cfg = rec.config
-        fs = rec.fs
-        if preset is None:
-            fit_preset = FitPreset(**cfg["preset"])
-        elif isinstance(preset, FitPreset):
-            fit_preset = preset
-        else:
-            fit_preset = get_preset(str(preset))
-        recorded_schema = FeatureSchema.from_id(cfg["schema"]["id"])
-        if scene is None:
-            settings = detector_settings_from_dict(cfg["detector"])
-            schema = recorded_schema
-        else:
-            from angvel.instrument.sim.scene import Scene, load_scene
-
-            sc = scene if isinstance(scene, Scene) else load_scene(scene)
-            tail = int(cfg["detector"].get("tail_seed", 0))
-            settings = DetectorSettings.for_scene(sc, fs=fs, tail_seed=tail)
-            schema = FeatureSchema(slots=sc.fit_slots, version=recorded_schema.version)
-        wanted = getattr(predictor, "schema_id", None)
-        if schema_version is None and wanted:
-            schema_version = FeatureSchema.from_id(wanted).version
-        if schema_version is not None and schema_version != schema.version:
-            schema = FeatureSchema(slots=schema.slots, version=int(schema_version))
-        if wanted and FeatureSchema.from_id(wanted).id != schema.id:
-            raise ParameterError(f"the predictor wants features {wanted!r}; this recording gives {schema.id!r}")
-        if settings.saturation_v is None:
-            # the DAQ's input range (recordings carry it): clipped bursts are rejected offline too
-            daq = cfg.get("daq") or {}
-            range_v = daq.get("range_v")
-            if isinstance(range_v, (int, float)) and range_v > 0 and not daq.get("float32_samples", False):
-                settings = replace(settings, saturation_v=float(range_v))
-        if seed is not None:
-            settings = replace(settings, tail_seed=int(seed))
-        if not math.isclose(settings.fs, fs, rel_tol=1e-12):
-            settings = replace(settings, fs=fs)
-        yield from _analyze(rec, settings, fit_preset, schema, predictor, chunk, progress, predict_batch)
+        plan = analysis_plan(rec, preset, scene, seed=seed, predictor=predictor, schema_version=schema_version)
+        yield from analyze_recording_on(rec, plan, None, predictor=predictor, chunk=chunk, progress=progress,
+                                        predict_batch=predict_batch)
     finally:
         if own:
             rec.close()
-
-
-def _analyze(
-    rec: Recording,
-    settings: DetectorSettings,
-    preset: FitPreset,
-    schema: FeatureSchema,
-    predictor: OmegaPredictor | None,
-    chunk: int,
-    progress: Callable[[int], None] | None,
-    predict_batch: int,
-) -> Iterator[LiveResult]:
-    det = BurstDetector(settings)
-    offset = rec.first_index
-    sequence = 0
-    pending: list[LiveResult] = []
-
-    def analyze(bursts: list[Burst]) -> Iterator[LiveResult]:
-        nonlocal sequence, pending
-        for b in bursts:
-            if offset:
-                b = _shift(b, offset)
-            if b.ok:
-                res = fit_task(FitTask(b, settings.fs, schema, preset, settings.tail_seed))
-            else:
-                res = BurstResult(b, None, None)
-            pending.append(LiveResult(sequence, res))
-            sequence += 1
-            if len(pending) >= predict_batch:
-                yield from attach_estimates(pending, predictor)
-                pending = []
-
-    n = len(rec.signal)
-    for a in range(0, n, chunk):
-        block = rec.signal.read(a, a + chunk)
-        yield from analyze(det.push(block))
-        if progress is not None:
-            progress(block.size)
-    yield from analyze(det.finish())
-    if pending:
-        yield from attach_estimates(pending, predictor)
 
 
 def _shift(b: Burst, offset: int) -> Burst:

@@ -629,7 +629,7 @@ def write_study(result: StudyResult) -> tuple[Path, Path, Path | None]:
     colours = plt.get_cmap("tab20").colors  # 20 distinct colours: a study of >10 designs stays readable
     for k, r in enumerate(result.results):
         lim = [b for b in r["information_limit"]["bins"] if "rms_relative" in b]
-        line = axes[0].plot([b["centre"] for b in lim], [100 * b["rms_relative"] for b in lim], "-o", ms=2,
+        line = axes[0].plot([b["centre"] for b in lim], [100 * b["rms_relative"] for b in lim], marker="o", ms=2,
                             label=r["name"], color=colours[(2 * k) % 20 + (k // 10) % 2],
                             ls="-" if k < 20 else "--")[0]
         q = [b for b in r["quick_model"]["bins"] if "rel_std" in b]

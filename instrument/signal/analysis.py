@@ -6,15 +6,18 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, replace
-from typing import Callable, Iterable, Iterator
+from typing import TYPE_CHECKING, Callable, Iterable, Iterator
 
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.signal.detector import Burst, BurstDetector, DetectorSettings
+from angvel.instrument.signal.detector import Burst, DetectorSettings
 from angvel.instrument.signal.features import FeatureSchema, feature_vector
 from angvel.instrument.signal.fitter import GaussianFit, fit_burst
 from angvel.instrument.signal.presets import FitPreset
+
+if TYPE_CHECKING:
+    from angvel.instrument.scheduler import WorkPool
 
 
 @dataclass(frozen=True, eq=False)
@@ -135,22 +138,23 @@ def analyze_signal(
     preset: FitPreset,
     chunk: int = 1 << 18,
     progress: Callable[[int], None] | None = None,
+    pool: "WorkPool | None" = None,
 ) -> Iterator[BurstResult]:
-    """Detect and parameterize every burst of a whole signal, in order of time.
+    """Detect and parameterize every burst of a whole signal (1-D, V, sampled at
+    ``settings.fs`` Hz; a memory-mapped array is read ``chunk`` samples at a time), in order
+    of time.
 
-    The signal is streamed through :class:`BurstDetector` in chunks (results are identical to
-    one batch call); ``progress`` is called with the number of samples consumed per chunk.
+    The signal is streamed through one :class:`~angvel.instrument.signal.detector.BurstDetector` in chunks (results are identical to
+    one batch call); ``progress`` is called with the number of samples of each chunk once its
+    bursts are yielded. pool: an open :class:`~angvel.instrument.scheduler.WorkPool` to fit on
+    (:func:`angvel.instrument.signal.batch.analyze_blocks`: the same results in the same
+    order; default: in this process). Raises ParameterError for a signal that is not 1-D real
+    numbers, or a bad ``fs``.
     """
+    from angvel.instrument.signal.batch import analyze_blocks, signal_blocks
+
     x, fs = check_signal(signal, settings.fs)
-    det = BurstDetector(settings)
-    for a in range(0, x.size, chunk):
-        block = x[a : a + chunk]
-        for burst in det.push(block):
-            yield analyze_burst(burst, fs, schema, preset, settings.tail_seed)
-        if progress is not None:
-            progress(block.size)
-    for burst in det.finish():
-        yield analyze_burst(burst, fs, schema, preset, settings.tail_seed)
+    yield from analyze_blocks(signal_blocks(x, chunk), settings, schema, preset, pool, progress=progress)
 
 
 @dataclass
