@@ -155,6 +155,7 @@ class BurstModel:
         self._x = x
         self._y_up = y[::-1].copy()  # the spline wants increasing coordinates: rows bottom-up
         self._fields: OrderedDict[float, _SmoothField] = OrderedDict()
+        self._timing = Simulator(scene)  # the simulator's sample count of a pass (it builds no field)
 
     def _field(self, radius: float) -> _SmoothField:
         key = round(float(radius), 9)
@@ -271,14 +272,13 @@ class BurstModel:
         """The burst parameters of an arc transit as the simulator samples it: θ₀ at the
         grid entry, as many samples as it takes. Raises TrajectoryError if it never crosses
         the grid."""
-        sim = Simulator(self.scene, cache=None)
         gp = trajectory.grid_pass(self.scene.grid)
         if gp is None:
             raise TrajectoryError(f"trajectory {trajectory.describe()} never crosses the grid")
         cx, cy = trajectory.centre
         return BurstParameters(
             omega=trajectory.omega, theta0=gp.start, R=trajectory.R, centre_x=cx, centre_y=cy,
-            n_samples=sim.sample_count(gp), amplitude=amplitude, offset=offset,
+            n_samples=self._timing.sample_count(gp), amplitude=amplitude, offset=offset,
             particle_radius=self.scene.particle.radius if particle_radius is None else particle_radius,
             waist=waist,
         )

@@ -71,6 +71,15 @@ def _check_p(p: object) -> int:
     return value
 
 
+def _check_gaussians(g: object) -> int:
+    """A beam's ``gaussians`` (how many Gaussians the burst fit may use): an integer >= 1.
+    Raises ParameterError naming the value otherwise."""
+    value = integer("beam.gaussians", g)
+    if value < 1:
+        raise ParameterError(f"beam.gaussians must be >= 1, got {value}")
+    return value
+
+
 def lg_log_radial_intensity(s: np.ndarray, l: int, p: int) -> np.ndarray:
     """log |u(s)|² of the LG_p^l radial profile as a function of s = 2ρ²/w0².
 
@@ -225,10 +234,7 @@ class FringeBeam(Beam):
         object.__setattr__(self, "angle", finite_float("beam.angle", self.angle))
         object.__setattr__(self, "w0", positive_float("beam.w0", self.w0))
         if self.gaussians is not None:
-            g = integer("beam.gaussians", self.gaussians)
-            if g < 1:
-                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
-            object.__setattr__(self, "gaussians", g)
+            object.__setattr__(self, "gaussians", _check_gaussians(self.gaussians))
 
     def intensity(self, x: np.ndarray, y: np.ndarray) -> np.ndarray:
         x = np.asarray(x, dtype=np.float64)
@@ -297,10 +303,7 @@ class ImageBeam(Beam):
         object.__setattr__(self, "image", img)
         object.__setattr__(self, "scale", positive_float("beam.scale", self.scale))
         if self.gaussians is not None:
-            g = integer("beam.gaussians", self.gaussians)
-            if g < 1:
-                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
-            object.__setattr__(self, "gaussians", g)
+            object.__setattr__(self, "gaussians", _check_gaussians(self.gaussians))
         if self.petal_radius is not None:
             object.__setattr__(self, "petal_radius", positive_float("beam.petal_radius", self.petal_radius))
         digest = hashlib.sha256(img.tobytes() + repr(img.shape).encode()).hexdigest()
@@ -510,9 +513,7 @@ class SuperpositionBeam(Beam):
         if self.gaussians is None:
             g = max(1, 2 * max(abs(m.l) for m in self._lit_modes))
         else:
-            g = integer("beam.gaussians", self.gaussians)
-            if g < 1:
-                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
+            g = _check_gaussians(self.gaussians)
         object.__setattr__(self, "gaussians", g)
         object.__setattr__(self, "_peak", _superposition_peak(self._lit_modes))
         object.__setattr__(self, "_extent", self.w0 * _superposition_extent(self._lit_modes, self._peak))
@@ -760,10 +761,7 @@ class RandomPhaseBeam(Beam):
             raise ParameterError(f"beam.field_stop must be >= 1.5 (× the lit radius), got {self.field_stop!r}")
         object.__setattr__(self, "field_stop", stop)
         if self.gaussians is not None:
-            g = integer("beam.gaussians", self.gaussians)
-            if g < 1:
-                raise ParameterError(f"beam.gaussians must be >= 1, got {g}")
-            object.__setattr__(self, "gaussians", g)
+            object.__setattr__(self, "gaussians", _check_gaussians(self.gaussians))
         self._build()
 
     # -- the SLM plane ---------------------------------------------------------------------------
