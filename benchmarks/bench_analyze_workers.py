@@ -78,7 +78,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--minutes", type=float, default=10.0, help="length of the simulated recording (default 10)")
     ap.add_argument("--seed", type=int, default=0, help="seed of the simulated flow (default 0)")
-    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts; the first is the reference")
+    ap.add_argument("--workers", default="1,2", help="comma-separated worker counts, repeats allowed (1,1,2: is one worker the same from run to run?); the first is the reference")
     ap.add_argument("--model", default="default", help="--model of angvel analyze (default: the bundled default)")
     ap.add_argument("--scheduler", default="processes", help="--scheduler of angvel analyze (default processes)")
     ap.add_argument("--input", type=Path, default=None, help="analyze this recording or .npy signal instead")
@@ -100,8 +100,8 @@ def main() -> None:
             print(f"wrote {source} ({n / 1e6:.4g} M samples, {source.stat().st_size / 2**20:.0f} MiB) in "
                   f"{time.perf_counter() - t0:.1f} s", flush=True)
         rows = []
-        for w in counts:
-            out = work / f"workers-{w}.jsonl"
+        for i, w in enumerate(counts):
+            out = work / f"run{i}-workers-{w}.jsonl"
             wall, cpu = run_analyze(source, out, w, args.model, args.scheduler)
             with open(out) as fh:
                 bursts = sum(1 for _ in fh)

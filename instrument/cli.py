@@ -246,8 +246,7 @@ def cmd_analyze(args: argparse.Namespace) -> int:
     """``angvel analyze INPUT... (--out FILE | --out-dir DIR)``: detect, fit and parameterize
     (and with a model, estimate Ω for) every burst of each input — a .npy signal or an .h5
     recording — with the fits on ``--workers`` / ``--scheduler``'s pool; the output of each
-    input is the same whatever the pool (up to the round-off of rare ill-conditioned fits,
-    which differs from run to run anyway: :mod:`angvel.instrument.signal.batch`). Prints a
+    input is the same, byte for byte, whatever the pool (:mod:`angvel.instrument.signal.batch`). Prints a
     summary per input (one line each with ``--out-dir``). Returns 0. Raises ParameterError
     (SchedulerError, RecordingFormatError, ModelError, ModelMismatchError) for bad arguments
     or inputs; ``cli.main`` turns them into exit status 2."""

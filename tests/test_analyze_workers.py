@@ -2,10 +2,9 @@
 recording spread over a work pool give byte for byte the output of one worker, in the same
 order (issue 14); several inputs at once; bad values are refused, naming them.
 
-The inputs are short (some 40 bursts each): about one fit in a thousand is ill-conditioned
-enough for the memory layout of the process to change its last digits from run to run
-(:mod:`angvel.instrument.signal.batch`), and these inputs have none — their outputs were the
-same over repeated runs with 1 and 2 workers."""
+The inputs are short (some 40 bursts each). A fit does not depend on what lies in the
+process's memory (fitter.MINPACK_PAD; tests/test_signal_fitter.py fits bursts on which it once
+did), so no input is exempt; benchmarks/bench_analyze_workers.py compares a 10-minute recording."""
 
 from __future__ import annotations
 

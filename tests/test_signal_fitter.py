@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -24,6 +25,8 @@ from angvel.instrument.sim.trajectory import ArcTrajectory
 
 BAL = PRESETS["balanced"]
 SCHEMA = FeatureSchema(8)
+
+DATA = Path(__file__).parent / "data"
 
 
 def gaussians(t, h, amps, mus, sigmas):
@@ -286,3 +289,52 @@ def test_fixed_k_uses_every_slot_whatever_the_noise(sigma):
         assert fixed.n_gaussians == 8 and fixed.n_gaussians_first == 2
     if sigma == 0.0:
         assert paper.n_gaussians < 8
+
+
+def _fits_with_a_cluttered_heap(samples, noise, fs, rounds=30):
+    """The distinct fits (widths and amplitudes, bit for bit) of one burst, each fitted while
+    a different, seeded set of arrays filled with 0, ±1e300 or 3 lies around it in the heap."""
+    rng = np.random.default_rng(1)
+    fits = set()
+    for r in range(rounds):
+        fill = (0.0, 1e300, -1e300, 3.0)[r % 4]
+        clutter = [np.full(int(k), fill) for k in rng.integers(1, 5000, size=int(rng.integers(0, 30)))]
+        fit = fit_burst(samples, fs, noise[0], noise[1], 8, get_preset("fast"), fixed_k=True)
+        del clutter
+        assert fit.accepted
+        fits.add(fit.width.tobytes() + fit.amplitude.tobytes() + fit.centre.tobytes())
+    return fits
+
+
+def test_a_fit_does_not_depend_on_what_lies_in_the_heap():
+    """Three paper-scene bursts (from a simulated recording) on which SciPy 1.17.1's MINPACK
+    reads past its Jacobian (qrfac renorming the last pivot column): without the pad
+    (fitter.MINPACK_PAD) each gave two different fits depending on the arrays around it; with
+    it every fit is the same to the bit (docs/signal.md, "Fitter")."""
+    data = np.load(DATA / "minpack_heap_bursts.npz")
+    for i in range(3):
+        fits = _fits_with_a_cluttered_heap(data[f"samples_{i}"], data[f"noise_{i}"], float(data["fs"]))
+        assert len(fits) == 1, f"burst {i}: {len(fits)} different fits"
+
+
+def test_the_minpack_pad_leaves_the_fit_as_it_was():
+    """The pad is orthogonal to the problem: its parameter stays exactly 0, and a fit of the
+    padded problem equals a fit of the bare one (where the bare one is not disturbed by the
+    read past its Jacobian) to the bit."""
+    from scipy import optimize
+
+    fs = 1e5
+    t = np.arange(300) / fs
+    y = gaussians(t, 0.02, [0.5, 1.0, -0.2, 0.7], [8e-4, 1.3e-3, 1.7e-3, 2.2e-3], [2e-4, 3e-4, 1e-4, 2.5e-4])
+    y = y + np.random.default_rng(7).normal(0.0, 0.01, t.size)
+    u = np.arange(t.size, dtype=np.float64)
+    problem = F._VarPro(u, y, np.sqrt(np.abs(y) + 0.05))
+    x0 = np.array([75.0, 135.0, 165.0, 215.0] + [math.log(15.0)] * 4)
+    bare = optimize.leastsq(problem.residual, x0, Dfun=problem.jacobian, ftol=1e-6, xtol=1e-6, gtol=0.0, maxfev=60)[0]
+    padded = optimize.leastsq(
+        problem.residual_padded, np.append(x0, 0.0), Dfun=problem.jacobian_padded, ftol=1e-6, xtol=1e-6,
+        gtol=0.0, maxfev=60,
+    )[0]
+    assert padded[-1] == 0.0
+    assert padded[:-1].tobytes() == bare.tobytes()
+    assert not np.allclose(bare, x0)  # the fit moved: the comparison is of a real fit

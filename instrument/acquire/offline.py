@@ -9,8 +9,7 @@ streams the recorded samples through the shared fan-out
 (:func:`angvel.instrument.signal.batch.analyze_blocks`: detection here, fits on the pool,
 results in burst order) and attaches the predictor's estimates in batches, as the live path
 and ``analyze_recording`` do, so its results equal ``analyze_recording``'s whatever the pool
-(tests/test_analyze_workers.py checks it record by record; the round-off of rare
-ill-conditioned fits aside: :mod:`angvel.instrument.signal.batch`).
+(tests/test_analyze_workers.py checks it record by record: :mod:`angvel.instrument.signal.batch`).
 
 :func:`record_simulated_stream` writes a recording of a scene's simulated flow as the virtual
 bench's DAQ would record it (F32 samples, the scene's detector settings), without running the

@@ -118,8 +118,9 @@ def simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec, 
 
     BLAS runs on one thread here: a multi-threaded BLAS sums in an order that depends on how it
     splits the work, and a fit that ends on another iterate moved r² by ~3e-9 (1 row in ~900),
-    so a set was not the same bit for bit from one run to the next. The chunks themselves run in
-    parallel, so nothing is lost."""
+    so a set was not the same bit for bit from one run to the next (the fits' other dependence,
+    on what lies in the heap, is gone with :data:`angvel.instrument.signal.fitter.MINPACK_PAD`).
+    The chunks themselves run in parallel, so nothing is lost."""
     from threadpoolctl import threadpool_limits
 
     with threadpool_limits(limits=1, user_api="blas"):

@@ -17,15 +17,10 @@ Nothing depends on which worker fits a burst or when: the fitter draws nothing a
 the extra parameterizations' tails come from a generator seeded by (tail seed, the burst's
 core start, 1), the detector's tails by (tail seed, core start), and every fit runs with
 BLAS limited to one thread (:func:`fit_bursts`), in this process and in the workers alike
-(Dask's workers start with one BLAS thread anyway).
-
-One limit, older than the workers: about one fit in a thousand is so ill-conditioned that
-round-off steers it, and the fit's linear algebra rounds differently with the memory layout
-of the process (where its arrays happen to lie), which differs between processes and even
-between two runs of one command with one worker. Such a burst's fit parameters and features
-can differ in their last digits (Ω by ~1e-6 relative, rarely up to 1e-3) from run to run
-whatever the pool; its detection, verdict and flags do not (benchmarks/bench_analyze_workers.py
-counts the records that differ).
+(Dask's workers start with one BLAS thread anyway), and a fit does not depend on what else
+lies in the process's memory (:data:`angvel.instrument.signal.fitter.MINPACK_PAD`). So the
+results are the same to the bit whatever the pool (benchmarks/bench_analyze_workers.py
+compares the output files byte for byte).
 """
 
 from __future__ import annotations
@@ -130,8 +125,8 @@ def analyze_blocks(
 ) -> Iterator[BurstResult]:
     """Detect and parameterize every burst of a stream of sample ``blocks`` (1-D, V, in
     order), yielding one :class:`~angvel.instrument.signal.analysis.BurstResult` per burst in
-    order of time — the same results, in the same order, whatever ``pool`` runs the fits (up
-    to the round-off of ill-conditioned fits: module docstring).
+    order of time — the same results, to the bit, in the same order, whatever ``pool`` runs
+    the fits (module docstring).
 
     settings: the detector's (its ``fs`` in Hz and ``tail_seed`` are the fit's too); schema,
     preset: the feature schema and fitter preset; pool: a :class:`~angvel.instrument.scheduler.WorkPool`

@@ -21,6 +21,14 @@ Reaching 2|l| Gaussians without meeting that is not itself a rejection; the r² 
 
 Feature schema v3 asks for ``fixed_k=True``: always 2|l| Gaussians, so that K (and with it
 the slots) does not follow the noise level (docs/signal.md, "Fitter").
+
+Determinism: the unbounded fits go through MINPACK's Levenberg–Marquardt (scipy's leastsq) on
+a problem padded with one extra parameter and residual (:data:`MINPACK_PAD`), because SciPy's
+C translation of MINPACK (1.15 on; seen in 1.17.1) reads one element past the end of its
+Jacobian buffer when ``qrfac`` recomputes the norm of the last column (``enorm(m-j, …)`` where
+MINPACK's Fortran takes m−j−1 elements), so the fit of ~1 burst in 1000 depended on what
+happened to lie in the heap. The pad makes that element an exact zero and leaves every other
+operation of the fit as it was (docs/signal.md, "Fitter").
 """
 
 from __future__ import annotations
@@ -43,6 +51,15 @@ REASON_R2 = "r² too low"
 REASON_R2_MAXG = "r² too low with 2|l| Gaussians (needs more)"
 
 R2_MIN = 0.9
+
+#: The pad of the Levenberg–Marquardt problem: its one Jacobian entry (dimensionless, as the
+#: weighted, normalized residuals). The pad parameter p enters one extra residual MINPACK_PAD·p
+#: and nothing else, so J_pad = [[J, 0], [0, MINPACK_PAD]] stays block-diagonal through MINPACK's
+#: Householder QR; its gradient and step are exactly 0, so p stays at its start, 0. Below the
+#: norm of any column of a real fit that is not exactly 0 (so column pivoting takes it last; a
+#: column of an exactly vanishing Gaussian is never renormed) and still a normal float64 (MINPACK
+#: never squares it unscaled: enorm scales small values, the rest are ratios).
+MINPACK_PAD = 1e-300
 
 
 @dataclass(frozen=True)
@@ -131,6 +148,22 @@ class _VarPro:
         self.z, self.phi, self.c, self.wb = z, phi, c, wb
         self.r = wb @ c - self.swy
 
+    def residual_padded(self, theta_pad: np.ndarray) -> np.ndarray:
+        """The residual of the padded problem (θ, p): r(θ) and MINPACK_PAD·p (see MINPACK_PAD)."""
+        self._solve(theta_pad[:-1])
+        out = np.empty(self.r.size + 1)
+        out[:-1] = self.r
+        out[-1] = MINPACK_PAD * theta_pad[-1]
+        return out
+
+    def jacobian_padded(self, theta_pad: np.ndarray) -> np.ndarray:
+        """The Jacobian of the padded problem: [[J(θ), 0], [0, MINPACK_PAD]]."""
+        jac = self.jacobian(theta_pad[:-1])
+        out = np.zeros((jac.shape[0] + 1, jac.shape[1] + 1))
+        out[:-1, :-1] = jac
+        out[-1, -1] = MINPACK_PAD
+        return out
+
     def residual(self, theta: np.ndarray) -> np.ndarray:
         self._solve(theta)
         return self.r
@@ -167,12 +200,14 @@ def _least_squares(problem: _VarPro, x0: np.ndarray, preset: FitPreset, n: int) 
     scipy's leastsq, which has the least overhead per call), or trust-region reflective inside
     a box (centres within the burst ± 25 %, widths 0.3 point … 2n)."""
     if not preset.bounded:
+        # On the padded problem (MINPACK_PAD): the same fit, without the read past the
+        # Jacobian that made ~1 fit in 1000 depend on the heap.
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # leastsq's cov_x, unused
             x, _, info, _, ier = optimize.leastsq(
-                problem.residual, x0, Dfun=problem.jacobian, full_output=True, ftol=preset.tol,
-                xtol=preset.tol, gtol=0.0, maxfev=preset.max_nfev,
+                problem.residual_padded, np.append(x0, 0.0), Dfun=problem.jacobian_padded,
+                full_output=True, ftol=preset.tol, xtol=preset.tol, gtol=0.0, maxfev=preset.max_nfev,
             )
-        return _FitOutcome(np.asarray(x, dtype=np.float64), int(info["nfev"]), ier in (1, 2, 3, 4, 5))
+        return _FitOutcome(np.array(x[:-1], dtype=np.float64), int(info["nfev"]), ier in (1, 2, 3, 4, 5))
     k = x0.size // 2
     lower = np.concatenate([np.full(k, -0.25 * n), np.full(k, math.log(0.3))])
     upper = np.concatenate([np.full(k, 1.25 * n), np.full(k, math.log(2.0 * n))])
