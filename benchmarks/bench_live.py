@@ -2,7 +2,12 @@
 
     python benchmarks/bench_live.py [--paced-seconds 60 | --long] [--trial-seconds 8]
                                     [--flow-rate 300] [--preset fast] [--model default]
+                                    [--scene paper] [--replay] [--frame N] [--min-bursts B]
                                     [--device-in-process]
+
+    # 1 MS/s (issue 12): the paper scene ten times faster, its model, a replayed stream
+    python benchmarks/bench_live.py --scene paper-1ms --model paper-1ms --replay --skip-sweep \
+        --paced-seconds 120 --flow-rate 400 --frame 4096 --min-bursts 200
 
 1. Free-running sweep. The simulated DAQ (paper scene, 100 kS/s stream, 4096-sample F32
    frames) runs free (it sends as fast as the host reads); the acquisition thread paces its
@@ -20,8 +25,14 @@
 
 The device runs in a child process by default (a real DAQ is a separate machine; the child
 costs one of the two cores all the same); ``--device-in-process`` runs it as a thread here,
-as the virtual bench of ``angvel measure`` does. Targets: ≥ 5× real time at 100 kS/s
-sustained; p99 latency < 200 ms. Not part of the test suite (timings on shared machines vary).
+as the virtual bench of ``angvel measure`` does. ``--replay`` writes the device's stream to a
+file first and has the device send that file (:mod:`angvel.drivers.daq.sim.replay`): making the
+flow then costs the device nothing while it streams, so at 1 MS/s the second core is the live
+path's. ``--scene`` sets the rate (the scene's fs; the paced flow's slowest Ω scales with it);
+above 250 kS/s the device is the fast simulated model, SIM-DAQ-2. Targets: ≥ 5× real time at
+100 kS/s sustained; paced, zero lost samples and skipped bursts, p99 latency < 200 ms and at least
+``--min-bursts`` bursts/s (100; 200 at 1 MS/s). Not part of the test suite (timings on shared
+machines vary).
 """
 
 from __future__ import annotations
@@ -42,6 +53,8 @@ import numpy as np  # noqa: E402
 from angvel.drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
 from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
 from angvel.drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
+from angvel.drivers.daq.sim.replay import write_replay  # noqa: E402
+from angvel.instrument.sim.stream import FlowStream  # noqa: E402
 from angvel.instrument.acquire.recorder import RecordingSettings  # noqa: E402
 from angvel.instrument.acquire.rig import virtual_bench  # noqa: E402
 from angvel.instrument.acquire.session import LiveSession  # noqa: E402
@@ -49,40 +62,51 @@ from angvel.instrument.acquire.worker import ProcessingSettings, make_fit_pool  
 from angvel.instrument.signal.detector import DetectorSettings  # noqa: E402
 from angvel.instrument.sim.scene import FlowSettings, Scene, load_scene  # noqa: E402
 
-RATE = 100_000.0
-
-
-#: Slowest Ω of the paced run's flow, rad/s: slow particles make long transits with nulls of
-#: up to 7.6 ms between petals, and two transits closer than that cannot be told apart, so
-#: the paper scene's flow cannot carry 100 separable transits per second (~55 /s at most).
+#: Slowest Ω of the paced run's flow at 100 kS/s, rad/s (× the rate / 100 kS/s at other rates):
+#: slow particles make long transits with nulls of up to 7.6 ms between petals, and two
+#: transits closer than that cannot be told apart, so the paper scene's flow cannot carry 100
+#: separable transits per second (~55 /s at most).
 FAST_OMEGA_MIN = 300.0
 
 
-def flow_scene(rate_hz: float | None) -> Scene:
-    """The paper scene (None), or — for the paced run — the paper scene with Ω in
-    [FAST_OMEGA_MIN, 1040] rad/s and the flow's arrival rate ``rate_hz`` (1/s)."""
-    scene = load_scene("paper")
+def flow_scene(name: str, rate_hz: float | None) -> Scene:
+    """The scene ``name`` (rate_hz None), or — for the paced run — that scene with Ω from
+    FAST_OMEGA_MIN (scaled to its rate) to its top and the flow's arrival rate ``rate_hz`` (1/s)."""
+    scene = load_scene(name)
     if rate_hz is None:
         return scene
     return replace(
         scene,
-        training=replace(scene.training, omega=(FAST_OMEGA_MIN, scene.training.omega[1])),
+        training=replace(scene.training, omega=(FAST_OMEGA_MIN * scene.fs / 1e5, scene.training.omega[1])),
         flow=FlowSettings(rate_hz=rate_hz, min_gap_fraction=scene.flow.min_gap_fraction),
     )
 
 
 class Device:
-    """A simulated DAQ in a child process (or a thread here) and the port to open."""
+    """A simulated DAQ in a child process (or a thread here) and the port to open; with
+    ``replay_s`` it sends that many seconds of the flow written to ``folder`` beforehand."""
 
-    def __init__(self, paced: bool, frame_samples: int, flow_rate: float | None, seed: int, in_process: bool) -> None:
+    def __init__(self, scene_name: str, paced: bool, frame_samples: int, flow_rate: float | None, seed: int,
+                 in_process: bool, replay_s: float | None = None, folder: Path | None = None) -> None:
         self.proc = None
         self.dev = None
+        scene = flow_scene(scene_name, flow_rate)
+        daq_model = "SIM-DAQ-2" if scene.fs > 250_000.0 else "SIM-DAQ-1"
+        options = dict(paced=paced, frame_samples=frame_samples, daq_model=daq_model)
+        if replay_s is not None:
+            assert folder is not None
+            n = int(round(replay_s * scene.fs))
+            t0 = time.perf_counter()
+            stream = FlowStream(scene, np.random.default_rng(seed))
+            path = write_replay(folder / f"replay-{seed}.npy", n, stream.read)
+            print(f"replay: {n / 1e6:.4g} M samples of the flow written in {time.perf_counter() - t0:.1f} s "
+                  f"({path.stat().st_size / 2**20:.0f} MiB)", flush=True)
+            options["replay"] = str(path)
         if in_process:
-            self.dev = SimulatedSerialDaq(flow_scene(flow_rate), np.random.default_rng(seed), paced=paced,
-                                          frame_samples=frame_samples)
+            self.dev = SimulatedSerialDaq(scene, np.random.default_rng(seed), **options)
             self.port = self.dev.port
         else:
-            self.proc = SimulatedDaqProcess(flow_scene(flow_rate), seed, paced=paced, frame_samples=frame_samples)
+            self.proc = SimulatedDaqProcess(scene, seed, **options)
             self.port = self.proc.port
 
     def close(self) -> None:
@@ -92,10 +116,12 @@ class Device:
             self.proc.close()
 
 
-def run_once(port: str, pool, detector: DetectorSettings, preset: str, model: str, seconds: float,
-             throttle: float | None, folder: Path, tag: str, max_queued: int) -> dict:
-    """One live run on the device at ``port``; returns its status plus timing."""
-    rig = virtual_bench(preset=preset, model=model)
+def run_once(port: str, pool, detector: DetectorSettings, args, seconds: float,
+             throttle: float | None, folder: Path, tag: str) -> dict:
+    """One live run on the device at ``port`` (scene, preset, model and queue from ``args``);
+    returns its status plus timing."""
+    rig = virtual_bench(scene=args.scene, preset=args.preset, model=args.model)
+    max_queued = args.max_queued
     path = folder / f"{tag}.h5"
     session = LiveSession(
         rig,
@@ -144,11 +170,17 @@ def main() -> None:
     ap.add_argument("--device-in-process", action="store_true")
     ap.add_argument("--skip-sweep", action="store_true")
     ap.add_argument("--skip-paced", action="store_true")
+    ap.add_argument("--scene", default="paper", help="the flow's scene; its fs is the rate (paper-1ms: 1 MS/s)")
+    ap.add_argument("--replay", action="store_true",
+                    help="the device sends a stream written beforehand instead of simulating it while it streams")
+    ap.add_argument("--frame", type=int, default=256, help="samples per DAQ frame of the paced run (default 256)")
+    ap.add_argument("--min-bursts", type=float, default=100.0, help="bursts/s the paced run must hold (default 100)")
     args = ap.parse_args()
+    args.rate = load_scene(args.scene).fs
     paced_s = 600.0 if args.long else args.paced_seconds
     print(f"cores: {os.cpu_count()}, preset {args.preset}, model {args.model}, fit processes 2, device "
           f"{'in this process' if args.device_in_process else 'in a child process'}", flush=True)
-    detector = DetectorSettings.for_scene(load_scene("paper"), fs=RATE)
+    detector = DetectorSettings.for_scene(load_scene(args.scene))
     pool = make_fit_pool(2)
     folder = Path(tempfile.mkdtemp(prefix="bench_live_"))
     try:
@@ -170,18 +202,18 @@ def sweep(args, pool, detector, folder: Path) -> None:
            f"{'p50 ms':>7} {'p99 ms':>7}  sustained"
     print(head)
     print("-" * len(head))
-    dev = Device(False, 4096, None, 1, args.device_in_process)
+    dev = Device(args.scene, False, 4096, None, 1, args.device_in_process,
+                 replay_s=4 * args.trial_seconds if args.replay else None, folder=folder)
     best = None
     try:
         rates = [200e3, 400e3, 600e3, 800e3, 1.2e6, 1.6e6, 2.4e6, 3.2e6, 4.8e6]
         last_ok, first_bad = None, None
         k = 0
         for r in rates:
-            st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, r, folder, f"sweep{k}",
-                          args.max_queued)
+            st = run_once(dev.port, pool, detector, args, args.trial_seconds, r, folder, f"sweep{k}")
             k += 1
             res = row(st, r)
-            print_row(res)
+            print_row(res, args.rate)
             if res[-1]:
                 last_ok, best = r, res
             else:
@@ -190,49 +222,48 @@ def sweep(args, pool, detector, folder: Path) -> None:
         if last_ok is not None and first_bad is not None:
             for _ in range(2):
                 mid = 0.5 * (last_ok + first_bad)
-                st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, mid, folder, f"sweep{k}",
-                              args.max_queued)
+                st = run_once(dev.port, pool, detector, args, args.trial_seconds, mid, folder, f"sweep{k}")
                 k += 1
                 res = row(st, mid)
-                print_row(res)
+                print_row(res, args.rate)
                 if res[-1]:
                     last_ok, best = mid, res
                 else:
                     first_bad = mid
-        st = run_once(dev.port, pool, detector, args.preset, args.model, args.trial_seconds, None, folder, "unpaced",
-                      args.max_queued)
-        print_row(row(st, None))
+        st = run_once(dev.port, pool, detector, args, args.trial_seconds, None, folder, "unpaced")
+        print_row(row(st, None), args.rate)
     finally:
         dev.close()
     if best is not None:
-        print(f"highest sustained: {best[1] / 1e3:.0f} kS/s = {best[1] / RATE:.1f}x real time at 100 kS/s, "
+        print(f"highest sustained: {best[1] / 1e3:.0f} kS/s = {best[1] / args.rate:.1f}x real time at {args.rate / 1e3:g} kS/s, "
               f"{best[2]:.0f} bursts/s processed (recorded + detected + fitted, zero overruns, zero skipped)")
     else:
         print("no rate sustained")
 
 
-def print_row(r: tuple) -> None:
+def print_row(r: tuple, fs: float) -> None:
     target, rate, bps, skipped, overruns, lost, p50, p99, ok = r
     t = f"{target / 1e3:.0f}k" if target else "unpaced"
-    print(f"{t:>10} {rate / 1e3:9.0f}k {rate / RATE:6.1f} {bps:9.1f} {skipped:8d} {overruns:9d} {lost:6d} "
+    print(f"{t:>10} {rate / 1e3:9.0f}k {rate / fs:6.1f} {bps:9.1f} {skipped:8d} {overruns:9d} {lost:6d} "
           f"{(p50 or 0) * 1e3:7.0f} {(p99 or 0) * 1e3:7.0f}  {'yes' if ok else 'no'}", flush=True)
 
 
 def paced(args, pool, detector, folder: Path, seconds: float) -> None:
-    print(f"\n2. paced 100 kS/s (256-sample frames), flow arrival rate {args.flow_rate:g} /s, {seconds:g} s, "
-          "recorded + detected + fitted", flush=True)
-    scene = flow_scene(args.flow_rate)
-    detector = DetectorSettings.for_scene(scene, fs=RATE)
-    print(f"flow: paper scene with Ω in [{FAST_OMEGA_MIN:g}, {scene.training.omega[1]:g}] rad/s; "
+    print(f"\n2. paced {args.rate / 1e3:g} kS/s ({args.frame}-sample frames), flow arrival rate {args.flow_rate:g} /s, "
+          f"{seconds:g} s, recorded + detected + fitted{', replayed' if args.replay else ''}", flush=True)
+    scene = flow_scene(args.scene, args.flow_rate)
+    detector = DetectorSettings.for_scene(scene)
+    print(f"flow: scene {args.scene} with Ω in [{scene.training.omega[0]:g}, {scene.training.omega[1]:g}] rad/s; "
           f"detector long rect {detector.rect_long_s * 1e3:.2f} ms", flush=True)
-    dev = Device(True, 256, args.flow_rate, 2, args.device_in_process)
+    dev = Device(args.scene, True, args.frame, args.flow_rate, 2, args.device_in_process,
+                 replay_s=seconds + 30.0 if args.replay else None, folder=folder)
     try:
-        st = run_once(dev.port, pool, detector, args.preset, args.model, seconds, None, folder, "paced", args.max_queued)
+        st = run_once(dev.port, pool, detector, args, seconds, None, folder, "paced")
     finally:
         dev.close()
     p = st["processing"]
     samples = st["daq"]["samples"]
-    sig_s = samples / RATE
+    sig_s = samples / args.rate
     print(f"ran {st['run_s']:.1f} s: {samples} samples ({samples / st['run_s'] / 1e3:.1f} kS/s), "
           f"lost {st['lost_samples']}, overruns {st['overruns']}, recorder overruns {st['recorder']['overruns']}")
     print(f"bursts {p['published']} = {p['published'] / sig_s:.1f} /s of signal; accepted {p['accepted']} "
@@ -240,8 +271,9 @@ def paced(args, pool, detector, folder: Path, seconds: float) -> None:
     print(f"latency burst end → result published: p50 {p['latency_p50_s'] * 1e3:.0f} ms, "
           f"p99 {p['latency_p99_s'] * 1e3:.0f} ms; stop took {st['stop_s']:.2f} s; "
           f"recording {st['file_bytes'] / 2**20:.1f} MiB")
-    ok = st["overruns"] == 0 and st["lost_samples"] == 0 and p["published"] / sig_s >= 100
-    print("held: " + ("yes" if ok else "NO"))
+    ok = (st["overruns"] == 0 and st["lost_samples"] == 0 and p["skipped_overload"] == 0
+          and p["published"] / sig_s >= args.min_bursts and (p["latency_p99_s"] or 0.0) < 0.2)
+    print(f"held (zero lost, zero skipped, ≥ {args.min_bursts:g} bursts/s, p99 < 200 ms): " + ("yes" if ok else "NO"))
 
 
 if __name__ == "__main__":

@@ -482,8 +482,10 @@ class SceneLimit:
                 "note": "local Cramér–Rao bound: the discrete ambiguities of paper Fig. 6 lie beyond it"}
 
 
-def bin_bounds(bounds: list[BurstBound], nuisances: tuple[str, ...] = ()) -> SceneLimit:
-    """Bin per-burst bounds by |Ω| into the Fig. 5 bins (module docstring)."""
+def bin_bounds(bounds: list[BurstBound], nuisances: tuple[str, ...] = (), scale: float = 1.0) -> SceneLimit:
+    """Bin per-burst bounds by |Ω| into the Fig. 5 bins (module docstring); ``scale``: the
+    bins' factor for a scene at another f_s than 100 kHz
+    (:func:`angvel.instrument.regress.evaluate.fig5_scale`)."""
     from angvel.instrument.regress.evaluate import BIN_LOW, BIN_WIDTH, N_BINS
 
     om = np.array([abs(b.omega) for b in bounds])
@@ -495,7 +497,8 @@ def bin_bounds(bounds: list[BurstBound], nuisances: tuple[str, ...] = ()) -> Sce
             key = b.reason.split(":")[0]
             unbounded[key] = unbounded.get(key, 0) + 1
     bins = []
-    edges = BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)
+    edges = (BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)) * scale
+    top = 800.0 * scale
     for a, c in zip(edges[:-1], edges[1:]):
         sel = ok & (om >= a) & (om < c)
         n = int(sel.sum())
@@ -506,10 +509,10 @@ def bin_bounds(bounds: list[BurstBound], nuisances: tuple[str, ...] = ()) -> Sce
         else:
             entry["reason"] = "no bounded burst in this bin"
         bins.append(entry)
-    in_range = [b["rms_relative"] for b in bins if "rms_relative" in b and b["centre"] <= 800.0]
+    in_range = [b["rms_relative"] for b in bins if "rms_relative" in b and b["centre"] <= top]
     avg = float(np.mean(in_range)) if in_range else None
-    why = None if in_range else "no bin centred at or below 800 rad/s holds a bounded burst"
-    mid = ok & (om >= BIN_LOW) & (om <= 800.0)
+    why = None if in_range else f"no bin centred at or below {top:g} rad/s holds a bounded burst"
+    mid = ok & (om >= BIN_LOW * scale) & (om <= top)
     median = float(np.median(rel[mid])) if mid.any() else None
     return SceneLimit(bins, avg, why, unbounded, list(bounds), tuple(nuisances), median)
 

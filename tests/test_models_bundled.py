@@ -65,3 +65,23 @@ def test_a_preset_the_model_was_not_trained_on_is_refused(tmp_path, capsys):
     rc = main(["analyze", str(sig), "--preset", "balanced", "--out", str(tmp_path / "r.jsonl")])
     assert rc == 2
     assert "trained on features of fitter preset 'fast'" in capsys.readouterr().err
+
+
+def test_the_1ms_model_is_paper_ideal_rescaled_in_time():
+    """``paper-1ms``: the bundled ``paper-ideal`` rescaled by ``angvel model timescale`` (its
+    card names the source by SHA-256) and evaluated on its own scene's held-out transits."""
+    import hashlib
+
+    from angvel.instrument.regress.errors import ModelMismatchError
+    from angvel.instrument.sim.scene import load_scene
+
+    model = OmegaModel(bundled_model_path("paper-1ms"))
+    card = model.card
+    src = bundled_model_path("paper-ideal")
+    assert card["derived_from"]["name"] == "paper-ideal" and card["derived_from"]["time_scale"] == 10.0
+    assert card["derived_from"]["sha256"] == hashlib.sha256(src.read_bytes()).hexdigest()
+    assert card["command"].startswith("angvel model timescale")
+    assert model.check_scene(load_scene("paper-1ms")).inside
+    with pytest.raises(ModelMismatchError):
+        model.check_scene(load_scene("paper"))
+    assert card["metrics"]["heldout"]["n_bursts"] == 3000 and card["metrics"]["trusted"]["bins"]

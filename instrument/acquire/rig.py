@@ -297,9 +297,10 @@ def virtual_bench(*, seed: int = 0, paced: bool = True, scene: str = "paper", pr
                   frame_samples: int = 256, model: str = AnalysisSection.model, imperfections: str = "default",
                   clock: str = "free") -> RigConfig:
     """The default rig, all simulated. Live path: the simulated serial DAQ on a pty
-    (``sim-serial``) streaming the ``scene``'s flow at 100 kS/s, real time (``paced``) or as
-    fast as the host reads, seeded by ``seed``, analyzed with fitter ``preset`` and Ω
-    ``model``. Validation: the virtual bench (simulated SLM, emulated DMD and video port, the
+    (``sim-serial``) streaming the ``scene``'s flow at the scene's sample rate (100 kS/s for the
+    paper scene; above 250 kS/s, e.g. ``paper-1ms``, the driver picks its fast device model), real
+    time (``paced``) or as fast as the host reads, seeded by ``seed``, analyzed with fitter
+    ``preset`` and Ω ``model``. Validation: the virtual bench (simulated SLM, emulated DMD and video port, the
     bench's photodetector) with ``imperfections``, its noise seeded by ``seed``, on a ``clock``
     running ``free`` or ``paced``. Raises RigConfigError for an unknown imperfections or clock."""
     if imperfections not in IMPERFECTIONS:
@@ -308,14 +309,15 @@ def virtual_bench(*, seed: int = 0, paced: bool = True, scene: str = "paper", pr
         raise RigConfigError(f"rig.clock must be one of {', '.join(CLOCKS)}, got {clock!r}")
     if isinstance(seed, bool) or not isinstance(seed, int) or seed < 0:
         raise RigConfigError(f"rig.seed must be an integer >= 0, got {seed!r}")
+    from angvel.instrument.sim.scene import load_scene
+
+    fs = load_scene(scene).fs
+    options = {"scene": scene, "seed": int(seed), "paced": bool(paced), "frame_samples": int(frame_samples)}
     return RigConfig(
         name="virtual bench",
         description="simulated serial DAQ on a pseudo-terminal, streaming a simulated flow; "
         "simulated SLM and emulated DMD for validation",
-        daq=DaqSection(
-            driver=VIRTUAL_DRIVER,
-            options={"scene": scene, "seed": int(seed), "paced": bool(paced), "frame_samples": int(frame_samples)},
-        ),
+        daq=DaqSection(driver=VIRTUAL_DRIVER, rate_hz=fs, options=options),
         analysis=AnalysisSection(scene=scene, preset=preset, model=model),
         slm=SlmSection("simulated"),
         dmd=DmdSection("simulated"),

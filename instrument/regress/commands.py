@@ -8,6 +8,8 @@ import shlex
 import sys
 from pathlib import Path
 
+from angvel.instrument.errors import ParameterError
+
 
 def cmd_dataset(args: argparse.Namespace) -> int:
     from tqdm import tqdm
@@ -217,6 +219,34 @@ def cmd_model_build(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_model_timescale(args: argparse.Namespace) -> int:
+    """``angvel model timescale``: the source model rescaled to the target scene's sample rate
+    (:func:`angvel.instrument.regress.timescale.time_scaled_model`), then how to evaluate it."""
+    from angvel.instrument.regress.library import user_model_dir
+    from angvel.instrument.regress.runtime import resolve_model
+    from angvel.instrument.regress.timescale import time_scaled_model
+    from angvel.instrument.sim.scene import load_scene
+
+    src = resolve_model(args.model)
+    if src is None:
+        raise ParameterError("--model none has nothing to rescale: name a model")
+    scene = load_scene(args.scene)
+    name = args.name or (Path(args.out).stem if args.out else scene.name)
+    out = Path(args.out) if args.out else user_model_dir() / f"{name}.onnx"
+    command = f"angvel model timescale --model {args.model} --scene {args.scene} --out {out}" + (
+        f" --name {args.name}" if args.name else "")
+    path = time_scaled_model(src.path, scene, out, name=name, command=command)
+    card = json.loads(path.with_suffix(".json").read_text())
+    d = card["derived_from"]
+    lo, hi = card["training_ranges"]["omega"]
+    print(f"model {name}: {path}")
+    print(f"  {d['name']} ({d['scene']}) × {d['time_scale']:g} in time: scene {scene.name!r} at {scene.fs:g} Hz, "
+          f"Ω {lo:g}–{hi:g} rad/s; checked against the source on 256 feature vectors")
+    print(f"  its card has no metrics yet: angvel evaluate --model {path} --scene {args.scene} --seed N "
+          "--out DIR --update-card")
+    return 0
+
+
 def cmd_model_list(args: argparse.Namespace) -> int:
     """``angvel model list``: the bundled and the user's models."""
     from angvel.instrument.regress.library import format_models, list_models
@@ -296,5 +326,15 @@ def add_subcommands(sub, float_type) -> None:
     add_scheduler_arguments(b)
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(func=cmd_model_build)
+    ts = msub.add_parser(
+        "timescale", help="a model for the same scene at another sample rate, exactly, by the time-scale "
+                          "similarity of a transit ('train' extra; instrument/regress/timescale.py)")
+    ts.add_argument("--model", required=True, help="the source model: a bundled name, a user model's name or FILE.onnx")
+    ts.add_argument("--scene", required=True,
+                    help="the target scene: the source's scene time-scaled (fs, Ω, arrival rate × s; e.g. paper-1ms)")
+    ts.add_argument("--out", default=None,
+                    help="output .onnx (default: NAME.onnx in the user model directory; angvel model list)")
+    ts.add_argument("--name", default=None, help="the model's name (default: the output's stem, else the scene's name)")
+    ts.set_defaults(func=cmd_model_timescale)
     ls = msub.add_parser("list", help="the bundled and the user's models: scenes, ranges, presets, hashes")
     ls.set_defaults(func=cmd_model_list)

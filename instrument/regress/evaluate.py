@@ -19,6 +19,13 @@ per bin: count, mean and standard deviation of the predictions, mean σ_Ω and t
   :func:`format_linearity` words it for the terminal;
 - coverage: fraction of bursts (50–800 rad/s, and all) with |Ω̂ − Ω| ≤ σ_Ω;
 - fit acceptance: fraction of transits with an accepted parameterization.
+
+Those are rad/s at the paper's f_s = 100 kHz (:data:`FIG5_FS`). A scene sampled at another f_s
+has, sample for sample, the paper's transits at f_s / 100 kHz × their Ω (the time-scale
+similarity, :meth:`angvel.instrument.sim.scene.Scene.time_scaled`), so its bins, the 50–800 range
+and the 500 rad/s line are scaled by :func:`fig5_scale` = f_s / 100 kHz (``paper-1ms``: 500–8000
+rad/s in bins of 395 rad/s); the relative metrics keep their meaning and the report's key names
+(``..._50_800``) stay, with ``fig5_scale`` beside them.
 """
 
 from __future__ import annotations
@@ -35,13 +42,22 @@ from angvel.instrument.regress.runtime import OmegaModel
 BIN_LOW = 50.0
 BIN_WIDTH = 39.5
 N_BINS = 25
+#: The sample rate of the paper's Fig. 5, Hz: its bins in rad/s are for this rate.
+FIG5_FS = 100_000.0
 
 
-def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
+def fig5_scale(fs: float) -> float:
+    """The factor of the Fig. 5 bins for a scene sampled at ``fs`` Hz: fs / :data:`FIG5_FS`."""
+    return float(fs) / FIG5_FS
+
+
+def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, scale: float = 1.0) -> dict:
     """The Fig. 5 bins and summary metrics of estimates ``pred`` ± ``sd`` against ``true``
-    (all rad/s, one per burst): see the module docstring."""
+    (all rad/s, one per burst): see the module docstring; ``scale``: :func:`fig5_scale` of the
+    scene (1 at 100 kS/s), by which every bin edge and range is multiplied."""
     bins = []
-    edges = BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)
+    top, line_top, low_edge = 800.0 * scale, 500.0 * scale, BIN_LOW * scale
+    edges = (BIN_LOW + BIN_WIDTH * np.arange(N_BINS + 1)) * scale
     for a, b in zip(edges[:-1], edges[1:]):
         sel = (true >= a) & (true < b)
         c = 0.5 * (a + b)
@@ -58,10 +74,10 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
             bins.append({"lo": a, "hi": b, "centre": c, "count": n,
                          "reason": f"{n} burst{'s' if n != 1 else ''}: 2 needed for a mean and a spread"})
     full = [b for b in bins if "mean" in b]
-    in_range = [b for b in full if b["centre"] <= 800.0]
+    in_range = [b for b in full if b["centre"] <= top]
     avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else None
-    avg_why = None if in_range else "not determined: no bin with its centre at or below 800 rad/s holds 2 bursts or more"
-    low = [b for b in full if b["centre"] < 500.0]
+    avg_why = None if in_range else f"not determined: no bin with its centre at or below {top:g} rad/s holds 2 bursts or more"
+    low = [b for b in full if b["centre"] < line_top]
     line = None
     limit = None
     why = None
@@ -82,12 +98,13 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray) -> dict:
                        f"{first['count']} burst{'s' if first['count'] != 1 else ''}, fewer than 2")
             else:
                 why = (f"not linear anywhere in {edges[0]:g}–{edges[-1]:g} rad/s: the first bin's mean "
-                       f"is more than 10 % off the line fitted below 500 rad/s")
+                       f"is more than 10 % off the line fitted below {line_top:g} rad/s")
     else:
-        why = (f"not determined: {len(low)} bin{'s' if len(low) != 1 else ''} below 500 rad/s "
+        why = (f"not determined: {len(low)} bin{'s' if len(low) != 1 else ''} below {line_top:g} rad/s "
                "with 2 bursts or more, 2 needed to fit the line")
-    mid = (true >= 50.0) & (true <= 800.0)
+    mid = (true >= low_edge) & (true <= top)
     return {
+        **({"fig5_scale": float(scale)} if scale != 1.0 else {}),
         "average_relative_uncertainty_50_800": avg_rel,
         "average_relative_uncertainty_reason": avg_why,
         "limit_of_linearity_rad_s": limit,
@@ -167,6 +184,12 @@ def geometry_response(pred: np.ndarray, true: np.ndarray, D: np.ndarray, phi: np
     return {"cells": cells, "spread_rel": float(np.sqrt(np.mean((means - means.mean()) ** 2)))}
 
 
+def heldout_scale(ts: TrainingSet) -> float:
+    """:func:`fig5_scale` of the scene a held-out set was made on (1 when the set does not say)."""
+    fs = ((ts.scene or {}).get("sampling") or {}).get("fs")
+    return fig5_scale(fs) if fs else 1.0
+
+
 def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
     over every estimated burst, and under ``trusted`` the same over the estimates without a
@@ -177,8 +200,9 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     b = estimate_bursts(model, ts)
     ids, first, sets, pred, sd, flagged, true, reasons = (
         b.ids, b.first, b.sets, b.pred, b.sd, b.flagged, b.true, b.reasons)
+    k = heldout_scale(ts)
     ok = ~flagged
-    trusted = fig5_metrics(pred[ok], sd[ok], true[ok])
+    trusted = fig5_metrics(pred[ok], sd[ok], true[ok], k)
     trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))
     trusted["geometry"] = geometry_response(pred[ok], true[ok], ts.D[first][ok], ts.phi[first][ok])
     # One parameterization per burst, as the live path fits with a preset of n_reparam = 1.
@@ -186,8 +210,8 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     p1 = np.array([e.omega for e in one])
     s1 = np.array([e.omega_std for e in one])
     ok1 = np.array([not e.flags for e in one], dtype=bool)
-    single = {k: v for k, v in fig5_metrics(p1, s1, true).items() if k != "bins"}
-    single["trusted"] = {k: v for k, v in fig5_metrics(p1[ok1], s1[ok1], true[ok1]).items() if k != "bins"}
+    single = {key: v for key, v in fig5_metrics(p1, s1, true, k).items() if key != "bins"}
+    single["trusted"] = {key: v for key, v in fig5_metrics(p1[ok1], s1[ok1], true[ok1], k).items() if key != "bins"}
     single["trusted"]["fraction_of_transits"] = float(ok1.sum() / max(ts.n_transits, 1))
     return {
         "model": model.name,
@@ -195,7 +219,7 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
         "n_transits": ts.n_transits,
         "n_bursts_estimated": int(ids.size),
         "fit_acceptance": ts.acceptance,
-        **fig5_metrics(pred, sd, true),
+        **fig5_metrics(pred, sd, true, k),
         "flagged_fraction": float(flagged.mean()) if flagged.size else 0.0,
         "flag_counts": reasons,
         "trusted": trusted,
@@ -226,7 +250,7 @@ def heldout_limit(ts: TrainingSet, scene, nuisances: tuple[str, ...] | None = No
             bounds.append(limit.bound_of(tr, noise_std=sigma))
         except TrajectoryError:  # pragma: no cover - a held-out burst always crossed the grid
             continue
-    out = bin_bounds(bounds, nu).to_json()
+    out = bin_bounds(bounds, nu, heldout_scale(ts)).to_json()
     out["particle_radius"] = "the scene's nominal radius (the held-out set does not store each transit's)"
     return out
 
@@ -279,17 +303,24 @@ def write_report(report: dict, out_dir: Path) -> tuple[Path, Path | None]:
         half = cc * np.array([b["bound_rms_relative"] for b in lim])
         ax.fill_between(cc, cc - half, cc + half, color="tab:green", alpha=0.3, lw=0,
                         label="Ω ± information limit (CRB, rms per bin)")
-    ax.set_title(f"{report['model']}: ±{_short_average(report)} (50–800 rad/s)")
-    return rj, _finish_fig5(plt, fig, ax, out_dir / "fig5.png", legend_size=8)
+    ax.set_title(f"{report['model']}: ±{_short_average(report)} ({metric_range(report)})")
+    return rj, _finish_fig5(plt, fig, ax, out_dir / "fig5.png", legend_size=8, scale=report.get("fig5_scale", 1.0))
 
 
-def _finish_fig5(plt, fig, ax, png: Path, legend_size: int) -> Path:
-    """The identity line, axes and legend of a Fig. 5 plot; saves it to ``png``."""
-    ax.plot([0, 1100], [0, 1100], "k--", lw=0.8, label="Ω_P = Ω_A")
+def metric_range(metrics: dict) -> str:
+    """The Ω range of the average metric of a :func:`fig5_metrics` dict: ``"50–800 rad/s"``,
+    scaled by its ``fig5_scale``."""
+    k = float(metrics.get("fig5_scale", 1.0))
+    return f"{BIN_LOW * k:g}–{800.0 * k:g} rad/s"
+
+
+def _finish_fig5(plt, fig, ax, png: Path, legend_size: int, scale: float = 1.0) -> Path:
+    """The identity line, axes and legend of a Fig. 5 plot (axes × ``scale``); saves it to ``png``."""
+    ax.plot([0, 1100 * scale], [0, 1100 * scale], "k--", lw=0.8, label="Ω_P = Ω_A")
     ax.set_xlabel("actual Ω_A (rad/s)")
     ax.set_ylabel("predicted Ω_P (rad/s)")
-    ax.set_xlim(0, 1100)
-    ax.set_ylim(0, 1300)
+    ax.set_xlim(0, 1100 * scale)
+    ax.set_ylim(0, 1300 * scale)
     ax.legend(loc="upper left", fontsize=legend_size)
     fig.tight_layout()
     fig.savefig(png)
@@ -340,8 +371,8 @@ def format_table(report: dict) -> str:
         else:
             lines.append(f"{b['lo']:7.1f}–{b['hi']:7.1f} {b['count']:5d}" + (f" {'':47s}" + bound if crb else ""))
     lines.append(
-        f"average relative uncertainty (50–800 rad/s): {format_average(report)}; "
-        f"limit of linearity: {format_linearity(report)}; coverage of ±σ_Ω (50–800): "
+        f"average relative uncertainty ({metric_range(report)}): {format_average(report)}; "
+        f"limit of linearity: {format_linearity(report)}; coverage of ±σ_Ω ({metric_range(report)}): "
         f"{100 * (report['coverage_50_800'] or 0):.1f} %; fit acceptance {100 * report['fit_acceptance']:.1f} %; "
         f"flagged {100 * report['flagged_fraction']:.1f} %"
     )
@@ -350,7 +381,7 @@ def format_table(report: dict) -> str:
         lines.append(
             f"unflagged estimates only ({100 * t['fraction_of_transits']:.1f} % of transits): average relative "
             f"uncertainty {format_average(t)}; limit of linearity "
-            f"{format_linearity(t)}; coverage (50–800) {100 * (t['coverage_50_800'] or 0):.1f} %"
+            f"{format_linearity(t)}; coverage ({metric_range(report)}) {100 * (t['coverage_50_800'] or 0):.1f} %"
         )
     lim = report.get("information_limit")
     if lim:
@@ -360,7 +391,8 @@ def format_table(report: dict) -> str:
         lines.append(
             f"information limit (local Cramér–Rao bound, rms σ/Ω per bin, unknown per burst: orbit, arrival, "
             f"{', '.join(lim.get('nuisances', []))}): "
-            + (f"{100 * avg:.2f} % on average over 50–800 rad/s" if avg is not None else str(lim.get("average_reason")))
+            + (f"{100 * avg:.2f} % on average over {metric_range(report)}" if avg is not None
+               else str(lim.get("average_reason")))
             + (f"; the model's spread is {ratio:.1f}× the limit" if ratio is not None else "")
             + f"; bursts without a bound: {unb}"
         )
@@ -402,11 +434,12 @@ def write_comparison(reports: list[dict], out_dir: Path) -> tuple[Path, Path | N
     if plt is None:
         return cj, None
     fig, ax = plt.subplots(figsize=(6, 5), dpi=120)
+    scale = float(reports[0].get("fig5_scale", 1.0)) if reports else 1.0
     for k, r in enumerate(reports):
         full = [b for b in r["bins"] if "mean" in b]
-        shift = (k - (len(reports) - 1) / 2) * 6.0  # side by side within a bin, so the bars do not hide each other
+        shift = (k - (len(reports) - 1) / 2) * 6.0 * scale  # side by side within a bin, so the bars do not hide each other
         ax.errorbar([b["centre"] + shift for b in full], [b["mean"] for b in full], yerr=[b["std"] for b in full],
                     fmt="o", ms=3, capsize=2,
                     label=f"{r['model']}: ±{_short_average(r)}, "
                           f"linear to {_short_linearity(r)}")
-    return cj, _finish_fig5(plt, fig, ax, out_dir / "fig5-comparison.png", legend_size=7)
+    return cj, _finish_fig5(plt, fig, ax, out_dir / "fig5-comparison.png", legend_size=7, scale=scale)

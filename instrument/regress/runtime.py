@@ -42,7 +42,7 @@ FLAG_UNLIKE = "features unlike the training set"
 FLAG_ENVELOPE = "scene outside the model's envelope"
 FLAG_RUN = "run unlike the model's scene"
 
-BUNDLED = ("default", "paper-ideal", "paper-mlp", "solid-body")
+BUNDLED = ("default", "paper-ideal", "paper-mlp", "solid-body", "paper-1ms")
 
 
 def bundled_model_path(name: str) -> Path:

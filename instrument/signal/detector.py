@@ -40,6 +40,11 @@ REASON_SATURATED = "saturated: the burst reaches the DAQ's input range"
 #: A sample within this fraction of the input range counts as at it (the end codes of any ADC
 #: of 10 bits or more; the simulated 16-bit DAQ clips at range·(1 − 1/32768)).
 SATURATION_MARGIN = 1e-3
+#: How many samples the noise floor of :meth:`DetectorSettings.for_scene` is followed over (its
+#: noise_tau_s × fs): 0.5 s at the paper's 100 kS/s. Counted in samples, not seconds, so a
+#: scene at 10 × the rate and Ω sees the same detector; the floor's drifts (laser power, dark
+#: level) are slow against either.
+NOISE_TAU_SAMPLES = 50_000
 
 
 @dataclass(frozen=True)
@@ -109,7 +114,10 @@ class DetectorSettings:
         """Settings derived from a scene's physics: a pilot of noise-free bursts over the
         training ranges gives the longest null between petals (measured where the burst is
         below 5 % of its peak) and the longest lit burst; the long rect is 1.25 × that null,
-        the short rect 1/40 of it. ``fs`` (Hz) defaults to the scene's.
+        the short rect 1/40 of it; the noise floor is followed over :data:`NOISE_TAU_SAMPLES`
+        samples (0.5 s at 100 kS/s), so that a scene and its time-scaled twin
+        (:meth:`~angvel.instrument.sim.scene.Scene.time_scaled`) are detected alike, sample for
+        sample. ``fs`` (Hz) defaults to the scene's.
         """
         from angvel.instrument.sim.sampler import sample_orbits
         from angvel.instrument.sim.simulator import Simulator
@@ -158,6 +166,7 @@ class DetectorSettings:
             table.append((q, a_run, k_run, r_run))
         params = dict(
             fs=fs,
+            noise_tau_s=NOISE_TAU_SAMPLES / fs,
             rect_long_s=max(rect_long, 5.0 / fs),
             rect_short_s=max(rect_long / 40.0, 1.0 / fs),
             min_samples=3 * 2 * l + 1,

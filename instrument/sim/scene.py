@@ -133,6 +133,39 @@ class Scene:
             raise ParameterError(f"fs must be a finite rate > 0 Hz, got {fs!r}")
         return replace(self, fs=float(fs))
 
+    def time_scaled(self, factor: float) -> "Scene":
+        """The same experiment ``factor`` times faster: fs, the training and flow Ω, the arrival
+        rate and a low-pass cutoff × factor, a flow's correlation time ÷ factor; everything in
+        px and per sample kept. A transit at Ω sampled at fs is then, sample for sample, the
+        transit at factor·Ω sampled at factor·fs (the particle moves Ω/fs rad per sample in
+        both; paper Sec. 2: the Ω range scales with the sample rate), so a model of this scene
+        is a model of the other with its time inputs rescaled
+        (:mod:`angvel.instrument.regress.timescale`).
+
+        Raises ParameterError for a factor that is not finite and > 0, SceneError for a scene
+        with a ``[nuisance]`` table (its drifts have time constants in s that would not scale
+        with the bursts: the similarity would not be exact)."""
+        if not (isinstance(factor, (int, float)) and not isinstance(factor, bool)
+                and math.isfinite(factor) and factor > 0):
+            raise ParameterError(f"time-scale factor must be a finite number > 0, got {factor!r}")
+        if not self.nuisance.is_empty:
+            raise SceneError(f"scene {self.name!r} has a [nuisance] table: its drifts and their time constants "
+                             "do not scale with the bursts, so it has no exact time-scaled twin")
+        f = float(factor)
+        t = self.training
+        velocity = self.flow.velocity
+        if not velocity.is_orbits:
+            velocity = replace(velocity, omega=float(velocity.omega) * f,  # type: ignore[arg-type]
+                               correlation_s=velocity.correlation_s / f)
+        lowpass = self.detector.lowpass
+        detector = self.detector if lowpass is None else replace(
+            self.detector, lowpass=replace(lowpass, cutoff_hz=lowpass.cutoff_hz * f))
+        return replace(
+            self, fs=self.fs * f, detector=detector,
+            training=replace(t, omega=(t.omega[0] * f, t.omega[1] * f)),
+            flow=replace(self.flow, rate_hz=self.flow.rate_hz * f, velocity=velocity),
+        )
+
     def to_dict(self) -> dict:
         """The scene as the plain dict a TOML scene file holds."""
         t = self.training

@@ -11,7 +11,14 @@ at the first START at the configured rate from the given generator — so
 sample, what the device sends. The flow advances only while the device streams. Or, given a
 ``signal`` (a :class:`DetectorSignal`: the simulated photodetector of a rig of simulated
 devices, :mod:`angvel.drivers.bench.coupled`), they are that detector's output at each
-sample's time on the host's monotonic clock (paced only: the light is made in real time).
+sample's time on the host's monotonic clock (paced only: the light is made in real time). Or,
+given a ``replay`` (:class:`~angvel.drivers.daq.sim.replay.ReplayStream`), they are a stream
+written beforehand, so that making it costs no CPU while the device streams (START at another
+rate than the replay's is refused).
+
+Two device models: ``SIM-DAQ-1`` (:data:`SIM_CAPABILITIES`, like the paper's NI USB-6215, ≤
+250 kS/s) and ``SIM-DAQ-2`` (:data:`SIM_FAST_CAPABILITIES`, ≤ 2 MS/s on one channel, like NI's
+X-series USB-6361), chosen by name from :data:`SIM_MODELS`.
 
 Paced mode produces a frame when its last sample's time has come (real time); a device FIFO
 of ``fifo_frames`` frames that fills up (host not reading, stalls) overflows and the frames
@@ -48,6 +55,7 @@ from angvel.drivers.daq.protocol import (
     format_identity,
     volts_to_codes,
 )
+from angvel.drivers.daq.sim.replay import ReplayStream
 from angvel.instrument.checks import integer, nonnegative_float, positive_float
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.sim.scene import Scene
@@ -64,6 +72,19 @@ SIM_CAPABILITIES = Capabilities(
     max_count=4096,
 )
 SIM_IDENTITY = ("angvel", "SIM-DAQ-1", "SIM0001", "1.0")
+#: The fast simulated device: ≤ 2 MS/s on one channel (NI X-series USB-6361: 2 MS/s single
+#: channel, 1 MS/s aggregate; ±10/5/2/1/0.5/0.2/0.1 V), for flows sampled at 1 MS/s.
+SIM_FAST_CAPABILITIES = Capabilities(
+    constraints=DaqConstraints(
+        min_rate_hz=100.0, max_rate_hz=2_000_000.0, ranges_v=(10.0, 5.0, 2.0, 1.0, 0.5, 0.2, 0.1),
+        channels=tuple(range(16)),
+    ),
+    formats=(SampleFormat.I16, SampleFormat.F32),
+    max_count=4096,
+)
+SIM_FAST_IDENTITY = ("angvel", "SIM-DAQ-2", "SIM0002", "1.0")
+#: The simulated device models by name: (capabilities, identity).
+SIM_MODELS = {"SIM-DAQ-1": (SIM_CAPABILITIES, SIM_IDENTITY), "SIM-DAQ-2": (SIM_FAST_CAPABILITIES, SIM_FAST_IDENTITY)}
 #: Power-up settings (restored on every (re)plug, like a rebooted microcontroller).
 POWER_UP = {"rate_hz": 100_000.0, "range_v": 10.0, "channel": 0, "format": SampleFormat.I16}
 #: Faults that destroy samples.
@@ -241,7 +262,9 @@ class SimDaqCore:
     serial, firmware); idn_reply: replace the whole IDN reply text (to simulate a wrong device);
     signal: sample this :class:`DetectorSignal` instead of a flow of ``scene`` (which may then be
     None; needs ``paced``), waiting at each START at most ``prepare_timeout_s`` s for it to be
-    ready (:meth:`DetectorSignal.prepare`). Raises ParameterError for bad values.
+    ready (:meth:`DetectorSignal.prepare`); replay: send this
+    :class:`~angvel.drivers.daq.sim.replay.ReplayStream` instead (``scene`` may be None).
+    Raises ParameterError for bad values.
     """
 
     def __init__(
@@ -261,9 +284,12 @@ class SimDaqCore:
         idn_reply: str | None = None,
         signal: DetectorSignal | None = None,
         prepare_timeout_s: float = 1.0,
+        replay: ReplayStream | None = None,
     ) -> None:
-        if signal is None and scene is None:
-            raise ParameterError("a simulated DAQ needs a scene (its flow) or a signal to sample")
+        if signal is None and scene is None and replay is None:
+            raise ParameterError("a simulated DAQ needs a scene (its flow), a signal to sample or a stream to replay")
+        if signal is not None and replay is not None:
+            raise ParameterError("a simulated DAQ samples a signal or replays a stream, not both")
         if signal is not None and not paced:
             raise ParameterError("a simulated DAQ sampling a signal must be paced: the light is made in real time")
         if not isinstance(rng, np.random.Generator):
@@ -281,6 +307,7 @@ class SimDaqCore:
             raise ParameterError(f"fifo_frames must be >= 1, got {fifo_frames}")
         self.scene = scene
         self.signal = signal
+        self.replay = replay
         self.prepare_timeout_s = nonnegative_float("prepare_timeout_s", prepare_timeout_s)
         self.paced = bool(paced)
         self.frame_samples = n
@@ -435,12 +462,23 @@ class SimDaqCore:
                 self.sample_format = names[arg]
                 self._reply(f"OK FORMAT {arg}")
         elif word == "START":
-            self._start(now)
-            self._reply("OK START")
+            refused = self._start(now)
+            self._reply(refused or "OK START")
         else:
             self._reply(f"ERR {command_word(line) or '?'} unknown command")
 
-    def _start(self, now: float) -> None:
+    def _start(self, now: float) -> str | None:
+        """Start a session; None, or the ERR reply when it cannot start."""
+        if self.replay is not None:
+            if not math.isclose(self.rate_hz, self.replay.fs, rel_tol=1e-9):
+                return (f"ERR START the replayed stream is sampled at {self.replay.fs:g} Hz, "
+                        f"not at the RATE {self.rate_hz:g} Hz")
+            with self._lock:
+                self._sessions.append(SimSession(len(self._sessions), self.replay.position, self.rate_hz, -1))
+            self.streaming = True
+            self.counter = 0
+            self._t0 = time.monotonic()
+            return None
         if self.signal is not None:
             if not self.signal.prepare(self.prepare_timeout_s):
                 log.warning("simulated DAQ: the light was not ready within %g s of START; the first "
@@ -450,7 +488,7 @@ class SimDaqCore:
             self.streaming = True
             self.counter = 0
             self._t0 = time.monotonic()  # acquisition starts once the light is ready
-            return
+            return None
         assert self.scene is not None  # a scene or a signal (checked when made)
         if not self.flows or self.flows[-1].scene.fs != self.rate_hz:
             rng = self._rng if not self.flows else self._rng.spawn(1)[0]
@@ -466,6 +504,7 @@ class SimDaqCore:
         self.streaming = True
         self.counter = 0
         self._t0 = time.monotonic()  # acquisition starts once the device is ready
+        return None
 
     # -- production ------------------------------------------------------------------------
 
@@ -495,6 +534,8 @@ class SimDaqCore:
         start = self.counter
         if self.signal is not None:  # the samples' times: they are all due (paced)
             volts = self.signal.detector_volts(self._t0 + (start + np.arange(n)) / self.rate_hz, self.rate_hz)
+        elif self.replay is not None:
+            volts = self.replay.read(n)
         else:
             volts = self.flows[-1].read(n)
         self.counter += n

@@ -33,9 +33,10 @@ import numpy as np
 from angvel.drivers.daq.errors import DaqConfigError, DaqError, DaqStateError
 from angvel.drivers.daq.link import ByteChannel
 from angvel.drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
-from angvel.drivers.daq.sim.core import DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
+from angvel.drivers.daq.sim.core import SIM_MODELS, DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
+from angvel.drivers.daq.sim.replay import ReplayStream
 from angvel.instrument.checks import nonnegative_float
-from angvel.instrument.errors import SceneError
+from angvel.instrument.errors import ParameterError, SceneError
 from angvel.instrument.sim.flow import flow_from_table
 from angvel.instrument.sim.scene import Scene, load_scene
 
@@ -308,10 +309,14 @@ class PtyDevice:
 
 
 class SimulatedSerialDaq(PtyDevice):
-    """The angvel simulated DAQ on a pty, backed by a FlowStream or a detector ``signal`` (see
-    :class:`SimDaqCore` for the arguments; ``link_path`` as for :class:`PtyDevice`). The
-    unplug/replug of a fault plan's ``disconnect_after`` / ``reconnect_after_s`` is carried out
-    here."""
+    """The angvel simulated DAQ on a pty, backed by a FlowStream, a detector ``signal`` or a
+    stream written beforehand (see :class:`SimDaqCore` for the arguments; ``link_path`` as for
+    :class:`PtyDevice`). daq_model: ``SIM-DAQ-1`` (≤ 250 kS/s) or ``SIM-DAQ-2`` (≤ 2 MS/s;
+    :data:`~angvel.drivers.daq.sim.core.SIM_MODELS`); replay, replay_fs_hz: a 1-D ``.npy`` of
+    volts and its rate (Hz; default the scene's fs) to send instead of simulating a flow
+    (:class:`~angvel.drivers.daq.sim.replay.ReplayStream`). The unplug/replug of a fault plan's
+    ``disconnect_after`` / ``reconnect_after_s`` is carried out here. Raises ParameterError
+    for an unknown daq_model or a bad replay."""
 
     def __init__(
         self,
@@ -328,7 +333,19 @@ class SimulatedSerialDaq(PtyDevice):
         idn_reply: str | None = None,
         signal: DetectorSignal | None = None,
         prepare_timeout_s: float = 1.0,
+        daq_model: str = "SIM-DAQ-1",
+        replay: str | Path | None = None,
+        replay_fs_hz: float | None = None,
     ) -> None:
+        if daq_model not in SIM_MODELS:
+            raise ParameterError(f"daq_model must be one of {', '.join(SIM_MODELS)}, got {daq_model!r}")
+        capabilities, identity = SIM_MODELS[daq_model]
+        stream = None
+        if replay is not None:
+            fs = replay_fs_hz if replay_fs_hz is not None else (scene.fs if scene is not None else None)
+            if fs is None:
+                raise ParameterError("a replayed stream needs its rate: give replay_fs_hz (or a scene)")
+            stream = ReplayStream(replay, fs)
         core = SimDaqCore(
             scene,
             rng,
@@ -341,6 +358,9 @@ class SimulatedSerialDaq(PtyDevice):
             idn_reply=idn_reply,
             signal=signal,
             prepare_timeout_s=prepare_timeout_s,
+            capabilities=capabilities,
+            identity=identity,
+            replay=stream,
         )
         self.core = core
         super().__init__(core, link_path=link_path, replug_after_s=core.faults.reconnect_after_s)
@@ -367,7 +387,10 @@ class SimSerialDaqDriver(SerialDaqDriver):
     real-time vs free-running; frame_samples: samples per frame; faults / fault_seed: fault
     plan and the seed of its generator; noise: keep the scene's detector noise; flow: a
     ``[flow]``-shaped table (``kind``, ``omega``, ``axis_D``, …) that replaces the scene's flow
-    (:meth:`~angvel.instrument.sim.scene.Scene.with_flow`; checked at open). The device
+    (:meth:`~angvel.instrument.sim.scene.Scene.with_flow`; checked at open); daq_model:
+    ``SIM-DAQ-1`` (≤ 250 kS/s), ``SIM-DAQ-2`` (≤ 2 MS/s) or ``auto`` (the default: the first
+    whose rates reach the scene's fs); replay: a 1-D ``.npy`` of volts sampled at the scene's
+    fs, sent instead of the simulated flow. The device
     starts at :meth:`open` and stops at :meth:`close`; it is :attr:`device`. Made with
     :meth:`on_signal` the device samples a detector's light instead of the scene's flow.
     """
@@ -388,8 +411,15 @@ class SimSerialDaqDriver(SerialDaqDriver):
         sample_format: str = "auto",
         command_timeout_s: float = 2.0,
         flow: Mapping[str, Any] | None = None,
+        daq_model: str = "auto",
+        replay: str | None = None,
     ) -> None:
         super().__init__("", DEFAULT_BAUD, sample_format=sample_format, command_timeout_s=command_timeout_s)
+        if daq_model != "auto" and daq_model not in SIM_MODELS:
+            raise DaqConfigError(f"sim-serial: option 'daq_model' must be auto or one of {', '.join(SIM_MODELS)}, "
+                                 f"got {daq_model!r}")
+        self._daq_model = daq_model
+        self._replay = replay
         self._scene_name = scene
         self._flow = None if flow is None else dict(flow)
         if self._flow is not None:
@@ -448,16 +478,26 @@ class SimSerialDaqDriver(SerialDaqDriver):
                         raise DaqConfigError(f"sim-serial: option 'flow': {exc}") from exc
                 if not self._noise:
                     scene = scene.with_detector(noise_std=0.0)
-            self.device = SimulatedSerialDaq(
-                scene,
-                np.random.default_rng(self._seed),
-                paced=self._paced,
-                frame_samples=self._frame_samples,
-                faults=self._faults,
-                fault_rng=np.random.default_rng(self._fault_seed),
-                signal=self._signal,
-                prepare_timeout_s=0.5 * self.command_timeout_s,
-            )
+            model = self._daq_model
+            if model == "auto":  # the slowest device that samples the scene at its rate
+                fs = scene.fs if scene is not None else 0.0
+                model = next((name for name, (caps, _) in SIM_MODELS.items() if caps.constraints.max_rate_hz >= fs),
+                             "SIM-DAQ-2")
+            try:
+                self.device = SimulatedSerialDaq(
+                    scene,
+                    np.random.default_rng(self._seed),
+                    paced=self._paced,
+                    frame_samples=self._frame_samples,
+                    faults=self._faults,
+                    fault_rng=np.random.default_rng(self._fault_seed),
+                    signal=self._signal,
+                    prepare_timeout_s=0.5 * self.command_timeout_s,
+                    daq_model=model,
+                    replay=self._replay,
+                )
+            except ParameterError as exc:
+                raise DaqConfigError(f"sim-serial: {exc}") from exc
             self.url = self.device.port
         return super()._open_channel()
 
