@@ -58,7 +58,7 @@ def test_flags_round_trip_between_names_and_bits():
 
 
 def test_model_specs_are_names_or_existing_onnx_files(tmp_path):
-    assert MODEL_NAMES == ("none", "default", "paper-ideal", "paper-mlp", "solid-body")
+    assert MODEL_NAMES == ("none", "default", "paper-ideal", "paper-mlp", "solid-body", "paper-1ms")
     assert check_model_spec("paper-mlp") == "paper-mlp"
     path = str(bundled_model_path("default"))
     assert check_model_spec(path) == path

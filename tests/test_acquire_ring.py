@@ -236,3 +236,38 @@ def test_gaps_and_arrivals_stay_bounded_over_a_long_run():
         assert r is not None and len(r.gaps) == 1 and r.gaps[0].stop == ring.head  # the gap just written
     assert len(ring._gaps) == 8 and ring._arrival_stop.size == 16
     assert ring.lost_at_source == 2 * 5000
+
+
+def test_a_block_reader_waits_for_min_samples_but_never_past_its_timeout():
+    """``min_samples``: the read waits (on the ring's condition, not a loop) until that many
+    are there, returns what there is at the timeout, None if nothing came, and the end of the
+    stream as always."""
+    ring = RingBuffer(1000)
+    c = ring.consumer("block")
+    ring.write(np.arange(10.0), first_index=0)
+
+    def later() -> None:
+        time.sleep(0.2)
+        ring.write(np.arange(10.0, 300.0), first_index=10)
+
+    t = threading.Thread(target=later)
+    t.start()
+    t0 = time.monotonic()
+    r = c.read(1000, 5.0, min_samples=200)
+    waited = time.monotonic() - t0
+    t.join()
+    assert r.first_index == 0 and np.array_equal(r.samples, np.arange(300.0)) and waited < 4.0
+    ring.write(np.arange(300.0, 305.0), first_index=300)
+    t0 = time.monotonic()
+    r = c.read(1000, 0.2, min_samples=500)  # at the timeout: what there is
+    assert np.array_equal(r.samples, np.arange(300.0, 305.0)) and time.monotonic() - t0 >= 0.19
+    assert c.read(1000, 0.05, min_samples=500) is None  # nothing new at all
+    out = np.empty(64)
+    ring.write(np.arange(305.0, 400.0), first_index=305)
+    r = c.read_into(out, 1.0, min_samples=1000)  # min_samples above max: a full buffer is enough
+    assert r.stop_index == 369 and np.array_equal(r.samples, np.arange(305.0, 369.0))
+    ring.close()
+    assert c.read(1000, 1.0, min_samples=1000).samples.size == 31
+    assert c.read(1000, 1.0, min_samples=1000).end_of_stream
+    with pytest.raises(ParameterError, match="min_samples"):
+        c.read(10, 1.0, min_samples=0)

@@ -271,3 +271,17 @@ def test_saturation_level_must_be_positive(paper_detector_settings):
 
     with pytest.raises(ParameterError, match="saturation_v"):
         replace(paper_detector_settings, saturation_v=0.0)
+
+
+def test_samples_to_frame_counts_what_completes_the_current_frame(paper_detector_settings):
+    from angvel.instrument.signal.detector import BurstDetector
+
+    det = BurstDetector(paper_detector_settings)
+    f = paper_detector_settings.frame
+    assert det.samples_to_frame == f
+    det.push(np.zeros(f - 10))
+    assert det.samples_to_frame == 10
+    det.push(np.zeros(10))
+    assert det.samples_to_frame == f
+    det.push(np.zeros(3 * f + 7))
+    assert det.samples_to_frame == f - 7

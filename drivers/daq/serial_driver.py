@@ -15,6 +15,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import errno
+import os
 import select
 import time
 
@@ -89,8 +90,16 @@ class SerialChannel:
                 ready, _, _ = select.select([self._fd], [], [], timeout_s)
                 if not ready:
                     return b""
-                # readable with nothing waiting means hang-up: read(1) then raises
-                return port.read(max(1, min(port.in_waiting, max_bytes)))
+                # One read(2) of what is waiting (pyserial's read costs ~10x more per call; at
+                # 1 MS/s F32 a pty delivers ~1000 reads a second). Readable with nothing to read
+                # is a hang-up.
+                try:
+                    data = os.read(self._fd, max_bytes)
+                except BlockingIOError:  # readiness without data (another reader took it)
+                    return b""
+                if not data:
+                    raise DaqDisconnectedError(f"{self.description} disconnected: the port hung up")
+                return data
             if self._timeout != timeout_s:
                 port.timeout = timeout_s
                 self._timeout = timeout_s

@@ -4,7 +4,8 @@ It reads raw samples from the ring with its own cursor — so the raw signal is 
 when processing is overloaded — and results from the bus with policy *block* (a result is
 never dropped from a recording; the publisher waits and raises alarms if the recorder lags).
 Every ``flush_interval_s`` it flushes (``RunFile.flush``: data, then the progress row, then
-fsync). Nothing is held in memory beyond one read chunk and one batch of results.
+fsync). Nothing is held in memory beyond one read chunk and one batch of results (written every
+:data:`RESULT_BATCH` results or :data:`RESULT_BATCH_S` s, and at every flush).
 
 Files are rotated by size or age when asked (the daemon): the current file is closed
 complete and the next part starts at the next sample, with ``first_index`` saying where.
@@ -39,6 +40,11 @@ from angvel.instrument.checks import integer, positive_float
 from angvel.instrument.errors import ParameterError
 
 log = logging.getLogger(__name__)
+
+
+#: Results are written in batches of this many (or after RESULT_BATCH_S, s, whichever is first).
+RESULT_BATCH = 256
+RESULT_BATCH_S = 0.25
 
 
 @dataclass(frozen=True)
@@ -139,6 +145,8 @@ class Recorder:
         self._next_index = start_index
         self._gaps_until = start_index
         self._abort = threading.Event()
+        self._pending: list = []  # bus messages taken, not yet written (at most RESULT_BATCH + 512)
+        self._pending_since = 0.0
         self._thread: threading.Thread | None = None
         self._stage = np.empty(settings.read_chunk, dtype=np.float64)
 
@@ -230,6 +238,7 @@ class Recorder:
     def _run(self) -> None:
         try:
             complete = self._loop()
+            self._write_pending(force=True)
             f, self._file = self._file, None
             if f is not None:
                 f.close("stopped", complete=complete)
@@ -249,22 +258,28 @@ class Recorder:
             now = time.monotonic()
             if not raw_done:
                 wait = min(0.1, max(0.01, next_flush - now))
-                r = self._cursor.read_into(self._stage, wait)
+                # half a read chunk per write (or what came within the wait): at 1 MS/s the
+                # recorder then writes ~30 times a second instead of once per DAQ frame
+                r = self._cursor.read_into(self._stage, wait, min_samples=max(1, self._stage.size // 2))
                 if r is not None:
                     self._store(r)
                     raw_done = r.end_of_stream
             else:
                 msg = self._sub.get(0.1)
                 if msg is not None:
-                    self._handle([msg])
-            self._handle(self._sub.drain(512))
+                    self._take([msg])
+            self._take(self._sub.drain(512))
+            self._write_pending()
             now = time.monotonic()
             if now >= next_flush:
+                self._write_pending(force=True)
                 self._flush()
                 next_flush = now + s.flush_interval_s
             if raw_done and self._sub.exhausted:
+                self._write_pending(force=True)
                 return True
             if self._rotation_due(now):
+                self._write_pending(force=True)
                 self._rotate()
         return False
 
@@ -294,6 +309,24 @@ class Recorder:
         expected = f.first_index + f.n_raw
         if index != expected:
             raise RecorderError(f"recorder: sample {index} would be stored at run index {expected} (bug)")
+
+    def _take(self, messages: list) -> None:
+        """Queue bus messages for the next results write (:meth:`_write_pending`)."""
+        if messages:
+            if not self._pending:
+                self._pending_since = time.monotonic()
+            self._pending.extend(messages)
+
+    def _write_pending(self, force: bool = False) -> None:
+        """Write the queued results once :data:`RESULT_BATCH` have come or the oldest waited
+        :data:`RESULT_BATCH_S` (every flush, rotation and the end force it): a table append costs
+        the same for one row as for hundreds, and at hundreds of bursts a second one append per
+        loop was a fifth of a core."""
+        if not self._pending:
+            return
+        if force or len(self._pending) >= RESULT_BATCH or time.monotonic() - self._pending_since >= RESULT_BATCH_S:
+            messages, self._pending = self._pending, []
+            self._handle(messages)
 
     def _handle(self, messages: list) -> None:
         if not messages:

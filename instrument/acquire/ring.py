@@ -249,40 +249,47 @@ class RingConsumer:
         """Samples written but not yet read by this consumer (may exceed the capacity)."""
         return self.ring.head - self._cursor
 
-    def read(self, max_samples: int, timeout_s: float) -> RingRead | None:
+    def read(self, max_samples: int, timeout_s: float, min_samples: int = 1) -> RingRead | None:
         """Up to ``max_samples`` new samples as a fresh float64 copy, waiting at most
-        ``timeout_s`` seconds for the first one. Returns None on timeout. At the end of the
-        stream it returns a read with no samples and ``end_of_stream=True``."""
-        return self._read(integer("max_samples", max_samples), timeout_s, None)
+        ``timeout_s`` seconds for ``min_samples`` of them (a reader that works in blocks, e.g. the
+        recorder, takes fewer, larger reads; at the timeout it gets what there is). Returns None
+        on a timeout with nothing new. At the end of the stream it returns a read with no
+        samples and ``end_of_stream=True``."""
+        return self._read(integer("max_samples", max_samples), timeout_s, None, integer("min_samples", min_samples))
 
-    def read_into(self, out: np.ndarray, timeout_s: float) -> RingRead | None:
+    def read_into(self, out: np.ndarray, timeout_s: float, min_samples: int = 1) -> RingRead | None:
         """As :meth:`read`, but fills ``out`` (1-D float64, preallocated) and returns a view of
         it, so a steady reader allocates nothing per read."""
         if out.ndim != 1 or out.dtype != np.float64:
             raise ParameterError(f"read_into needs a 1-D float64 array, got {out.dtype} {out.shape}")
-        return self._read(int(out.size), timeout_s, out)
+        return self._read(int(out.size), timeout_s, out, integer("min_samples", min_samples))
 
     def close(self) -> None:
         """Detach from the ring (the ring keeps no reference; this marks the consumer done)."""
         self.closed = True
 
-    def _read(self, max_samples: int, timeout_s: float, out: np.ndarray | None) -> RingRead | None:
+    def _read(self, max_samples: int, timeout_s: float, out: np.ndarray | None, min_samples: int = 1) -> RingRead | None:
         if self.closed:
             raise StateError(f"ring consumer {self.name!r} is closed")
         if max_samples < 1:
             raise ParameterError(f"max_samples must be >= 1, got {max_samples}")
+        if min_samples < 1:
+            raise ParameterError(f"min_samples must be >= 1, got {min_samples}")
         timeout = positive_float("timeout_s", timeout_s)
+        want = min(min_samples, max_samples)
         ring = self.ring
         cap = ring.capacity
         deadline = time.monotonic() + timeout
         with ring._lock:
-            while self._cursor >= ring._head and not ring._closed:
+            while ring._head - self._cursor < want and not ring._closed:
                 remaining = deadline - time.monotonic()
                 if remaining <= 0:
-                    return None
+                    break
                 ring._data.wait(remaining)
-            if self._cursor >= ring._head:  # closed and drained
-                return RingRead(self._cursor, _empty(out), None, (), True)
+            if self._cursor >= ring._head:
+                if not ring._closed:
+                    return None  # the timeout, with nothing new
+                return RingRead(self._cursor, _empty(out), None, (), True)  # closed and drained
             begin = self._cursor
             a = begin
             lost_from: int | None = None

@@ -382,7 +382,8 @@ class ProcessingWorker:
                 with self._cond:
                     if self._abort:
                         break
-                r = self._consumer.read(chunk, 0.25)
+                # the detector decides a frame at a time: wait for the samples that complete one
+                r = self._consumer.read(chunk, 0.25, min_samples=min(chunk, det.samples_to_frame))
                 if r is None:
                     continue
                 if r.overrun is not None:

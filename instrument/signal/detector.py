@@ -338,6 +338,13 @@ class BurstDetector:
 
     # --- public ---------------------------------------------------------------------------
 
+    @property
+    def samples_to_frame(self) -> int:
+        """How many more samples complete the frame being filled (1 … ``settings.frame``): a
+        streaming reader that waits for that many wastes no latency, as the detector decides
+        nothing before a frame is complete (:meth:`finish` aside)."""
+        return self.s.frame - self._pending_len
+
     def push(self, chunk: np.ndarray) -> list[Burst]:
         """Feed the next samples (1-D, any dtype convertible to float64); returns the
         bursts now decided. Raises ParameterError for a non-1-D chunk or after finish()."""

@@ -18,12 +18,23 @@ import numpy as np
 MAD_TO_SIGMA = 1.482602218505602
 
 
+def _median(x: np.ndarray) -> float:
+    """np.median of a non-empty 1-D float array, to the bit, without its generic machinery (the
+    detector takes six per frame): one partition about the middle element(s)."""
+    n = x.size
+    k = n // 2
+    if n % 2:
+        return float(np.partition(x, k)[k])
+    part = np.partition(x, (k - 1, k))
+    return float((part[k - 1] + part[k]) / 2.0)
+
+
 def robust_level_and_sigma(x: np.ndarray) -> tuple[float, float]:
     """(median, 1.4826·MAD) of ``x``; (0, 0) for an empty array."""
     if x.size == 0:
         return 0.0, 0.0
-    med = float(np.median(x))
-    return med, MAD_TO_SIGMA * float(np.median(np.abs(x - med)))
+    med = _median(x)
+    return med, MAD_TO_SIGMA * _median(np.abs(x - med))
 
 
 @dataclass
