@@ -121,6 +121,8 @@ class _VarPro:
         self.sw = sqrt_w
         self.swy = sqrt_w * y
         self._key: bytes | None = None
+        self._r_pad: np.ndarray | None = None
+        self._jac_pad: np.ndarray | None = None
 
     def _solve(self, theta: np.ndarray) -> None:
         key = theta.tobytes()
@@ -149,19 +151,29 @@ class _VarPro:
         self.r = wb @ c - self.swy
 
     def residual_padded(self, theta_pad: np.ndarray) -> np.ndarray:
-        """The residual of the padded problem (θ, p): r(θ) and MINPACK_PAD·p (see MINPACK_PAD)."""
+        """The residual of the padded problem (θ, p): r(θ) and MINPACK_PAD·p (see MINPACK_PAD).
+
+        For MINPACK only: the array is this problem's buffer, overwritten by the next call
+        (leastsq copies what it gets at once; a minimizer that keeps its residuals needs
+        :meth:`residual`)."""
         self._solve(theta_pad[:-1])
-        out = np.empty(self.r.size + 1)
+        out = self._r_pad
+        if out is None or out.size != self.r.size + 1:
+            out = self._r_pad = np.empty(self.r.size + 1)
         out[:-1] = self.r
         out[-1] = MINPACK_PAD * theta_pad[-1]
         return out
 
     def jacobian_padded(self, theta_pad: np.ndarray) -> np.ndarray:
-        """The Jacobian of the padded problem: [[J(θ), 0], [0, MINPACK_PAD]]."""
+        """The Jacobian of the padded problem: [[J(θ), 0], [0, MINPACK_PAD]] (a buffer, as
+        :meth:`residual_padded`'s; its pad row and column are set once per shape)."""
         jac = self.jacobian(theta_pad[:-1])
-        out = np.zeros((jac.shape[0] + 1, jac.shape[1] + 1))
+        shape = (jac.shape[0] + 1, jac.shape[1] + 1)
+        out = self._jac_pad
+        if out is None or out.shape != shape:
+            out = self._jac_pad = np.zeros(shape)
+            out[-1, -1] = MINPACK_PAD
         out[:-1, :-1] = jac
-        out[-1, -1] = MINPACK_PAD
         return out
 
     def residual(self, theta: np.ndarray) -> np.ndarray:
