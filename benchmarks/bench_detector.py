@@ -3,8 +3,8 @@
     python benchmarks/bench_detector.py [--scene paper-1ms] [--flow-rate 400] [--seconds 20]
                                         [--chunks 256,4096,65536] [--profile]
 
-The stream is the scene's flow (Ω from 0.3 × its top Ω, the bench_live paced flow, so transits
-come at up to several hundred per second) made beforehand; then one
+The stream is bench_live's paced flow of the scene (``bench_live.flow_scene``: Ω from 300 rad/s ×
+f_s/100 kHz to its top, so transits come at up to several hundred per second) made beforehand; then one
 :class:`~angvel.instrument.signal.detector.BurstDetector` is fed it in chunks of each size, as
 the live path feeds it a DAQ's frames, and the whole array once (``detect_bursts``). Prints
 MS/s, × real time, bursts/s of signal, and whether every chunking found the same bursts.
@@ -19,15 +19,15 @@ import cProfile
 import os
 import pstats
 import time
-from dataclasses import replace
 
 os.environ.setdefault("OMP_NUM_THREADS", "1")
 os.environ.setdefault("OPENBLAS_NUM_THREADS", "1")
 
 import numpy as np  # noqa: E402
 
+from bench_live import flow_scene  # noqa: E402  (this folder is on sys.path when run as a script)
+
 from angvel.instrument.signal.detector import BurstDetector, DetectorSettings, detect_bursts  # noqa: E402
-from angvel.instrument.sim.scene import FlowSettings, load_scene  # noqa: E402
 from angvel.instrument.sim.stream import FlowStream  # noqa: E402
 
 
@@ -48,9 +48,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--profile", action="store_true")
     args = ap.parse_args()
-    base = load_scene(args.scene)
-    scene = replace(base, training=replace(base.training, omega=(0.3 * base.training.omega[1], base.training.omega[1])),
-                    flow=FlowSettings(rate_hz=args.flow_rate, min_gap_fraction=base.flow.min_gap_fraction))
+    scene = flow_scene(args.scene, args.flow_rate)
     settings = DetectorSettings.for_scene(scene)
     t0 = time.perf_counter()
     x = FlowStream(scene, np.random.default_rng(args.seed)).read(int(args.seconds * scene.fs))

@@ -41,9 +41,7 @@ def main(argv: list[str] | None = None) -> int:
         if ts.spec.get(key) != spec.get(key):
             print(f"the set's {key} is {ts.spec.get(key)!r}, the model was trained with {spec.get(key)!r}", file=sys.stderr)
             return 2
-    t = card["transform"]
-    transform = FeatureTransform(np.asarray(t["log_mask"], bool), np.asarray(t["eps"], float),
-                                 np.asarray(t["mean"], float), np.asarray(t["std"], float))
+    transform = FeatureTransform.from_card(card["transform"])
     tr, va = split_by_burst(ts.burst, 0.2, np.random.default_rng(args.seed))
     dens = feature_density(transform.apply(ts.features[tr]), transform.apply(ts.features[va]))
     card["feature_density"] = dens.to_card()

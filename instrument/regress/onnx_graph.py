@@ -35,6 +35,13 @@ class FeatureTransform:
         return (y - self.mean) / self.std
 
     @classmethod
+    def from_card(cls, tr: dict) -> "FeatureTransform":
+        """The transform of a model card's ``transform`` table (``log_mask``, ``eps``, ``mean``,
+        ``std``). Raises KeyError, TypeError or ValueError for a malformed one."""
+        return cls(np.asarray(tr["log_mask"], dtype=bool), np.asarray(tr["eps"], dtype=np.float64),
+                   np.asarray(tr["mean"], dtype=np.float64), np.asarray(tr["std"], dtype=np.float64))
+
+    @classmethod
     def fit(cls, x: np.ndarray, log_mask: np.ndarray, eps: np.ndarray) -> "FeatureTransform":
         """Standardization statistics from training features ``x`` (constant columns get std 1)."""
         y = np.where(log_mask, np.log(np.maximum(x, 0.0) + eps), x)

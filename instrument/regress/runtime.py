@@ -104,11 +104,7 @@ class OmegaModel:
         if "feature_density" in self.card:
             try:
                 self.density = FeatureDensity.from_card(self.card["feature_density"])
-                tr = self.card["transform"]
-                self._density_transform = FeatureTransform(
-                    np.asarray(tr["log_mask"], dtype=bool), np.asarray(tr["eps"], dtype=np.float64),
-                    np.asarray(tr["mean"], dtype=np.float64), np.asarray(tr["std"], dtype=np.float64),
-                )
+                self._density_transform = FeatureTransform.from_card(self.card["transform"])
             except (KeyError, TypeError, ValueError, ParameterError) as exc:
                 raise ModelError(f"model card {str(card_path)!r} has a malformed feature density: {exc}") from exc
 

@@ -67,7 +67,7 @@ def time_kinds(schema: FeatureSchema) -> list[str]:
 
 def source_features(features: np.ndarray, kinds: list[str], factor: float) -> np.ndarray:
     """T(x): features (n, F) of bursts at factor·fs as the source model sees them (times ×
-    factor, ln-times + ln factor)."""
+    factor, ln-times + ln factor); with 1/factor, the other way."""
     x = np.array(features, dtype=np.float64, copy=True)
     for j, kind in enumerate(kinds):
         if kind == "s":
@@ -229,20 +229,12 @@ def _check_against_source(src: Any, new_path: Path, kinds: list[str], factor: fl
     from angvel.instrument.regress.onnx_graph import FeatureTransform
     from angvel.instrument.regress.runtime import OmegaModel
 
-    tr = src.card["transform"]
-    t = FeatureTransform(np.asarray(tr["log_mask"], bool), np.asarray(tr["eps"], float),
-                         np.asarray(tr["mean"], float), np.asarray(tr["std"], float))
+    t = FeatureTransform.from_card(src.card["transform"])
     z = np.random.default_rng(0).normal(0.0, 1.0, (256, t.mean.size))
     y = t.mean + z * t.std
     x_src = np.where(t.log_mask, np.exp(y) - t.eps, y)
     x_src = np.where(t.log_mask, np.maximum(x_src, 0.0), x_src)
-    x_new = np.array(x_src, copy=True)
-    for j, kind in enumerate(kinds):
-        if kind == "s":
-            x_new[:, j] /= factor
-        elif kind == "ln s":
-            x_new[:, j] -= math.log(factor)
-    assert np.allclose(source_features(x_new, kinds, factor), x_src, rtol=1e-12, atol=0.0)
+    x_new = source_features(x_src, kinds, 1.0 / factor)  # the same bursts at factor·fs
     opts = ort.SessionOptions()
     opts.intra_op_num_threads = 1
     new = ort.InferenceSession(str(new_path), opts, providers=["CPUExecutionProvider"])

@@ -473,21 +473,13 @@ class SimDaqCore:
             if not math.isclose(self.rate_hz, self.replay.fs, rel_tol=1e-9):
                 return (f"ERR START the replayed stream is sampled at {self.replay.fs:g} Hz, "
                         f"not at the RATE {self.rate_hz:g} Hz")
-            with self._lock:
-                self._sessions.append(SimSession(len(self._sessions), self.replay.position, self.rate_hz, -1))
-            self.streaming = True
-            self.counter = 0
-            self._t0 = time.monotonic()
+            self._begin(self.replay.position, -1)
             return None
         if self.signal is not None:
             if not self.signal.prepare(self.prepare_timeout_s):
                 log.warning("simulated DAQ: the light was not ready within %g s of START; the first "
                             "samples see the beam as it was", self.prepare_timeout_s)
-            with self._lock:
-                self._sessions.append(SimSession(len(self._sessions), 0, self.rate_hz, -1))
-            self.streaming = True
-            self.counter = 0
-            self._t0 = time.monotonic()  # acquisition starts once the light is ready
+            self._begin(0, -1)  # acquisition starts once the light is ready
             return None
         assert self.scene is not None  # a scene or a signal (checked when made)
         if not self.flows or self.flows[-1].scene.fs != self.rate_hz:
@@ -496,15 +488,18 @@ class SimDaqCore:
                 FlowStream(self.scene.with_fs(self.rate_hz), rng, self._n_transits, self._flow_rate_hz)
             )
         flow = self.flows[-1]
-        with self._lock:
-            self._sessions.append(
-                SimSession(len(self._sessions), flow.position, self.rate_hz, len(self.flows) - 1)
-            )
         _ = flow.sim.field  # build the simulator's field now, not in the first frame's time
+        self._begin(flow.position, len(self.flows) - 1)  # acquisition starts once the device is ready
+        return None
+
+    def _begin(self, world_start: int, flow_index: int) -> None:
+        """Log a new session (its first sample at ``world_start`` of its source, flow
+        ``flow_index`` or -1) and start streaming from device counter 0 now."""
+        with self._lock:
+            self._sessions.append(SimSession(len(self._sessions), world_start, self.rate_hz, flow_index))
         self.streaming = True
         self.counter = 0
-        self._t0 = time.monotonic()  # acquisition starts once the device is ready
-        return None
+        self._t0 = time.monotonic()
 
     # -- production ------------------------------------------------------------------------
 
