@@ -11,8 +11,10 @@ recording. Its ``status`` is one of:
   ``skipped: stopped`` when the run stopped before its fit finished. The raw samples are in
   the recording and can be re-analyzed offline (:func:`angvel.instrument.acquire.recording.analyze_recording`).
 
-The same :func:`fit_task` runs in the fit processes live and in-process offline, so the two
-give identical results.
+Live fits go through :func:`fit_task`, offline ones through
+:mod:`angvel.instrument.signal.batch`; both make the same
+:func:`~angvel.instrument.signal.analysis.analyze_burst` call per burst, so the two give
+identical results.
 """
 
 from __future__ import annotations
@@ -193,19 +195,23 @@ class LostSamples:
 
 @dataclass(frozen=True)
 class FitTask:
-    """Everything a fit process needs for one burst (picklable; no shared state)."""
+    """Everything a fit process needs for one call: the bursts to fit, in order (picklable;
+    no shared state). The live worker hands over several bursts per call while the pool is
+    busy, so the fixed cost of a call (two pickles, a pipe round trip, the pool's thread
+    wake-ups in the host) is shared by them."""
 
-    burst: Burst
+    bursts: tuple[Burst, ...]
     fs: float
     schema: FeatureSchema
     preset: FitPreset
     seed: int
 
 
-def fit_task(task: FitTask) -> BurstResult:
-    """Fit one burst (runs in a fit process live, in-process offline): the same call
-    ``angvel analyze`` makes, :func:`~angvel.instrument.signal.analysis.analyze_burst`."""
-    return analyze_burst(task.burst, task.fs, task.schema, task.preset, task.seed)
+def fit_task(task: FitTask) -> list[BurstResult]:
+    """Fit the task's bursts one after the other (runs in a fit process): each with the call
+    ``angvel analyze`` makes, :func:`~angvel.instrument.signal.analysis.analyze_burst`, so a
+    burst's result does not depend on the bursts it was sent with."""
+    return [analyze_burst(b, task.fs, task.schema, task.preset, task.seed) for b in task.bursts]
 
 
 def skipped(sequence: int, burst: Burst, reason: str) -> LiveResult:

@@ -7,9 +7,16 @@ Two threads and a process pool::
                                  │  submit FitTask ──▶ ProcessPoolExecutor (fit_workers)
     bus ◀── [publish thread] head of pending, when done ──▶ predictor (one batch) ──▶ publish
 
-- Overload: at most ``max_queued_bursts`` fits are queued or running. A burst detected while
-  the queue is full is not fitted: its result is ``skipped: overload`` and counted; the raw
-  samples are still recorded (the recorder reads the ring itself) and can be re-analyzed.
+- Batches: a burst goes to the pool at once while fewer than two calls per fit process are
+  in flight; otherwise it waits, with the bursts after it, for the next free place, and they
+  go together in one call (at most ``fit_batch`` bursts). The fixed cost of a call — two
+  pickles, a pipe round trip, the pool's thread wake-ups — is then shared when the pool is
+  busy (at 1 MS/s and 200 bursts/s it cost a fifth of a core per burst per call), while a
+  burst on a quiet pool waits for nobody.
+- Overload: at most ``max_queued_bursts`` fits are queued (waiting for a batch or in the
+  pool) or running. A burst detected while the queue is full is not fitted: its result is
+  ``skipped: overload`` and counted; the raw samples are still recorded (the recorder reads
+  the ring itself) and can be re-analyzed.
 - Falling behind the ring (the detector starved of CPU) is an overrun: the lost range is
   published as :class:`~angvel.instrument.acquire.results.LostSamples` and fed to the detector as
   NaN, so sample indices stay aligned and bursts touching it are rejected with a reason.
@@ -84,19 +91,21 @@ class ProcessingSettings:
     """How the worker runs.
 
     fit_workers: fit processes; max_queued_bursts: fits queued or running before new bursts
-    are skipped (overload); read_chunk: samples per ring read; predict_batch: largest batch
-    handed to the predictor; max_pending: bursts awaiting publication (bounds memory; the
-    detect thread waits when it is reached).
+    are skipped (overload); fit_batch: most bursts sent to a fit process in one call (see the
+    module docstring; 1 sends each burst alone); read_chunk: samples per ring read;
+    predict_batch: largest batch handed to the predictor; max_pending: bursts awaiting
+    publication (bounds memory; the detect thread waits when it is reached).
     """
 
     fit_workers: int = 2
     max_queued_bursts: int = 64
+    fit_batch: int = 4
     read_chunk: int = 8192
     predict_batch: int = 256
     max_pending: int = 1024
 
     def __post_init__(self) -> None:
-        for name in ("fit_workers", "max_queued_bursts", "read_chunk", "predict_batch", "max_pending"):
+        for name in ("fit_workers", "max_queued_bursts", "fit_batch", "read_chunk", "predict_batch", "max_pending"):
             value = integer(name, getattr(self, name))
             if value < 1:
                 raise ParameterError(f"processing {name} must be >= 1, got {value}")
@@ -243,9 +252,13 @@ class ProcessingStats:
 
 @dataclass
 class _Pending:
+    """A burst awaiting publication: its result already (rejected, skipped), or its place
+    ``index`` in the call ``future`` of the pool (None while it waits for a batch)."""
+
     sequence: int
     burst: Burst
     future: cf.Future | None = None
+    index: int = 0
     result: LiveResult | None = None
 
     def ready(self) -> bool:
@@ -295,6 +308,8 @@ class ProcessingWorker:
         self.error: BaseException | None = None
         self.recent: deque[LiveResult] = deque(maxlen=64)
         self._pending: deque[_Pending] = deque()
+        self._staged: list[_Pending] = []  # bursts to fit, waiting for a place in the pool
+        self._calls_in_flight = 0
         self._cond = threading.Condition()
         self._sequence = 0
         self._detect_done = False
@@ -384,6 +399,7 @@ class ProcessingWorker:
                         break
                 # the detector decides a frame at a time: wait for the samples that complete one
                 r = self._consumer.read(chunk, 0.25, min_samples=min(chunk, det.samples_to_frame))
+                self._submit_staged(force=False)
                 if r is None:
                     continue
                 if r.overrun is not None:
@@ -403,12 +419,16 @@ class ProcessingWorker:
                     self._enqueue(det.push(r.samples))
                 if r.end_of_stream:
                     self._enqueue(det.finish())
+                    self._submit_staged(force=True)
                     break
         except BaseException as exc:  # surfaced through state and error
             self._fail(exc)
         finally:
             self._consumer.close()
             with self._cond:
+                # bursts never sent (the run was aborted) are published as skipped: stopped
+                self.stats.queued_fits -= len(self._staged)
+                self._staged = []
                 self._detect_done = True
                 self._cond.notify_all()
 
@@ -428,30 +448,58 @@ class ProcessingWorker:
                         self.stats.queued_fits += 1
                 if full:
                     entry.result = skipped(seq, burst, REASON_OVERLOAD)
-                else:
-                    assert self._executor is not None
-                    task = FitTask(burst, self.fs, self.schema, self.preset, self.detector_settings.tail_seed)
-                    try:
-                        entry.future = self._executor.submit(fit_task, task)
-                    except BaseException:
-                        with self._cond:
-                            self.stats.queued_fits -= 1
-                        raise
             with self._cond:
                 while len(self._pending) >= s.max_pending and not self._abort:
+                    if self._staged:  # the head may be waiting for its batch: send it now
+                        self._cond.release()
+                        try:
+                            self._submit_staged(force=True)
+                        finally:
+                            self._cond.acquire()
+                        continue
                     self._cond.wait(0.5)
                 if self._abort:
-                    if entry.future is not None:
-                        entry.future.cancel()
+                    if entry.result is None:
+                        self.stats.queued_fits -= 1
                     return
                 self._pending.append(entry)
                 self._cond.notify_all()
-            if entry.future is not None:
-                entry.future.add_done_callback(self._fit_done)
+            if entry.result is None:
+                self._staged.append(entry)
+                self._submit_staged(force=len(self._staged) >= s.fit_batch)
 
-    def _fit_done(self, _future: cf.Future) -> None:
+    def _submit_staged(self, force: bool) -> None:
+        """Send the bursts waiting for a batch to the pool in one call, when a place is free
+        (fewer than two calls per fit process in flight) or ``force``. Detect thread only."""
+        if not self._staged:
+            return
         with self._cond:
-            self.stats.queued_fits -= 1
+            if not force and self._calls_in_flight >= 2 * self.settings.fit_workers:
+                return
+            self._calls_in_flight += 1
+        batch, self._staged = self._staged, []
+        assert self._executor is not None
+        task = FitTask(tuple(e.burst for e in batch), self.fs, self.schema, self.preset,
+                       self.detector_settings.tail_seed)
+        try:
+            future = self._executor.submit(fit_task, task)
+        except BaseException:
+            with self._cond:
+                self._calls_in_flight -= 1
+                self.stats.queued_fits -= len(batch)
+            raise
+        with self._cond:
+            for i, e in enumerate(batch):
+                e.index = i
+                e.future = future
+            self._cond.notify_all()
+        n = len(batch)
+        future.add_done_callback(lambda _f: self._fit_done(n))
+
+    def _fit_done(self, n_bursts: int) -> None:
+        with self._cond:
+            self.stats.queued_fits -= n_bursts
+            self._calls_in_flight -= 1
             self._cond.notify_all()
 
     # -- publish thread -----------------------------------------------------------------------
@@ -491,13 +539,13 @@ class ProcessingWorker:
                 results.append(entry.result)
                 continue
             fut = entry.future
-            assert fut is not None
-            if not fut.done():
-                fut.cancel()
+            if fut is None or not fut.done():  # stopping: never sent, or not fitted in time
+                if fut is not None:
+                    fut.cancel()
                 results.append(skipped(entry.sequence, entry.burst, REASON_STOPPED))
                 continue
             try:
-                res = fut.result()
+                res = fut.result()[entry.index]
             except cf.CancelledError:
                 results.append(skipped(entry.sequence, entry.burst, REASON_STOPPED))
                 continue

@@ -38,8 +38,9 @@ import time
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, ndimage, optimize
+from scipy import ndimage, optimize
 from scipy import signal as sps
+from scipy.linalg import lapack
 
 from angvel.instrument.signal.presets import FitPreset
 
@@ -121,6 +122,7 @@ class _VarPro:
         self.sw = sqrt_w
         self.swy = sqrt_w * y
         self._key: bytes | None = None
+        self._jac_key: bytes | None = None
         self._r_pad: np.ndarray | None = None
         self._jac_pad: np.ndarray | None = None
 
@@ -129,7 +131,7 @@ class _VarPro:
         if key == self._key:
             return
         k = theta.size // 2
-        mu, sg = theta[:k], np.exp(np.clip(theta[k:], -30.0, 30.0))
+        mu, sg = theta[:k], np.exp(np.minimum(np.maximum(theta[k:], -30.0), 30.0))
         z = (self.u[:, None] - mu) / sg
         with np.errstate(over="ignore", under="ignore"):
             phi = np.exp(-z * z)  # far tails underflow to 0, as they should
@@ -139,16 +141,25 @@ class _VarPro:
         gram = wb.T @ wb
         # A little ridge (1e-6 of the trace) keeps coinciding Gaussians solvable and stops
         # pairs of huge cancelling amplitudes; it biases real amplitudes by ~1e-6.
-        gram.flat[:: k + 2] += 1e-6 * np.trace(gram) + 1e-300
-        try:
-            self._cho = linalg.cho_factor(gram, check_finite=False)
-            c = linalg.cho_solve(self._cho, wb.T @ self.swy, check_finite=False)
-        except linalg.LinAlgError:
+        gram.flat[:: k + 2] += 1e-6 * gram.trace() + 1e-300
+        # LAPACK's Cholesky (potrf/potrs) called directly: what linalg.cho_factor/cho_solve
+        # call, to the bit, without their per-call checks (half the time of a small fit).
+        cho, info = lapack.dpotrf(gram, lower=0, clean=0)
+        if info == 0:
+            self._cho = cho
+            c = self._cho_solve(wb.T @ self.swy)
+        else:  # not positive definite (info > 0; < 0 cannot happen for a square float64)
             self._cho = None
             c = np.linalg.lstsq(wb, self.swy, rcond=None)[0]
         self._key = key
-        self.z, self.phi, self.c, self.wb = z, phi, c, wb
+        self.z, self.phi, self.c, self.wb, self.sg = z, phi, c, wb, sg
         self.r = wb @ c - self.swy
+
+    def _cho_solve(self, b: np.ndarray) -> np.ndarray:
+        x, info = lapack.dpotrs(self._cho, b, lower=0)
+        if info != 0:
+            raise ValueError(f"LAPACK potrs: illegal value in argument {-info}")
+        return x
 
     def residual_padded(self, theta_pad: np.ndarray) -> np.ndarray:
         """The residual of the padded problem (θ, p): r(θ) and MINPACK_PAD·p (see MINPACK_PAD).
@@ -167,13 +178,18 @@ class _VarPro:
     def jacobian_padded(self, theta_pad: np.ndarray) -> np.ndarray:
         """The Jacobian of the padded problem: [[J(θ), 0], [0, MINPACK_PAD]] (a buffer, as
         :meth:`residual_padded`'s; its pad row and column are set once per shape)."""
-        jac = self.jacobian(theta_pad[:-1])
-        shape = (jac.shape[0] + 1, jac.shape[1] + 1)
+        theta = theta_pad[:-1]
+        key = theta.tobytes()
         out = self._jac_pad
+        if key == self._jac_key and out is not None:  # leastsq asks for J(x0) twice
+            return out
+        jac = self.jacobian(theta)
+        shape = (jac.shape[0] + 1, jac.shape[1] + 1)
         if out is None or out.shape != shape:
             out = self._jac_pad = np.zeros(shape)
             out[-1, -1] = MINPACK_PAD
         out[:-1, :-1] = jac
+        self._jac_key = key
         return out
 
     def residual(self, theta: np.ndarray) -> np.ndarray:
@@ -183,14 +199,14 @@ class _VarPro:
     def jacobian(self, theta: np.ndarray) -> np.ndarray:
         self._solve(theta)
         k = theta.size // 2
-        sg = np.exp(np.clip(theta[k:], -30.0, 30.0))
+        sg = self.sg
         ck = self.c[:k]
         # ∂φ/∂μ = φ·2z/σ, ∂φ/∂lnσ = φ·2z² (z = (u − μ)/σ); Kaufman: J = P⊥ W (∂Φ/∂θ) c.
         wphi2z = self.sw[:, None] * self.phi * (2.0 * self.z) * ck
         D = np.concatenate([wphi2z / sg, wphi2z * self.z], axis=1)
         wb = self.wb
         if self._cho is not None:
-            proj = wb @ linalg.cho_solve(self._cho, wb.T @ D, check_finite=False)
+            proj = wb @ self._cho_solve(wb.T @ D)
         else:
             proj = wb @ np.linalg.lstsq(wb, D, rcond=None)[0]
         return D - proj
@@ -214,6 +230,8 @@ def _least_squares(problem: _VarPro, x0: np.ndarray, preset: FitPreset, n: int) 
     if not preset.bounded:
         # On the padded problem (MINPACK_PAD): the same fit, without the read past the
         # Jacobian that made ~1 fit in 1000 depend on the heap.
+        # full_output for MINPACK's nfev and for no warnings (without it leastsq warns when
+        # maxfev is reached, the usual end of a `fast` fit)
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):  # leastsq's cov_x, unused
             x, _, info, _, ier = optimize.leastsq(
                 problem.residual_padded, np.append(x0, 0.0), Dfun=problem.jacobian_padded,
@@ -366,11 +384,12 @@ def fit_burst(
         # New Gaussians at the largest residuals (the paper adds one per round; faster
         # presets add a few, at residual peaks at least two seed widths apart).
         new_mu: list[float] = []
-        order_r = np.argsort(np.abs(resid))[::-1]
-        for idx in order_r:
+        abs_r = np.abs(resid)
+        order_r = np.argsort(abs_r)[::-1]
+        # the candidates, largest first: residuals at least half the largest
+        candidates = order_r[abs_r[order_r] >= 0.5 * abs_r[order_r[0]]].tolist()
+        for idx in candidates:
             if len(new_mu) >= min(preset.gaussians_per_round, max_gaussians - k):
-                break
-            if abs(resid[idx]) < 0.5 * abs(resid[order_r[0]]):
                 break
             if all(abs(idx - q) >= 2 * width0 for q in new_mu):
                 new_mu.append(float(idx))
