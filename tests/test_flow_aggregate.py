@@ -176,3 +176,84 @@ def test_the_geometry_spread_widens_the_systematic_uncertainty():
     cal = ResponseCalibration.from_card(card)
     assert cal.invert(400.0)[2] == pytest.approx(math.hypot(u0, 0.02), rel=1e-9)
     assert "geometry spread" in cal.source
+
+
+def tilted_card(slope_per_px: float, n: int = 9000, interaction: float = 0.0, seed: int = 3) -> tuple[dict, dict]:
+    """A card with a unit response whose held-out estimates read (D − 500)·slope high (plus an
+    optional bias that changes sign with Ω across the D range), and the geometry response."""
+    from angvel.instrument.regress.evaluate import geometry_response
+
+    rng = np.random.default_rng(seed)
+    true = rng.uniform(100.0, 800.0, n)
+    D, phi = rng.uniform(480.0, 520.0, n), rng.uniform(0.73, 0.84, n)
+    e = slope_per_px * (D - 500.0) + interaction * np.sign(D - 500.0) * np.sign(true - 450.0)
+    pred = true * (1.0 + e + 0.02 * rng.standard_normal(n))
+    g = geometry_response(pred, true, D, phi)
+    card = card_with_response(1.0)
+    card["metrics"]["trusted"]["geometry"] = g
+    return card, g
+
+
+def test_the_geometry_fit_recovers_a_bias_linear_in_the_axis_distance():
+    """e = (D − 500)/500, as a model that assumes D = 500 px: the quadratic's D slope is
+    1/500 per px, nothing is left over for the lack of fit, and b(D) follows the line."""
+    from angvel.instrument.regress.aggregate import GeometryResponse
+
+    card, g = tilted_card(1.0 / 500.0)
+    fit = GeometryResponse.from_card(card)
+    assert fit is not None and g["fit"]["lack_of_fit_rel"] < 0.002
+    for D in (485.0, 500.0, 515.0):
+        assert fit.bias(D, math.pi / 4) - fit.mean_rel_error == pytest.approx((D - 500.0) / 500.0 - 0.0, abs=0.0015)
+
+
+def test_a_stated_axis_corrects_the_mean_and_its_tolerance_widens_the_interval():
+    from angvel.instrument.regress.aggregate import AxisGeometry
+
+    card, _ = tilted_card(1.0 / 500.0)
+    cal = ResponseCalibration.from_card(card)
+    exact = AxisGeometry(505.0, math.pi / 4)
+    omega, _, u_exact = cal.invert(1.01 * 400.0, exact)
+    assert omega == pytest.approx(400.0, rel=0.003)  # 1 % high at D = 505 px: corrected
+    _, _, u_tol = cal.invert(1.01 * 400.0, AxisGeometry(505.0, math.pi / 4, D_tolerance=10.0))
+    # a uniform ± 10 px on a slope of 0.2 %/px: ± 2 %/√3 more
+    assert u_tol == pytest.approx(math.hypot(u_exact, 0.02 / math.sqrt(3.0)), rel=0.05)
+    # without a stated axis: the spread over the held-out geometries, and no correction
+    omega0, _, u0 = cal.invert(1.01 * 400.0)
+    assert omega0 == pytest.approx(404.0, rel=0.003) and u0 > u_exact
+    assert "no axis geometry stated" in cal.geometry_term(None)[2]
+
+
+def test_an_axis_outside_the_held_out_geometry_falls_back_to_the_spread():
+    from angvel.instrument.regress.aggregate import AxisGeometry
+
+    card, g = tilted_card(1.0 / 500.0)
+    cal = ResponseCalibration.from_card(card)
+    for outside in (AxisGeometry(530.0, math.pi / 4), AxisGeometry(515.0, math.pi / 4, D_tolerance=10.0),
+                    AxisGeometry(500.0, 1.2)):
+        factor, u, how = cal.geometry_term(outside)
+        assert factor == 1.0 and u == pytest.approx(g["spread_rel"]) and "not inside" in how
+
+
+def test_the_lack_of_fit_sees_a_geometry_bias_that_changes_with_omega():
+    """A ±1 % bias whose sign follows D − 500 px and Ω − 450 rad/s: a quadratic in D and φ
+    cannot hold it, and the lack of fit over (D, φ, Ω) cells says about how much."""
+    _, g = tilted_card(0.0, interaction=0.01)
+    assert 0.006 < g["fit"]["lack_of_fit_rel"] < 0.012
+
+
+@pytest.mark.parametrize("bad", [dict(D_tolerance=-1.0), dict(phi_tolerance=-0.1), dict(D=float("nan"))])
+def test_a_bad_axis_geometry_is_refused(bad):
+    from angvel.instrument.regress.aggregate import AxisGeometry
+
+    args = dict(D=500.0, phi=0.78, **bad) if "D" not in bad else dict(phi=0.78, **bad)
+    with pytest.raises(ParameterError):
+        AxisGeometry(**args)
+
+
+def test_every_bundled_flow_model_card_has_a_geometry_fit():
+    from angvel.instrument.regress.aggregate import GeometryResponse
+
+    for name in ("default", "solid-body"):
+        card = json.loads(bundled_model_path(name).with_suffix(".json").read_text())
+        fit = GeometryResponse.from_card(card)
+        assert fit is not None and fit.D_range[0] < 500.0 < fit.D_range[1], name

@@ -36,6 +36,8 @@ def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
     assert abs(f["error_rel"]) < 0.1  # loose: a few seconds of a generic model
     assert f["n_for_1pct"] > 0 and f["chi2"] is not None and f["dof"] == f["n_estimates"] - 1
     assert "flow Ω:" in text and "true Ω at the probe 400.0 rad/s" in text
+    # the bench's axis is where the flow says, exactly: the model's bias there is corrected
+    assert f["geometry_note"].startswith("geometry D = 500 ± 0 px") and "corrected" in f["geometry_note"]
 
 
 @pytest.mark.slow
@@ -70,3 +72,13 @@ def test_a_bad_flow_in_a_rig_file_names_the_key(tmp_path, capsys):
     rig.write_text('[rig]\nname = "bench"\n[daq]\ndriver = "sim-serial"\n[daq.options.flow]\nkind = "solid-body"\nomega = 0\n')
     assert angvel(["measure", "--rig", str(rig), "--duration", "1"]) != 0
     assert "flow.omega" in capsys.readouterr().err
+
+
+def test_the_axis_tolerances_reach_the_simulated_flow():
+    from angvel.instrument.acquire.commands import _flow_table
+    from angvel.instrument.cli import build_parser
+
+    args = build_parser().parse_args(["measure", "--flow-axis-d-tolerance", "12", "--flow-axis-phi-tolerance", "0.02"])
+    table = _flow_table(args, on_virtual_bench=True)
+    assert table["axis_D_tolerance"] == 12.0 and table["axis_phi_tolerance"] == 0.02
+    assert table["kind"] == "solid-body" and table["omega"] == 400.0

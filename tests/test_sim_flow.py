@@ -212,3 +212,16 @@ def test_orbits_flow_has_no_probe_omega(paper):
     with pytest.raises(SceneError):
         paper.with_flow({"kind": "orbits", "rate_hz": 0.0})
     assert replace(paper.flow).velocity.is_orbits
+
+
+@pytest.mark.parametrize("key", ["axis_D_tolerance", "axis_phi_tolerance"])
+def test_a_negative_axis_tolerance_is_refused_naming_the_key(key):
+    with pytest.raises(SceneError, match=key):
+        flow_from_table({"kind": "solid-body", "omega": 400.0, key: -1.0})
+
+
+def test_axis_tolerances_enter_the_description_only_when_stated():
+    exact = flow_from_table({"kind": "solid-body", "omega": 400.0})
+    assert "axis_D_tolerance" not in exact.describe()  # so a scene's content hash is as before
+    known = flow_from_table({"kind": "solid-body", "omega": 400.0, "axis_D_tolerance": 5.0})
+    assert known.describe()["axis_D_tolerance"] == 5.0 and "axis_phi_tolerance" not in known.describe()

@@ -120,6 +120,11 @@ def _add_flow_options(p: argparse.ArgumentParser) -> None:
                    help="distance D of the rotation axis from the probe, px (default 500)")
     g.add_argument("--flow-axis-phi", type=float, default=None, metavar="RAD",
                    help="angle φ of the rotation axis from the probe, rad (default π/4)")
+    g.add_argument("--flow-axis-d-tolerance", type=float, default=None, metavar="PX",
+                   help="how well the experiment knows D: half-width, px (default 0: exactly; the flow's Ω "
+                        "scales with D, so this sets the floor of its interval)")
+    g.add_argument("--flow-axis-phi-tolerance", type=float, default=None, metavar="RAD",
+                   help="how well the experiment knows φ: half-width, rad (default 0: exactly)")
     g.add_argument("--flow-core-radius", type=_positive, default=None, metavar="PX",
                    help="rankine: radius of the solid core, px (default 600)")
     g.add_argument("--turbulence", type=float, default=None, metavar="I",
@@ -131,6 +136,7 @@ def _add_flow_options(p: argparse.ArgumentParser) -> None:
 def _flow_table(args: argparse.Namespace, on_virtual_bench: bool) -> dict | None:
     """The ``flow`` option of a simulated DAQ from the command line (None: keep the rig's)."""
     keys = {"flow_omega": "omega", "flow_axis_d": "axis_D", "flow_axis_phi": "axis_phi",
+            "flow_axis_d_tolerance": "axis_D_tolerance", "flow_axis_phi_tolerance": "axis_phi_tolerance",
             "flow_core_radius": "core_radius", "turbulence": "turbulence", "turbulence_time": "correlation_s"}
     given = {k: getattr(args, a) for a, k in keys.items() if getattr(args, a, None) is not None}
     kind = getattr(args, "flow", None)

@@ -664,7 +664,7 @@ def summarize(
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
         model_identity=session.model_identity,
-        flow=tally.flow.result(calibration, why),
+        flow=tally.flow.result(calibration, why, geometry=getattr(session, "flow_axis", None)),
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
     )
@@ -715,6 +715,8 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
                      f"(±{100 * (f.half_width_rel or 0):.1f} %, {how})")
     else:
         lines.append(f"flow Ω: {f.omega:.1f} rad/s from {f.n} estimate (no interval)")
+    if f.calibrated and f.geometry_note:
+        lines.append(f"  {f.geometry_note}")
     if f.weighted_mean is not None:
         why = (": σ_Ω grows with Ω̂, so the low estimates weigh more" if f.weighted_mean < f.mean else "")
         lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (the plain mean {f.mean:.1f}{why})")

@@ -19,7 +19,7 @@ import time
 from collections import deque
 from dataclasses import asdict, replace
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from angvel.drivers.daq import DaqDriver
 from angvel.instrument.acquire.bus import FullPolicy, ResultsBus, Subscription
@@ -40,6 +40,9 @@ from angvel.instrument.signal.presets import get_preset
 from angvel.instrument.sim.sampler import probe_reach
 from angvel.instrument.sim.scene import Scene
 from angvel.instrument.sim.stream import TransitTruth
+
+if TYPE_CHECKING:
+    from angvel.instrument.regress.aggregate import AxisGeometry
 
 log = logging.getLogger(__name__)
 
@@ -383,6 +386,25 @@ class LiveSession:
         v = stream.scene.flow.velocity
         return {"kind": v.kind, "truth_omega": stream.probe_omega,
                 "particle_mean_factor": v.particle_mean_factor(probe_reach(stream.scene))}
+
+    @property
+    def flow_axis(self) -> AxisGeometry | None:
+        """Where the flow's rotation axis is, as the experiment states it (D, φ and their
+        tolerances, :class:`~angvel.instrument.regress.aggregate.AxisGeometry`): the simulated
+        device's flow about one axis, else the analysis scene's ``[flow]`` when it is a flow
+        about one axis (a lab states its axis there); None otherwise."""
+        from angvel.instrument.regress.aggregate import AxisGeometry
+
+        found = self._sim_flow()
+        if found is not None:
+            v = found[0].scene.flow.velocity
+        elif self.scene is not None:
+            v = self.scene.flow.velocity
+        else:
+            return None
+        if v.is_orbits:
+            return None
+        return AxisGeometry(v.axis_D, v.axis_phi, v.axis_D_tolerance, v.axis_phi_tolerance)
 
     def truth_since(self, k: int) -> tuple[list[TransitTruth], int] | None:
         """The simulated flow's transits from the ``k``-th one scheduled on (run sample

@@ -24,8 +24,20 @@ estimates. Its systematic uncertainty u_sys (relative) combines the fitted curve
 uncertainty there, how much the model's bias moves between the scenes of its envelope (half
 the range of the unflagged bias over the card's standard-panel rows inside its envelope), and
 how much it moves with the orbit geometry (D, φ) over the held-out set (a flow's particles all
-orbit one axis, so their mean carries that geometry's bias, not the prior's average). The
-95 % interval of the flow's Ω is the calibrated mean ± √(h² + (1.96 u_sys Ω)²), h the Student-t
+orbit one axis, so their mean carries that geometry's bias, not the prior's average).
+
+When the experiment states where the axis is — D₀ ± δD px, φ₀ ± δφ rad, half-widths of what
+it knows (scene ``[flow]``: ``axis_D``, ``axis_phi``, ``axis_D_tolerance``,
+``axis_phi_tolerance``) — and that lies inside the geometry the card's held-out set covers, the
+geometry term is not the spread but :class:`GeometryResponse`: the mean is divided by
+(1 + b(D₀, φ₀)) / (1 + b̄), b the card's quadratic fit of the relative error over (D, φ) and b̄ its
+mean over the held-out set (to which the response curve belongs), and the geometry's
+uncertainty is that of the fit at (D₀, φ₀), its lack of fit, and the gradient of b across the
+tolerance (a uniform half-width: |∂b/∂D| δD/√3, likewise for φ). A burst measures the
+particle's speed at the probe, so Ω scales with the distance to the axis the model assumed:
+how well the experiment knows D sets the floor of the flow's interval.
+
+The 95 % interval of the flow's Ω is the calibrated mean ± √(h² + (1.96 u_sys Ω)²), h the Student-t
 half-width carried through the inverse curve — so that it holds the truth and not only the
 mean of the estimates.
 """
@@ -51,6 +63,82 @@ RESPONSE_DEGREE = 3
 
 
 @dataclass(frozen=True)
+class AxisGeometry:
+    """Where the experiment says the rotation axis is: D (px) and φ (rad) from the beam axis,
+    each ± a tolerance (the half-width of what it knows, ≥ 0; 0: exactly there, as on the
+    virtual bench). Raises ParameterError for a non-finite value or a negative tolerance."""
+
+    D: float
+    phi: float
+    D_tolerance: float = 0.0
+    phi_tolerance: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("D", "phi", "D_tolerance", "phi_tolerance"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v)):
+                raise ParameterError(f"axis geometry {name} must be a finite number, got {v!r}")
+        if self.D_tolerance < 0 or self.phi_tolerance < 0:
+            raise ParameterError(f"axis tolerances must be >= 0, got D ± {self.D_tolerance!r} px, "
+                                 f"φ ± {self.phi_tolerance!r} rad")
+
+
+@dataclass(frozen=True)
+class GeometryResponse:
+    """The card's quadratic b(D, φ) of the relative error Ω̂/Ω − 1 (``metrics.trusted.geometry.fit``,
+    :func:`angvel.instrument.regress.evaluate.geometry_fit`): centre (px, rad), scale (px, rad),
+    coefficients of 1, x, y, x², xy, y² and their covariance, mean_rel_error b̄, the D and φ
+    ranges it was fitted over, and its lack of fit (relative)."""
+
+    centre: tuple[float, float]
+    scale: tuple[float, float]
+    coefficients: np.ndarray
+    covariance: np.ndarray
+    mean_rel_error: float
+    D_range: tuple[float, float]
+    phi_range: tuple[float, float]
+    lack_of_fit: float
+
+    @classmethod
+    def from_card(cls, card: dict) -> GeometryResponse | None:
+        """The fit in a model card, or None when the card has none (an older card)."""
+        fit = ((((card.get("metrics") or {}).get("trusted") or {}).get("geometry") or {}).get("fit"))
+        if not fit:
+            return None
+        return cls(tuple(fit["centre"]), tuple(fit["scale"]), np.asarray(fit["coefficients"], dtype=np.float64),
+                   np.asarray(fit["covariance"], dtype=np.float64), float(fit["mean_rel_error"]),
+                   tuple(fit["D_range"]), tuple(fit["phi_range"]), float(fit["lack_of_fit_rel"]))
+
+    def covers(self, g: AxisGeometry) -> bool:
+        """True when the whole tolerance box of ``g`` lies inside the fitted D and φ ranges."""
+        return (self.D_range[0] <= g.D - g.D_tolerance and g.D + g.D_tolerance <= self.D_range[1]
+                and self.phi_range[0] <= g.phi - g.phi_tolerance and g.phi + g.phi_tolerance <= self.phi_range[1])
+
+    def _row(self, D: float, phi: float) -> np.ndarray:
+        x = (D - self.centre[0]) / self.scale[0]
+        y = (phi - self.centre[1]) / self.scale[1]
+        return np.array([1.0, x, y, x * x, x * y, y * y])
+
+    def bias(self, D: float, phi: float) -> float:
+        """b(D, φ), relative."""
+        return float(self._row(D, phi) @ self.coefficients)
+
+    def correction(self, g: AxisGeometry) -> tuple[float, float]:
+        """(factor, u_geo) at ``g``: the mean estimate is divided by ``factor`` = (1 + b)/(1 + b̄);
+        u_geo (relative) combines the fit's own uncertainty there, its lack of fit and the
+        gradient of b across the tolerance box (uniform half-widths)."""
+        row = self._row(g.D, g.phi)
+        b = float(row @ self.coefficients)
+        c = self.coefficients
+        x, y = row[1], row[2]
+        db_dD = (c[1] + 2 * c[3] * x + c[4] * y) / self.scale[0]
+        db_dphi = (c[2] + c[4] * x + 2 * c[5] * y) / self.scale[1]
+        var = max(float(row @ self.covariance @ row), 0.0) + self.lack_of_fit ** 2
+        var += (db_dD * g.D_tolerance) ** 2 / 3.0 + (db_dphi * g.phi_tolerance) ** 2 / 3.0
+        return (1.0 + b) / (1.0 + self.mean_rel_error), math.sqrt(var) / (1.0 + b)
+
+
+@dataclass(frozen=True)
 class ResponseCalibration:
     """E[Ω̂ | Ω] of a model's unflagged estimates and its uncertainty (module docstring).
 
@@ -69,6 +157,7 @@ class ResponseCalibration:
     scene_spread: float
     source: str
     geometry_spread: float = 0.0
+    geometry: GeometryResponse | None = None
 
     @classmethod
     def from_card(cls, card: dict) -> ResponseCalibration | None:
@@ -96,7 +185,7 @@ class ResponseCalibration:
                   + (f", bias spread over {len(biases)} panel scenes" if len(biases) >= 2 else ", no panel")
                   + (", geometry spread" if geometry is not None else ", no geometry spread in the card"))
         return cls(coef, cov, (float(x[0]), float(x[-1])), float(spread), source,
-                   float(geometry) if geometry is not None else 0.0)
+                   float(geometry) if geometry is not None else 0.0, GeometryResponse.from_card(card))
 
     def expected(self, omega: float) -> float:
         """E[Ω̂ | Ω], rad/s."""
@@ -105,10 +194,39 @@ class ResponseCalibration:
     def _slope(self, omega: float) -> float:
         return float(np.polyval(np.polyder(self.coefficients), omega))
 
-    def invert(self, mean_estimate: float) -> tuple[float, float, float] | None:
-        """(Ω, dΩ/dΩ̂, u_sys) for a mean estimate (rad/s): the Ω whose expected estimate it is,
-        the inverse curve's slope there, and the relative systematic uncertainty; None when
-        no Ω of the fitted range gives that estimate or the curve is not increasing there."""
+    def geometry_term(self, geometry: AxisGeometry | None) -> tuple[float, float, str]:
+        """(factor, u_geo, how) for the flow's axis: with a stated ``geometry`` the card's fit
+        covers, its correction (:meth:`GeometryResponse.correction`); otherwise factor 1 and the
+        spread over the held-out geometries. ``how`` says which, for the summary."""
+        fit = self.geometry
+        if geometry is not None and fit is not None and fit.covers(geometry):
+            factor, u = fit.correction(geometry)
+            return factor, u, (f"geometry D = {geometry.D:g} ± {geometry.D_tolerance:g} px, φ = {geometry.phi:.4g} ± "
+                               f"{geometry.phi_tolerance:.3g} rad: bias {100 * (factor - 1):+.2f} % corrected, "
+                               f"± {100 * u:.2f} %")
+        if geometry is not None and fit is not None:
+            why = (f"the stated axis (D = {geometry.D:g} ± {geometry.D_tolerance:g} px, φ = {geometry.phi:.4g} ± "
+                   f"{geometry.phi_tolerance:.3g} rad) is not inside the model's held-out geometry "
+                   f"(D {fit.D_range[0]:.0f}–{fit.D_range[1]:.0f} px, φ {fit.phi_range[0]:.3f}–{fit.phi_range[1]:.3f} rad)")
+        elif geometry is not None:
+            why = "the model card has no geometry fit"
+        else:
+            why = "no axis geometry stated"
+        return 1.0, self.geometry_spread, f"{why}: the spread over the held-out geometries, ± {100 * self.geometry_spread:.2f} %"
+
+    def invert(self, mean_estimate: float, geometry: AxisGeometry | None = None) -> tuple[float, float, float] | None:
+        """(Ω, dΩ/dΩ̂, u_sys) for a mean estimate (rad/s): the Ω whose expected estimate it is
+        (at the stated axis ``geometry``, :meth:`geometry_term`), the inverse's slope dΩ/dΩ̂
+        there, and the relative systematic uncertainty; None when no Ω of the fitted range gives
+        that estimate or the curve is not increasing there."""
+        factor, u_geo, _ = self.geometry_term(geometry)
+        inv = self._invert(mean_estimate / factor)
+        if inv is None:
+            return None
+        omega, slope_inv, u_curve = inv
+        return omega, slope_inv / factor, math.hypot(u_curve, self.scene_spread, u_geo)
+
+    def _invert(self, mean_estimate: float) -> tuple[float, float, float] | None:
         lo, hi = self.omega_range
         grid = np.linspace(lo, hi, 2001)
         resp = np.polyval(self.coefficients, grid)
@@ -122,7 +240,7 @@ class ResponseCalibration:
             return None
         powers = omega ** np.arange(RESPONSE_DEGREE, -1, -1, dtype=np.float64)
         u_curve = math.sqrt(max(float(powers @ self.covariance @ powers), 0.0)) / slope / omega
-        return omega, 1.0 / slope, math.hypot(u_curve, self.scene_spread, self.geometry_spread)
+        return omega, 1.0 / slope, u_curve
 
 
 @dataclass(frozen=True)
@@ -135,7 +253,9 @@ class FlowOmega:
     low, high: its interval at ``confidence`` (None for n < 2); half_width_rel: (high − low) /
     2 / omega; systematic_rel: u_sys (None without a calibration); calibration_note: why there
     is no calibration, if there is none; chi2, dof, chi2_p: the consistency check (None for
-    n < 2 or without finite σ); consistent: chi2_p ≥ :data:`CHI2_P_WARN` (None when unknown).
+    n < 2 or without finite σ); consistent: chi2_p ≥ :data:`CHI2_P_WARN` (None when unknown);
+    geometry_note: which geometry term the systematic uncertainty holds, and its size
+    (:meth:`ResponseCalibration.geometry_term`; None without a calibration).
     """
 
     n: int
@@ -155,6 +275,7 @@ class FlowOmega:
     dof: int
     chi2_p: float | None
     confidence: float = CONFIDENCE
+    geometry_note: str | None = None
 
     @property
     def half_width_rel(self) -> float | None:
@@ -194,7 +315,7 @@ class FlowOmega:
             "omega_ci95": [num(self.low), num(self.high)] if self.low is not None else None,
             "omega": num(self.omega), "calibrated": self.calibrated,
             "half_width_rel": num(self.half_width_rel), "systematic_rel": num(self.systematic_rel),
-            "calibration_note": self.calibration_note,
+            "calibration_note": self.calibration_note, "geometry_note": self.geometry_note,
             "student_t_ci95": [num(self.t_low), num(self.t_high)] if self.t_low is not None else None,
             "weighted_mean": num(self.weighted_mean), "weighted_sem": num(self.weighted_sem),
             "chi2": num(self.chi2), "dof": self.dof, "chi2_p": num(self.chi2_p), "consistent": self.consistent,
@@ -269,9 +390,10 @@ class FlowAggregate:
             self._swxx += float((w * xg * xg).sum())
 
     def result(self, calibration: ResponseCalibration | None, why_none: str | None = None,
-               confidence: float = CONFIDENCE) -> FlowOmega | None:
+               confidence: float = CONFIDENCE, geometry: AxisGeometry | None = None) -> FlowOmega | None:
         """The flow's Ω (module docstring), or None with no estimate. ``why_none`` is the note
-        kept when ``calibration`` is None."""
+        kept when ``calibration`` is None; ``geometry``: the flow's axis as the experiment
+        states it (:meth:`ResponseCalibration.geometry_term`)."""
         n = self.n
         if n == 0:
             return None
@@ -287,7 +409,8 @@ class FlowAggregate:
             chi2 = max(self._swxx - self._swx ** 2 / self._sw, 0.0)
             p = float(stats.chi2.sf(chi2, dof))
         omega, low, high, sys_rel, note, calibrated = mean, None, None, None, why_none, False
-        inv = calibration.invert(mean) if calibration is not None else None
+        inv = calibration.invert(mean, geometry) if calibration is not None else None
+        geometry_note = calibration.geometry_term(geometry)[2] if calibration is not None else None
         if calibration is not None and inv is None:
             note = (f"the mean estimate {mean:.1f} rad/s lies outside the model's calibrated response "
                     f"({calibration.omega_range[0]:g}–{calibration.omega_range[1]:g} rad/s): not corrected")
@@ -305,4 +428,5 @@ class FlowAggregate:
             t_high=None if t_half is None else mean + t_half, weighted_mean=wmean, weighted_sem=wsem,
             omega=omega, low=low, high=high, calibrated=calibrated, systematic_rel=sys_rel,
             calibration_note=note, chi2=chi2, dof=max(dof, 0), chi2_p=p, confidence=confidence,
+            geometry_note=geometry_note,
         )

@@ -30,6 +30,8 @@ rad/s in bins of 395 rad/s); the relative metrics keep their meaning and the rep
 
 from __future__ import annotations
 
+import math
+
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -181,7 +183,59 @@ def geometry_response(pred: np.ndarray, true: np.ndarray, D: np.ndarray, phi: np
                           "count": int(m.sum()), "mean_rel_error": float(e[m].mean()),
                           "sem": float(e[m].std(ddof=1) / np.sqrt(m.sum()))})
     means = np.array([c["mean_rel_error"] for c in cells])
-    return {"cells": cells, "spread_rel": float(np.sqrt(np.mean((means - means.mean()) ** 2)))}
+    out = {"cells": cells, "spread_rel": float(np.sqrt(np.mean((means - means.mean()) ** 2)))}
+    out["fit"] = geometry_fit(e, D, phi, np.abs(true))
+    return out
+
+
+def geometry_fit(e: np.ndarray, D: np.ndarray, phi: np.ndarray, omega: np.ndarray) -> dict:
+    """The relative error's smooth dependence on the orbit geometry: a least-squares quadratic
+    b(D, φ) = Σ cₖ mₖ(x, y) with the monomials 1, x, y, x², xy, y² of x = (D − D̄)/s_D and
+    y = (φ − φ̄)/s_φ (mean and standard deviation of the estimates' D, px, and φ, rad), fitted to
+    every estimate's e = Ω̂/Ω − 1. Why: a burst measures the particle's speed v = Ω·(its distance
+    from the axis) at the probe, and Ω follows only with a distance the model has to assume —
+    on the solid-body scene the error is (D − 500 px)/500 to a few 0.1 %, a model of the
+    orbits' prior mean D. With the experiment's D and φ known, the flow's mean can be corrected
+    by b(D, φ) (:mod:`angvel.instrument.regress.aggregate`).
+
+    Returns centre, scale, coefficients, their covariance (from the residual variance),
+    ``mean_rel_error`` (e's mean over the estimates, to which b is relative), the D and φ
+    ranges of the estimates, and ``lack_of_fit_rel``: the rms of the residual's mean over cells
+    of D, φ and the true |Ω| (``GEOMETRY_CELLS`` quantile bins of each, rad/s for Ω), beyond what
+    their standard errors explain (0 when they explain it) — what the quadratic in D and φ
+    misses, the way the geometry's bias changes with Ω included (a flow sits at one Ω, too)."""
+    centre = [float(D.mean()), float(phi.mean())]
+    scale = [float(D.std()) or 1.0, float(phi.std()) or 1.0]
+    X = geometry_monomials((D - centre[0]) / scale[0], (phi - centre[1]) / scale[1])
+    coef, *_ = np.linalg.lstsq(X, e, rcond=None)
+    resid = e - X @ coef
+    dof = max(e.size - X.shape[1], 1)
+    cov = np.linalg.pinv(X.T @ X) * float(resid @ resid) / dof
+    n = GEOMETRY_CELLS
+    index = np.zeros(e.size, dtype=np.int64)
+    for v in (D, phi, omega):
+        edges = np.quantile(v, np.linspace(0.0, 1.0, n + 1))
+        index = index * n + np.clip(np.searchsorted(edges, v, side="right") - 1, 0, n - 1)
+    excess = []
+    for cell in np.unique(index):
+        r = resid[index == cell]
+        if r.size >= 2:
+            excess.append(float(r.mean()) ** 2 - float(r.var(ddof=1)) / r.size)
+    lack = math.sqrt(max(float(np.mean(excess)), 0.0)) if excess else 0.0
+    return {
+        "monomials": ["1", "x", "y", "x^2", "xy", "y^2"], "centre": centre, "scale": scale,
+        "coefficients": [float(v) for v in coef], "covariance": [[float(v) for v in row] for row in cov],
+        "mean_rel_error": float(e.mean()), "D_range": [float(D.min()), float(D.max())],
+        "phi_range": [float(phi.min()), float(phi.max())], "lack_of_fit_rel": lack,
+        "residual_rms_rel": float(np.sqrt(resid @ resid / e.size)),
+    }
+
+
+def geometry_monomials(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+    """The design matrix of :func:`geometry_fit` (rows: 1, x, y, x², xy, y²)."""
+    x = np.asarray(x, dtype=np.float64)
+    y = np.asarray(y, dtype=np.float64)
+    return np.column_stack([np.ones_like(x), x, y, x * x, x * y, y * y])
 
 
 def heldout_scale(ts: TrainingSet) -> float:

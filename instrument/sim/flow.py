@@ -43,7 +43,7 @@ from angvel.instrument.errors import SceneError
 FLOW_KINDS = ("orbits", "solid-body", "free-vortex", "rankine")
 #: The keys of a ``[flow]`` table (the arrival keys belong to the scene's FlowSettings).
 FLOW_KEYS = ("rate_hz", "min_gap_fraction", "kind", "omega", "axis_D", "axis_phi", "core_radius", "direction",
-             "turbulence", "correlation_s")
+             "turbulence", "correlation_s", "axis_D_tolerance", "axis_phi_tolerance")
 #: Points of the quadrature and of the rejection envelope over the crossing band.
 _BAND_POINTS = 2049
 
@@ -56,8 +56,12 @@ class FlowField:
     (free-vortex), required unless kind is ``orbits``; axis_D: px ≥ 0 and axis_phi: rad, where
     the rotation axis sits from the beam axis; core_radius: R_core of a Rankine vortex, px > 0;
     direction: "ccw" or "cw"; turbulence: relative rms I ≥ 0 of each particle's Ω;
-    correlation_s: τ ≥ 0, s, the fluctuation's correlation time across successive particles.
-    Raises SceneError naming the key for a bad value.
+    correlation_s: τ ≥ 0, s, the fluctuation's correlation time across successive particles;
+    axis_D_tolerance (px ≥ 0) and axis_phi_tolerance (rad ≥ 0): how well the experiment knows
+    where the axis is (half-widths; 0: exactly). The tolerances are the measurement's knowledge,
+    not the flow's physics: the simulator puts the axis at (axis_D, axis_phi), and the flow's Ω
+    is corrected for the model's bias at that geometry within them
+    (:mod:`angvel.instrument.regress.aggregate`). Raises SceneError naming the key for a bad value.
     """
 
     kind: str = "orbits"
@@ -68,6 +72,8 @@ class FlowField:
     direction: str = "ccw"
     turbulence: float = 0.0
     correlation_s: float = 0.0
+    axis_D_tolerance: float = 0.0
+    axis_phi_tolerance: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in FLOW_KINDS:
@@ -77,6 +83,8 @@ class FlowField:
         for key, value, low, strict in (
             ("axis_D", self.axis_D, 0.0, False), ("core_radius", self.core_radius, 0.0, True),
             ("turbulence", self.turbulence, 0.0, False), ("correlation_s", self.correlation_s, 0.0, False),
+            ("axis_D_tolerance", self.axis_D_tolerance, 0.0, False),
+            ("axis_phi_tolerance", self.axis_phi_tolerance, 0.0, False),
         ):
             if not (isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
                     and (value > low if strict else value >= low)):
@@ -167,6 +175,9 @@ class FlowField:
             **({"core_radius": float(self.core_radius)} if self.kind == "rankine" else {}),
             "direction": self.direction, "turbulence": float(self.turbulence),
             "correlation_s": float(self.correlation_s),
+            # only when stated, so that the content hash of a scene without them is unchanged
+            **({"axis_D_tolerance": float(self.axis_D_tolerance)} if self.axis_D_tolerance else {}),
+            **({"axis_phi_tolerance": float(self.axis_phi_tolerance)} if self.axis_phi_tolerance else {}),
         }
 
 
@@ -198,7 +209,7 @@ class Fluctuation:
 def flow_from_table(t: dict) -> FlowField:
     """The :class:`FlowField` of a ``[flow]`` table's flow keys (``kind``, ``omega``,
     ``axis_D``, ``axis_phi``, ``core_radius``, ``direction``, ``turbulence``,
-    ``correlation_s``; ``rate_hz`` and ``min_gap_fraction`` are allowed and left to the
+    ``correlation_s``, ``axis_D_tolerance``, ``axis_phi_tolerance``; ``rate_hz`` and ``min_gap_fraction`` are allowed and left to the
     caller); absent keys take their defaults. Raises SceneError naming the key."""
     unknown = sorted(set(t) - set(FLOW_KEYS))
     if unknown:
@@ -207,7 +218,8 @@ def flow_from_table(t: dict) -> FlowField:
     if not isinstance(kind, str):
         raise SceneError(f"flow.kind must be a string, got {kind!r}")
     values: dict = {"kind": kind}
-    for key in ("omega", "axis_D", "axis_phi", "core_radius", "turbulence", "correlation_s"):
+    for key in ("omega", "axis_D", "axis_phi", "core_radius", "turbulence", "correlation_s",
+                "axis_D_tolerance", "axis_phi_tolerance"):
         if key in t:
             v = t[key]
             if isinstance(v, bool) or not isinstance(v, (int, float)):
