@@ -55,10 +55,9 @@ from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
 from angvel.drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
 from angvel.drivers.daq.sim.replay import write_replay  # noqa: E402
 from angvel.instrument.sim.stream import FlowStream  # noqa: E402
-from angvel.instrument.acquire.recorder import RecordingSettings  # noqa: E402
 from angvel.instrument.acquire.rig import virtual_bench  # noqa: E402
-from angvel.instrument.acquire.session import LiveSession  # noqa: E402
-from angvel.instrument.acquire.worker import ProcessingSettings, make_fit_pool  # noqa: E402
+from angvel.instrument.acquire.livesweep import LiveTrial, run_live, sweep_live_rate, trial_of  # noqa: E402
+from angvel.instrument.acquire.worker import make_fit_pool  # noqa: E402
 from angvel.instrument.signal.detector import DetectorSettings  # noqa: E402
 from angvel.instrument.sim.scene import FlowSettings, Scene, load_scene  # noqa: E402
 
@@ -119,43 +118,10 @@ class Device:
 def run_once(port: str, pool, detector: DetectorSettings, args, seconds: float,
              throttle: float | None, folder: Path, tag: str) -> dict:
     """One live run on the device at ``port`` (scene, preset, model and queue from ``args``);
-    returns its status plus timing."""
+    returns its status plus timing (:func:`angvel.instrument.acquire.livesweep.run_live`)."""
     rig = virtual_bench(scene=args.scene, preset=args.preset, model=args.model)
-    max_queued = args.max_queued
-    path = folder / f"{tag}.h5"
-    session = LiveSession(
-        rig,
-        record=RecordingSettings(path=path, fsync=True),
-        driver=SerialDaqDriver(port),
-        executor=pool,
-        detector=detector,
-        throttle_hz=throttle,
-        processing=ProcessingSettings(fit_workers=2, max_queued_bursts=max_queued),
-    )
-    session.start()
-    t0 = time.monotonic()
-    session.wait(seconds)
-    run_s = time.monotonic() - t0
-    t1 = time.monotonic()
-    in_time = session.stop(5.0)
-    stop_s = time.monotonic() - t1
-    st = session.status()
-    st["run_s"] = run_s
-    st["stop_s"] = stop_s
-    st["in_time"] = in_time
-    st["file_bytes"] = path.stat().st_size if path.exists() else 0
-    path.unlink(missing_ok=True)
-    return st
-
-
-def row(st: dict, target: float | None) -> tuple:
-    p = st["processing"]
-    samples = st["daq"]["samples"]
-    rate = samples / st["run_s"]
-    bursts = p["published"]
-    sustained = st["overruns"] == 0 and st["lost_samples"] == 0 and p["skipped_overload"] == 0 and st["in_time"]
-    return (target, rate, bursts / st["run_s"], p["skipped_overload"], st["overruns"], st["lost_samples"],
-            p["latency_p50_s"], p["latency_p99_s"], sustained)
+    return run_live(rig, SerialDaqDriver(port), pool, detector, seconds, throttle, folder / f"{tag}.h5",
+                    args.max_queued)
 
 
 def main() -> None:
@@ -204,48 +170,27 @@ def sweep(args, pool, detector, folder: Path) -> None:
     print("-" * len(head))
     dev = Device(args.scene, False, 4096, None, 1, args.device_in_process,
                  replay_s=4 * args.trial_seconds if args.replay else None, folder=folder)
-    best = None
     try:
-        rates = [200e3, 400e3, 600e3, 800e3, 1.2e6, 1.6e6, 2.4e6, 3.2e6, 4.8e6]
-        last_ok, first_bad = None, None
-        k = 0
-        for r in rates:
-            st = run_once(dev.port, pool, detector, args, args.trial_seconds, r, folder, f"sweep{k}")
-            k += 1
-            res = row(st, r)
-            print_row(res, args.rate)
-            if res[-1]:
-                last_ok, best = r, res
-            else:
-                first_bad = r
-                break
-        if last_ok is not None and first_bad is not None:
-            for _ in range(2):
-                mid = 0.5 * (last_ok + first_bad)
-                st = run_once(dev.port, pool, detector, args, args.trial_seconds, mid, folder, f"sweep{k}")
-                k += 1
-                res = row(st, mid)
-                print_row(res, args.rate)
-                if res[-1]:
-                    last_ok, best = mid, res
-                else:
-                    first_bad = mid
+        best, _ = sweep_live_rate(args.scene, args.model, args.preset, pool, lambda: SerialDaqDriver(dev.port),
+                                  trial_s=args.trial_seconds, max_queued=args.max_queued,
+                                  on_trial=lambda t: print_row(t, args.rate))
         st = run_once(dev.port, pool, detector, args, args.trial_seconds, None, folder, "unpaced")
-        print_row(row(st, None), args.rate)
+        print_row(trial_of(st, None), args.rate)
     finally:
         dev.close()
     if best is not None:
-        print(f"highest sustained: {best[1] / 1e3:.0f} kS/s = {best[1] / args.rate:.1f}x real time at {args.rate / 1e3:g} kS/s, "
-              f"{best[2]:.0f} bursts/s processed (recorded + detected + fitted, zero overruns, zero skipped)")
+        print(f"highest sustained: {best.achieved_hz / 1e3:.0f} kS/s = {best.achieved_hz / args.rate:.1f}x real time at "
+              f"{args.rate / 1e3:g} kS/s, {best.bursts_per_s:.0f} bursts/s processed (recorded + detected + fitted, "
+              f"zero overruns, zero skipped)")
     else:
         print("no rate sustained")
 
 
-def print_row(r: tuple, fs: float) -> None:
-    target, rate, bps, skipped, overruns, lost, p50, p99, ok = r
-    t = f"{target / 1e3:.0f}k" if target else "unpaced"
-    print(f"{t:>10} {rate / 1e3:9.0f}k {rate / fs:6.1f} {bps:9.1f} {skipped:8d} {overruns:9d} {lost:6d} "
-          f"{(p50 or 0) * 1e3:7.0f} {(p99 or 0) * 1e3:7.0f}  {'yes' if ok else 'no'}", flush=True)
+def print_row(t: LiveTrial, fs: float) -> None:
+    target = f"{t.target_hz / 1e3:.0f}k" if t.target_hz else "unpaced"
+    print(f"{target:>10} {t.achieved_hz / 1e3:9.0f}k {t.achieved_hz / fs:6.1f} {t.bursts_per_s:9.1f} {t.skipped:8d} "
+          f"{t.overruns:9d} {t.lost:6d} {(t.latency_p50_s or 0) * 1e3:7.0f} {(t.latency_p99_s or 0) * 1e3:7.0f}  "
+          f"{'yes' if t.sustained else 'no'}", flush=True)
 
 
 def paced(args, pool, detector, folder: Path, seconds: float) -> None:

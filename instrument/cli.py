@@ -539,7 +539,7 @@ def build_parser() -> argparse.ArgumentParser:
     from angvel.instrument.acquire.commands import add_subcommands as add_acquire
     from angvel.instrument.design.commands import add_subcommands as add_design
     from angvel.instrument.regress.commands import add_subcommands as add_regress
-    from angvel.instrument.regress.tradeoff import add_subcommands as add_tradeoff
+    from angvel.instrument.regress.commands import add_tradeoff_subcommand as add_tradeoff
     from angvel.instrument.validate.commands import add_subcommands as add_validate
 
     add_acquire(sub)

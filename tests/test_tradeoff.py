@@ -145,10 +145,12 @@ def test_bad_plans_name_the_value():
         TradeoffPlan(models=("default", "default"))
 
 
-def test_the_command_is_registered_with_seed_1001_and_no_live_flag():
+def test_the_command_is_registered_with_seed_1001_and_live_off_by_default():
     args = build_parser().parse_args(["tradeoff", "--out", "x"])
     assert args.seed == 1001 and args.model is None and args.preset is None and args.n_bursts == 600
-    assert not hasattr(args, "live")
+    assert args.live is False and args.live_trial_seconds == 8.0
+    args = build_parser().parse_args(["tradeoff", "--out", "x", "--live", "--live-trial-seconds", "3"])
+    assert args.live is True and args.live_trial_seconds == 3.0
 
 
 def _numpy_member(proto, k: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

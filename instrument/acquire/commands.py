@@ -312,3 +312,50 @@ def main(argv: Sequence[str] | None = None) -> int:
 
 if __name__ == "__main__":
     sys.exit(main())
+
+
+def free_running_daq(scene: str, seed: int = 1):
+    """A context manager: a simulated serial DAQ in a child process streaming ``scene``'s flow as
+    fast as the host reads (4096-sample frames; the fast device model above 250 kS/s), yielding a
+    function that makes a fresh serial driver on its port — the device of a live-rate sweep
+    (:mod:`angvel.instrument.acquire.livesweep`). Raises DaqError if the device does not start."""
+    import contextlib
+
+    from angvel.drivers.daq.serial_driver import SerialDaqDriver
+    from angvel.drivers.daq.sim.child import SimulatedDaqProcess
+    from angvel.instrument.acquire.livesweep import SWEEP_FRAME
+    from angvel.instrument.sim.scene import load_scene
+
+    @contextlib.contextmanager
+    def device():
+        sc = load_scene(scene)
+        daq_model = "SIM-DAQ-2" if sc.fs > 250_000.0 else "SIM-DAQ-1"
+        with SimulatedDaqProcess(sc, seed, paced=False, frame_samples=SWEEP_FRAME, daq_model=daq_model) as dev:
+            yield lambda: SerialDaqDriver(dev.port)
+
+    return device()
+
+
+def live_sweeper(scene: str, trial_s: float, say=None):
+    """The ``sweep(spec, preset)`` of ``angvel tradeoff --live``
+    (:func:`angvel.instrument.regress.tradeoff.live_rates`): a live-rate sweep of model ``spec``
+    with ``preset`` on ``scene``'s flow, on a free-running simulated DAQ and a fit pool of two
+    processes made for it; returns (the highest sustained rate in S/s or None, the first rate
+    tried)."""
+    from angvel.instrument.acquire.livesweep import sweep_live_rate
+    from angvel.instrument.acquire.worker import make_fit_pool
+
+    def sweep(spec: str, preset: str) -> tuple[float | None, float]:
+        pool = make_fit_pool(2)
+        try:
+            with free_running_daq(scene) as make_driver:
+                best, trials = sweep_live_rate(
+                    scene, spec, preset, pool, make_driver, trial_s=trial_s,
+                    on_trial=None if say is None else (lambda t: say(
+                        f"  {t.target_hz / 1e3:.0f} kS/s: reached {t.achieved_hz / 1e3:.0f} kS/s, "
+                        f"{'sustained' if t.sustained else 'NOT sustained'}")))
+        finally:
+            pool.shutdown(wait=True, cancel_futures=True)
+        return (None if best is None else float(best.achieved_hz)), float(trials[0].target_hz or 0.0)
+
+    return sweep

@@ -338,3 +338,64 @@ def add_subcommands(sub, float_type) -> None:
     ts.set_defaults(func=cmd_model_timescale)
     ls = msub.add_parser("list", help="the bundled and the user's models: scenes, ranges, presets, hashes")
     ls.set_defaults(func=cmd_model_list)
+
+
+def cmd_tradeoff(args: argparse.Namespace) -> int:
+    """``angvel tradeoff``: measure, print the table and the notes, write tradeoff.json and
+    tradeoff.png in ``--out`` (:mod:`angvel.instrument.regress.tradeoff`); with ``--live`` also
+    each pair's live rate, by a sweep of the live path that this command-line layer composes
+    (:func:`angvel.instrument.acquire.commands.live_sweeper`)."""
+    from angvel.instrument.regress.tradeoff import (BUNDLED, PRESETS, TradeoffPlan, format_table, run_tradeoff,
+                                                    write_figure, write_json)
+    from angvel.instrument.scheduler import parse_scheduler
+
+    scheduler = parse_scheduler(args.scheduler)
+    plan = TradeoffPlan(scene=args.scene, models=tuple(args.model or BUNDLED), presets=tuple(args.preset or PRESETS),
+                        n_bursts=args.n_bursts, seed=args.seed, skip_unfit=not args.model, live=args.live,
+                        live_trial_s=args.live_trial_seconds)
+    out = Path(args.out)
+    say = (lambda s: None) if args.quiet else (lambda s: print(s, file=sys.stderr))
+    sweep = None
+    if plan.live:
+        from angvel.instrument.acquire.commands import live_sweeper
+
+        sweep = live_sweeper(plan.scene, plan.live_trial_s, say)
+    res = run_tradeoff(plan, out, scheduler=scheduler, workers=args.workers, log=say, live_sweep=sweep)
+    print(f"{res.n_transits} held-out transits of scene {res.scene!r} (seed {res.seed}); the fitter timed on "
+          f"their {res.n_timed_bursts} detected bursts in one process, one thread")
+    print(format_table(res.rows))
+    for note in res.notes:
+        print(f"note: {note}")
+    js = write_json(res.rows, out)
+    png = write_figure(res.rows, out)
+    print(f"wrote {js}" + (f" and {png}" if png else " (no figure: matplotlib is not installed)"))
+    return 0
+
+
+def add_tradeoff_subcommand(sub) -> None:
+    """Register ``tradeoff`` on the ``angvel`` subparsers."""
+    from angvel.instrument.regress.tradeoff import BUNDLED, PRESETS
+    from angvel.instrument.scheduler import add_scheduler_arguments
+
+    t = sub.add_parser("tradeoff", help="speed–accuracy table of models × fitter presets on the same held-out transits",
+                       description="Every valid (model, preset) pair × parameterizations per burst (1, the model's "
+                                   "training number) × ensemble members (1, all) on the same held-out transits: "
+                                   "fits/s/core, avg σ/Ω, median |error|/Ω, coverage, acceptance, flagged. "
+                                   "See docs/tradeoff.md.")
+    t.add_argument("--scene", default="paper", help="scene of the held-out transits (default: paper)")
+    t.add_argument("--model", action="append", default=None,
+                   help=f"{' | '.join(BUNDLED)} | a model name | FILE.onnx; repeat (default: every bundled model "
+                        "the scene can evaluate; the others are skipped with a note)")
+    t.add_argument("--preset", action="append", default=None, choices=list(PRESETS),
+                   help="fitter preset to pair with the models; repeat (default: all)")
+    t.add_argument("--n-bursts", type=int, default=600, help="held-out transits (default 600)")
+    t.add_argument("--seed", type=int, default=1001, help="seed of the held-out transits, never a training seed (default 1001)")
+    add_scheduler_arguments(t)
+    t.add_argument("--out", required=True, help="output folder (tradeoff.json, tradeoff.png, the held-out sets)")
+    t.add_argument("--live", action="store_true",
+                   help="also the highest sample rate the whole live path keeps up with on this machine, per pair "
+                        "(a free-running sweep: recorded, detected, fitted, estimated; minutes per pair)")
+    t.add_argument("--live-trial-seconds", type=float, default=8.0, metavar="S",
+                   help="seconds per rate of the --live sweep (default 8)")
+    t.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
+    t.set_defaults(func=cmd_tradeoff)

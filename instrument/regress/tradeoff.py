@@ -27,7 +27,6 @@ members cut out (:func:`member_subset`); it keeps the ensemble's σ calibration 
 
 from __future__ import annotations
 
-import argparse
 import hashlib
 import json
 import math
@@ -55,6 +54,8 @@ from angvel.instrument.sim.stream import FlowStream
 #: The keys of every object of ``tradeoff.json``, in this order.
 ROW_KEYS = ("preset", "model", "n_reparam", "members", "fits_per_s_per_core", "avg_rel_sigma",
             "median_abs_rel_error", "coverage", "acceptance", "flagged")
+#: The key a ``--live`` run adds to every row, after :data:`ROW_KEYS`.
+LIVE_KEY = "live_rate_hz"
 
 #: Transits per seeded chunk of the held-out sets (as ``angvel evaluate`` makes them).
 CHUNK_SIZE = 250
@@ -67,7 +68,8 @@ class TradeoffPlan:
     n_bursts: held-out transits; seed: their seed (never a training seed); repeats: timing
     passes, the fastest counts (the machine may be shared); skip_unfit: a model the scene cannot
     evaluate (other beam or grid, a training Ω range that does not cover the scene's) is skipped
-    with a note instead of refused (the command's default model list, every bundled model).
+    with a note instead of refused (the command's default model list, every bundled model);
+    live: also sweep the live path's highest sample rate per pair, ``live_trial_s`` s per rate.
     Raises ParameterError naming a bad value."""
 
     scene: str = "paper"
@@ -77,8 +79,13 @@ class TradeoffPlan:
     seed: int = 1001
     repeats: int = 2
     skip_unfit: bool = False
+    live: bool = False
+    live_trial_s: float = 8.0
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.live_trial_s, (int, float)) and math.isfinite(self.live_trial_s)
+                and self.live_trial_s > 0):
+            raise ParameterError(f"--live-trial-seconds must be > 0 s, got {self.live_trial_s!r}")
         if not self.models:
             raise ParameterError("no --model given")
         if len(set(self.models)) != len(self.models):
@@ -116,10 +123,17 @@ class TradeoffRow:
     transits_sha256: str = ""
     fit_s: float = 0.0
     inference_s: float = 0.0
+    live: bool = False
+    live_rate_hz: float | None = None
 
     def to_json(self) -> dict[str, Any]:
-        """The row as ``tradeoff.json`` holds it: exactly the keys of :data:`ROW_KEYS`."""
-        return {k: getattr(self, k) for k in ROW_KEYS}
+        """The row as ``tradeoff.json`` holds it: exactly the keys of :data:`ROW_KEYS`, and
+        :data:`LIVE_KEY` after them when the run was ``--live`` (null for a row a live run does
+        not use, or when no rate was sustained)."""
+        out = {k: getattr(self, k) for k in ROW_KEYS}
+        if self.live:
+            out[LIVE_KEY] = self.live_rate_hz
+        return out
 
 
 @dataclass
@@ -376,12 +390,16 @@ def _row(pair: _Pair, model: OmegaModel, ts: TrainingSet, n_reparam: int, member
 
 
 def run_tradeoff(plan: TradeoffPlan, out_dir: str | Path, scheduler: Any = None, workers: int | None = None,
-                 log: Callable[[str], None] | None = None) -> TradeoffResult:
+                 log: Callable[[str], None] | None = None,
+                 live_sweep: Callable[[str, str], tuple[float | None, float]] | None = None) -> TradeoffResult:
     """Measure every row of ``plan`` (see the module docstring); held-out sets are built (or
     resumed) in ``out_dir`` with ``scheduler`` / ``workers`` (:func:`build_dataset`), the timing
     runs in this process. Raises ModelMismatchError for a training seed, a model the scene
     cannot evaluate or no valid pair; ModelError for a model that cannot be loaded;
-    DatasetError when the held-out sets are not all of the same transits."""
+    DatasetError when the held-out sets are not all of the same transits. With ``plan.live``,
+    ``live_sweep`` measures each pair's live rate (:func:`live_rates`)."""
+    if plan.live and live_sweep is None:
+        raise ParameterError("a --live trade-off needs a live sweep (angvel tradeoff --live composes one)")
     say = log or (lambda s: None)
     out = Path(out_dir)
     models = []
@@ -461,7 +479,33 @@ def run_tradeoff(plan: TradeoffPlan, out_dir: str | Path, scheduler: Any = None,
                     t_inf = time_inference(variant, ts, plan.repeats)
                     rows.append(_row(pair, variant, ts, n_rep, members, fit_times[tkey], t_inf, digest))
                     say(f"{pair.model.name}/{pair.preset} n_reparam {n_rep} members {members} done")
+    if plan.live:
+        assert live_sweep is not None  # checked on entry
+        rows = live_rates(plan, pairs, rows, notes, say, live_sweep)
     return TradeoffResult(rows, notes, plan.scene, plan.seed, digest[0], len(bursts))
+
+
+def live_rates(plan: TradeoffPlan, pairs: Sequence[_Pair], rows: list[TradeoffRow], notes: list[str],
+               say: Callable[[str], None], sweep: Callable[[str, str], tuple[float | None, float]]) -> list[TradeoffRow]:
+    """The rows with ``live_rate_hz`` from ``sweep(model spec, preset)`` — (the highest sustained
+    sample rate in S/s or None, the first rate tried; the command-line layer gives a free-running
+    sweep of the live path, :func:`angvel.instrument.acquire.commands.live_sweeper`) — on the row
+    a live run uses (:func:`live_row`), null on the others."""
+    out = [replace(r, live=True) for r in rows]
+    for pair in pairs:
+        mine = [r.to_json() for r in out if r.model == pair.model.name and r.preset == pair.preset]
+        target = live_row(mine, pair.preset, pair.model.name)
+        if target is None:
+            continue
+        say(f"live sweep of {pair.model.name}/{pair.preset} on {plan.scene!r}, {plan.live_trial_s:g} s per rate")
+        best, first = sweep(pair.spec, pair.preset)
+        if best is None:
+            notes.append(f"{pair.model.name}/{pair.preset}: no live rate sustained (the first, {first / 1e3:.0f} kS/s, was not)")
+        for i, r in enumerate(out):
+            if (r.model, r.preset, r.n_reparam, r.members) == (target["model"], target["preset"],
+                                                               target["n_reparam"], target["members"]):
+                out[i] = replace(r, live_rate_hz=best)
+    return out
 
 
 def pareto_front(points: Sequence[tuple[float | None, float | None]]) -> list[bool]:
@@ -492,13 +536,17 @@ def _pct(v: float | None) -> str:
 def format_table(rows: Sequence[TradeoffRow]) -> str:
     """The table for the terminal (and docs/tradeoff.md); ``*`` marks the Pareto front."""
     front = pareto_front([(r.fits_per_s_per_core, r.avg_rel_sigma) for r in rows])
+    live = any(r.live for r in rows)
     head = (f"{'preset':9s} {'model':12s} {'n_reparam':>9s} {'members':>7s} {'fits/s/core':>11s} "
-            f"{'avg σ/Ω':>8s} {'med |err|/Ω':>11s} {'coverage':>8s} {'accept':>7s} {'flagged':>7s} pareto")
+            f"{'avg σ/Ω':>8s} {'med |err|/Ω':>11s} {'coverage':>8s} {'accept':>7s} {'flagged':>7s} "
+            + (f"{'live kS/s':>9s} " if live else "") + "pareto")
     lines = [head, "-" * len(head)]
     for r, f in zip(rows, front):
+        rate = "—" if r.live_rate_hz is None else f"{r.live_rate_hz / 1e3:.0f}"
         lines.append(f"{r.preset:9s} {r.model:12s} {r.n_reparam:9d} {r.members:7d} {r.fits_per_s_per_core:11.0f} "
                      f"{_pct(r.avg_rel_sigma):>8s} {_pct(r.median_abs_rel_error):>11s} {_pct(r.coverage):>8s} "
-                     f"{_pct(r.acceptance):>7s} {_pct(r.flagged):>7s} {'*' if f else ''}")
+                     f"{_pct(r.acceptance):>7s} {_pct(r.flagged):>7s} " + (f"{rate:>9s} " if live else "")
+                     + ("*" if f else ""))
     return "\n".join(lines)
 
 
@@ -575,53 +623,3 @@ def live_row(rows: Sequence[dict[str, Any]], preset: str, model: str) -> dict[st
     want = PRESETS[preset].n_reparam if preset in PRESETS else 1
     same = [r for r in pair if r["n_reparam"] == want] or [r for r in pair if r["n_reparam"] == min(q["n_reparam"] for q in pair)]
     return max(same, key=lambda r: r["members"])
-
-
-# --------------------------------------------------------------------------- command line
-
-
-def cmd_tradeoff(args: argparse.Namespace) -> int:
-    """``angvel tradeoff``: measure, print the table and the notes, write tradeoff.json and
-    tradeoff.png in ``--out``."""
-    import sys
-
-    from angvel.instrument.scheduler import parse_scheduler
-
-    scheduler = parse_scheduler(args.scheduler)
-    plan = TradeoffPlan(scene=args.scene, models=tuple(args.model or BUNDLED), presets=tuple(args.preset or PRESETS),
-                        n_bursts=args.n_bursts, seed=args.seed, skip_unfit=not args.model)
-    out = Path(args.out)
-    res = run_tradeoff(plan, out, scheduler=scheduler, workers=args.workers,
-                       log=None if args.quiet else (lambda s: print(s, file=sys.stderr)))
-    print(f"{res.n_transits} held-out transits of scene {res.scene!r} (seed {res.seed}); the fitter timed on "
-          f"their {res.n_timed_bursts} detected bursts in one process, one thread")
-    print(format_table(res.rows))
-    for note in res.notes:
-        print(f"note: {note}")
-    js = write_json(res.rows, out)
-    png = write_figure(res.rows, out)
-    print(f"wrote {js}" + (f" and {png}" if png else " (no figure: matplotlib is not installed)"))
-    return 0
-
-
-def add_subcommands(sub: Any) -> None:
-    """Register ``tradeoff`` on the ``angvel`` subparsers."""
-    from angvel.instrument.scheduler import add_scheduler_arguments
-
-    t = sub.add_parser("tradeoff", help="speed–accuracy table of models × fitter presets on the same held-out transits",
-                       description="Every valid (model, preset) pair × parameterizations per burst (1, the model's "
-                                   "training number) × ensemble members (1, all) on the same held-out transits: "
-                                   "fits/s/core, avg σ/Ω, median |error|/Ω, coverage, acceptance, flagged. "
-                                   "See docs/tradeoff.md.")
-    t.add_argument("--scene", default="paper", help="scene of the held-out transits (default: paper)")
-    t.add_argument("--model", action="append", default=None,
-                   help=f"{' | '.join(BUNDLED)} | a model name | FILE.onnx; repeat (default: every bundled model "
-                        "the scene can evaluate; the others are skipped with a note)")
-    t.add_argument("--preset", action="append", default=None, choices=list(PRESETS),
-                   help="fitter preset to pair with the models; repeat (default: all)")
-    t.add_argument("--n-bursts", type=int, default=600, help="held-out transits (default 600)")
-    t.add_argument("--seed", type=int, default=1001, help="seed of the held-out transits, never a training seed (default 1001)")
-    add_scheduler_arguments(t)
-    t.add_argument("--out", required=True, help="output folder (tradeoff.json, tradeoff.png, the held-out sets)")
-    t.add_argument("--quiet", action="store_true", help="no progress lines on stderr")
-    t.set_defaults(func=cmd_tradeoff)
