@@ -52,6 +52,7 @@ import numpy as np  # noqa: E402
 
 from angvel.drivers.daq.serial_driver import SerialDaqDriver  # noqa: E402
 from angvel.drivers.daq.sim.child import SimulatedDaqProcess  # noqa: E402
+from angvel.drivers.daq.sim.core import sim_model_for_rate  # noqa: E402
 from angvel.drivers.daq.sim.pty import SimulatedSerialDaq  # noqa: E402
 from angvel.drivers.daq.sim.replay import write_replay  # noqa: E402
 from angvel.instrument.sim.stream import FlowStream  # noqa: E402
@@ -90,8 +91,7 @@ class Device:
         self.proc = None
         self.dev = None
         scene = flow_scene(scene_name, flow_rate)
-        daq_model = "SIM-DAQ-2" if scene.fs > 250_000.0 else "SIM-DAQ-1"
-        options = dict(paced=paced, frame_samples=frame_samples, daq_model=daq_model)
+        options = dict(paced=paced, frame_samples=frame_samples, daq_model=sim_model_for_rate(scene.fs))
         if replay_s is not None:
             assert folder is not None
             n = int(round(replay_s * scene.fs))
@@ -216,8 +216,8 @@ def paced(args, pool, detector, folder: Path, seconds: float) -> None:
     print(f"latency burst end → result published: p50 {p['latency_p50_s'] * 1e3:.0f} ms, "
           f"p99 {p['latency_p99_s'] * 1e3:.0f} ms; stop took {st['stop_s']:.2f} s; "
           f"recording {st['file_bytes'] / 2**20:.1f} MiB")
-    ok = (st["overruns"] == 0 and st["lost_samples"] == 0 and p["skipped_overload"] == 0
-          and p["published"] / sig_s >= args.min_bursts and (p["latency_p99_s"] or 0.0) < 0.2)
+    ok = (trial_of(st, None).sustained and p["published"] / sig_s >= args.min_bursts
+          and (p["latency_p99_s"] or 0.0) < 0.2)
     print(f"held (zero lost, zero skipped, ≥ {args.min_bursts:g} bursts/s, p99 < 200 ms): " + ("yes" if ok else "NO"))
 
 

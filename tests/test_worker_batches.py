@@ -74,10 +74,12 @@ def run_worker(paper_scene, detector, executor, settings, *, abort_after_bursts:
     if abort_after_bursts is None:
         while worker.stats.samples < x.size and time.monotonic() < deadline:
             time.sleep(0.01)
+        assert worker.stats.samples == x.size, "the detector did not see the whole stream in 30 s"
         executor.gate.set()
     else:
         while worker.stats.bursts < abort_after_bursts and time.monotonic() < deadline:
             time.sleep(0.001)
+        assert worker.stats.bursts >= abort_after_bursts, "too few bursts detected in 30 s"
         worker.abort()
     assert worker.finish(30.0)
     executor.shutdown()

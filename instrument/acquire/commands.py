@@ -323,14 +323,15 @@ def free_running_daq(scene: str, seed: int = 1):
 
     from angvel.drivers.daq.serial_driver import SerialDaqDriver
     from angvel.drivers.daq.sim.child import SimulatedDaqProcess
+    from angvel.drivers.daq.sim.core import sim_model_for_rate
     from angvel.instrument.acquire.livesweep import SWEEP_FRAME
     from angvel.instrument.sim.scene import load_scene
 
     @contextlib.contextmanager
     def device():
         sc = load_scene(scene)
-        daq_model = "SIM-DAQ-2" if sc.fs > 250_000.0 else "SIM-DAQ-1"
-        with SimulatedDaqProcess(sc, seed, paced=False, frame_samples=SWEEP_FRAME, daq_model=daq_model) as dev:
+        with SimulatedDaqProcess(sc, seed, paced=False, frame_samples=SWEEP_FRAME,
+                                 daq_model=sim_model_for_rate(sc.fs)) as dev:
             yield lambda: SerialDaqDriver(dev.port)
 
     return device()

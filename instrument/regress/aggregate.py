@@ -220,6 +220,11 @@ class ResponseCalibration:
         there, and the relative systematic uncertainty; None when no Ω of the fitted range gives
         that estimate or the curve is not increasing there."""
         factor, u_geo, _ = self.geometry_term(geometry)
+        return self.invert_with(mean_estimate, factor, u_geo)
+
+    def invert_with(self, mean_estimate: float, factor: float, u_geo: float) -> tuple[float, float, float] | None:
+        """:meth:`invert` with a geometry term already known (``factor``, ``u_geo`` of
+        :meth:`geometry_term`)."""
         inv = self._invert(mean_estimate / factor)
         if inv is None:
             return None
@@ -409,8 +414,10 @@ class FlowAggregate:
             chi2 = max(self._swxx - self._swx ** 2 / self._sw, 0.0)
             p = float(stats.chi2.sf(chi2, dof))
         omega, low, high, sys_rel, note, calibrated = mean, None, None, None, why_none, False
-        inv = calibration.invert(mean, geometry) if calibration is not None else None
-        geometry_note = calibration.geometry_term(geometry)[2] if calibration is not None else None
+        inv = geometry_note = None
+        if calibration is not None:
+            factor, u_geo, geometry_note = calibration.geometry_term(geometry)
+            inv = calibration.invert_with(mean, factor, u_geo)
         if calibration is not None and inv is None:
             note = (f"the mean estimate {mean:.1f} rad/s lies outside the model's calibrated response "
                     f"({calibration.omega_range[0]:g}–{calibration.omega_range[1]:g} rad/s): not corrected")

@@ -169,10 +169,8 @@ def geometry_response(pred: np.ndarray, true: np.ndarray, D: np.ndarray, phi: np
     if true.size < 20 * n * n:
         return None
     e = pred / true - 1.0
-    d_edges = np.quantile(D, np.linspace(0.0, 1.0, n + 1))
-    p_edges = np.quantile(phi, np.linspace(0.0, 1.0, n + 1))
-    di = np.clip(np.searchsorted(d_edges, D, side="right") - 1, 0, n - 1)
-    pi = np.clip(np.searchsorted(p_edges, phi, side="right") - 1, 0, n - 1)
+    d_edges, di = quantile_bins(D, n)
+    p_edges, pi = quantile_bins(phi, n)
     cells = []
     for a in range(n):
         for b in range(n):
@@ -214,8 +212,7 @@ def geometry_fit(e: np.ndarray, D: np.ndarray, phi: np.ndarray, omega: np.ndarra
     n = GEOMETRY_CELLS
     index = np.zeros(e.size, dtype=np.int64)
     for v in (D, phi, omega):
-        edges = np.quantile(v, np.linspace(0.0, 1.0, n + 1))
-        index = index * n + np.clip(np.searchsorted(edges, v, side="right") - 1, 0, n - 1)
+        index = index * n + quantile_bins(v, n)[1]
     excess = []
     for cell in np.unique(index):
         r = resid[index == cell]
@@ -229,6 +226,12 @@ def geometry_fit(e: np.ndarray, D: np.ndarray, phi: np.ndarray, omega: np.ndarra
         "phi_range": [float(phi.min()), float(phi.max())], "lack_of_fit_rel": lack,
         "residual_rms_rel": float(np.sqrt(resid @ resid / e.size)),
     }
+
+
+def quantile_bins(v: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(edges, bin index 0 … n − 1 of each value): ``n`` bins between the quantiles of ``v``."""
+    edges = np.quantile(v, np.linspace(0.0, 1.0, n + 1))
+    return edges, np.clip(np.searchsorted(edges, v, side="right") - 1, 0, n - 1)
 
 
 def geometry_monomials(x: np.ndarray, y: np.ndarray) -> np.ndarray:

@@ -85,6 +85,15 @@ SIM_FAST_CAPABILITIES = Capabilities(
 SIM_FAST_IDENTITY = ("angvel", "SIM-DAQ-2", "SIM0002", "1.0")
 #: The simulated device models by name: (capabilities, identity).
 SIM_MODELS = {"SIM-DAQ-1": (SIM_CAPABILITIES, SIM_IDENTITY), "SIM-DAQ-2": (SIM_FAST_CAPABILITIES, SIM_FAST_IDENTITY)}
+
+
+def sim_model_for_rate(fs_hz: float) -> str:
+    """The slowest simulated device model that samples at ``fs_hz`` (Hz): ``SIM-DAQ-1`` up to
+    250 kS/s, else ``SIM-DAQ-2`` (which refuses a rate above its 2 MS/s when started)."""
+    return next((name for name, (caps, _) in SIM_MODELS.items() if caps.constraints.max_rate_hz >= fs_hz),
+                "SIM-DAQ-2")
+
+
 #: Power-up settings (restored on every (re)plug, like a rebooted microcontroller).
 POWER_UP = {"rate_hz": 100_000.0, "range_v": 10.0, "channel": 0, "format": SampleFormat.I16}
 #: Faults that destroy samples.

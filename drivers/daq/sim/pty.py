@@ -33,7 +33,7 @@ import numpy as np
 from angvel.drivers.daq.errors import DaqConfigError, DaqError, DaqStateError
 from angvel.drivers.daq.link import ByteChannel
 from angvel.drivers.daq.serial_driver import DEFAULT_BAUD, SerialDaqDriver
-from angvel.drivers.daq.sim.core import SIM_MODELS, DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession
+from angvel.drivers.daq.sim.core import SIM_MODELS, DetectorSignal, FaultPlan, OutItem, SimDaqCore, SimFault, SimSession, sim_model_for_rate
 from angvel.drivers.daq.sim.replay import ReplayStream
 from angvel.instrument.checks import nonnegative_float
 from angvel.instrument.errors import ParameterError, SceneError
@@ -480,9 +480,7 @@ class SimSerialDaqDriver(SerialDaqDriver):
                     scene = scene.with_detector(noise_std=0.0)
             model = self._daq_model
             if model == "auto":  # the slowest device that samples the scene at its rate
-                fs = scene.fs if scene is not None else 0.0
-                model = next((name for name, (caps, _) in SIM_MODELS.items() if caps.constraints.max_rate_hz >= fs),
-                             "SIM-DAQ-2")
+                model = sim_model_for_rate(scene.fs if scene is not None else 0.0)
             try:
                 self.device = SimulatedSerialDaq(
                     scene,
