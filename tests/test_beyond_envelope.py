@@ -54,3 +54,44 @@ def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_pat
     assert "train a model for this scene" in warned[0]
     summary = json.loads(out.read_text())
     assert summary["model"] == "default" and len(summary["model_sha256"]) == 64
+
+
+@pytest.mark.slow
+def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path):
+    """A solid-body flow measured with noise × 6 while the rig declares the paper scene: the
+    stated flow is simulated as declared (the analysis scene with the flow's axis and Ω, not
+    the simulated DAQ's noise), so the run check expects the declared flow's share of uncertain
+    estimates — and still warns about this run."""
+    import os
+
+    scene_file = tmp_path / "flow.toml"
+    scene_file.write_text(scene_toml(BEYOND["noise x6"].to_dict()))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
+        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
+        '[daq.options.flow]\nkind = "solid-body"\nomega = 400.0\n'
+        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
+    )
+    out = tmp_path / "summary.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
+         "--duration", "8", "--flow-calibration-transits", "300", "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")},
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
+    assert len(warned) == 1, proc.stderr[-3000:]
+    first = json.loads(out.read_text())["flow"]["simulation"]["points"][0]
+    # the point is the declared scene's (paper noise): the same as simulating it here
+    from angvel.instrument.regress.flowcal import FlowSimulation
+    from angvel.instrument.regress.runtime import resolve_model
+    from angvel.instrument.sim.scene import load_scene
+
+    paper = load_scene("paper")
+    own = FlowSimulation(resolve_model("default"), paper.with_flow({"kind": "solid-body", "omega": 400.0}), paper,
+                         "fast", n_transits=300, workers=1).point(400.0)
+    assert first["omega"] == 400.0 and first["n_transits"] == 300
+    assert (first["n_estimates"], first["mean_estimate"], first["uncertain_fraction"]) == (
+        own.n_estimates, pytest.approx(own.mean, rel=1e-12), pytest.approx(own.uncertain_fraction))

@@ -5,6 +5,7 @@ virtual bench's default solid-body flow, every flow kind's truth in the JSON sum
 from __future__ import annotations
 
 import json
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -20,14 +21,14 @@ def measure(tmp_path: Path, *args: str) -> tuple[dict, str]:
     out = tmp_path / "s.json"
     proc = subprocess.run([sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--duration", "6",
                            "--json", str(out), *args], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=DEADLINE_S)
+                          timeout=DEADLINE_S, env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")})
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return json.loads(out.read_text()), proc.stdout
 
 
 @pytest.mark.slow
 def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
-    s, text = measure(tmp_path, "--include-flagged")
+    s, text = measure(tmp_path, "--include-flagged", "--flow-calibration-transits", "300")
     f = s["flow"]
     assert f["kind"] == "solid-body" and f["truth_omega"] == 400.0 and f["include_flagged"] is True
     assert f["n_estimates"] > 20 and f["calibrated"] is True and f["particle_mean_truth"] == pytest.approx(400.0)
@@ -36,16 +37,30 @@ def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
     assert abs(f["error_rel"]) < 0.1  # loose: a few seconds of a generic model
     assert f["n_for_1pct"] > 0 and f["chi2"] is not None and f["dof"] == f["n_estimates"] - 1
     assert "flow Ω:" in text and "true Ω at the probe 400.0 rad/s" in text
-    # the bench's axis is where the flow says, exactly: the model's bias there is corrected
+    # the stated flow is simulated through the model (its first point before the run) and
+    # calibrates the flow's Ω; the run check expects that flow's share of uncertain estimates
+    assert f["calibrated_by"] == "simulation" and "calibrated by simulating the stated flow" in text
+    assert f["geometry_note"].startswith("the stated solid-body flow simulated at 400, ")
+    points = f["simulation"]["points"]
+    assert len(points) >= 2 and points[0]["omega"] == 400.0 and all(p["n_transits"] == 300 for p in points)
+    assert s["run_warning"] is None
+
+
+@pytest.mark.slow
+def test_without_the_simulation_the_card_calibrates_the_flow(tmp_path):
+    """--flow-calibration-transits 0: the card's response and its geometry fit at the stated axis."""
+    s, _ = measure(tmp_path, "--include-flagged", "--flow-calibration-transits", "0")
+    f = s["flow"]
+    assert f["calibrated_by"] == "card" and f["simulation"] is None
     assert f["geometry_note"].startswith("geometry D = 500 ± 0 px") and "corrected" in f["geometry_note"]
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind, factor", [("free-vortex", 1.2226), ("rankine", 0.9761)])
 def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
-    s, _ = measure(tmp_path, "--flow", kind, "--flow-omega", "300", "--include-flagged")
+    s, _ = measure(tmp_path, "--flow", kind, "--flow-omega", "300", "--include-flagged", "--flow-calibration-transits", "300")
     f = s["flow"]
-    assert f["kind"] == kind and f["truth_omega"] == 300.0
+    assert f["kind"] == kind and f["truth_omega"] == 300.0 and f["calibrated_by"] == "simulation"
     assert f["particle_mean_factor"] == pytest.approx(factor, abs=1e-3)
     assert f["n_estimates"] > 0 and f["particle_mean_truth"] is not None
 
@@ -53,6 +68,7 @@ def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
 @pytest.mark.parametrize("args, message", [
     (["--flow", "solid-body", "--flow-omega", "-3"], "--flow-omega"),
     (["--flow", "spiral"], "--flow"),
+    (["--flow-calibration-transits", "-1"], "--flow-calibration-transits"),
 ])
 def test_bad_flow_options_are_refused_by_the_parser(args, message, capsys):
     with pytest.raises(SystemExit):

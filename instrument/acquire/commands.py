@@ -34,6 +34,16 @@ See docs/daemon.md (and docs/angvel.service for systemd).
 """
 
 
+def _count(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"not an integer: {text!r}") from None
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return v
+
+
 def _positive(text: str) -> float:
     try:
         v = float(text)
@@ -73,6 +83,10 @@ def add_subcommands(subparsers: argparse._SubParsersAction) -> None:
     _add_flow_options(m)
     m.add_argument("--include-flagged", action="store_true",
                    help="the flow's Ω over every estimate, flagged ones too (default: unflagged only)")
+    m.add_argument("--flow-calibration-transits", type=_count, default=None, metavar="N",
+                   help="a flow about one axis: transits of the stated flow simulated through the model per "
+                        "calibration point, before and after the run (default 1000; 0: calibrate from the model "
+                        "card instead)")
     m.add_argument("--json", type=Path, default=None, metavar="FILE",
                    help="also write the summary as JSON to FILE (with the model's name and SHA-256)")
     m.set_defaults(func=cmd_measure)
@@ -191,10 +205,14 @@ def cmd_measure(args: argparse.Namespace) -> int:
     from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.measure import run_measure
 
+    from angvel.instrument.regress.flowcal import DEFAULT_TRANSITS, FlowCalibrationSettings, default_cache_dir
+
     config = _rig(args)
+    n = DEFAULT_TRANSITS if args.flow_calibration_transits is None else args.flow_calibration_transits
+    calibration = FlowCalibrationSettings(n_transits=n, cache_dir=default_cache_dir()) if n else None
     with build_rig(config) as rig:
         summary = run_measure(config, args.duration, driver=rig.daq, record=args.record,
-                              include_flagged=args.include_flagged)
+                              include_flagged=args.include_flagged, flow_calibration=calibration)
     if getattr(args, "json", None) is not None:
         import json
 

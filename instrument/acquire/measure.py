@@ -23,6 +23,7 @@ takes the same memory; nothing is kept per burst.
 
 from __future__ import annotations
 
+import logging
 import math
 import signal as os_signal
 import sys
@@ -32,7 +33,7 @@ from collections import Counter, deque
 from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TextIO
+from typing import TYPE_CHECKING, TextIO
 
 import numpy as np
 from scipy import stats
@@ -47,6 +48,11 @@ from angvel.instrument.acquire.worker import MAX_REASONS, REASON_OTHER
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.aggregate import FlowAggregate, FlowOmega, ResponseCalibration
 from angvel.instrument.sim.stream import TransitTruth
+
+if TYPE_CHECKING:
+    from angvel.instrument.regress.flowcal import FlowCalibration, FlowCalibrationSettings
+
+log = logging.getLogger(__name__)
 
 #: Confidence level of the intervals in the summary.
 CONFIDENCE = 0.95
@@ -534,6 +540,7 @@ def run_measure(
     line_interval_s: float = 0.5,
     handle_signals: bool = True,
     include_flagged: bool = False,
+    flow_calibration: FlowCalibrationSettings | None = None,
 ) -> MeasureSummary:
     """Run ``rig`` for ``duration_s`` seconds (wall clock; Ctrl-C / SIGTERM end it early),
     print the live line to ``err`` and the summary to ``out``; returns the summary.
@@ -542,14 +549,17 @@ def run_measure(
     :func:`angvel.drivers.compose.build_rig`); record: write the run to this HDF5 file (must not
     exist); session: a prepared session to run instead (tests; then ``driver`` and ``record``
     are the session's); include_flagged: the flow's Ω over every estimate, flagged ones too
-    (the default leaves them out). Raises ParameterError when neither ``driver`` nor ``session`` is given,
-    and the session's start errors (AngvelError).
+    (the default leaves them out); flow_calibration: simulate the stated flow before and after
+    the run and calibrate the flow's Ω with it (:mod:`angvel.instrument.regress.flowcal`; None:
+    with the model card's response; a prepared ``session`` brings its own). Raises
+    ParameterError when neither ``driver`` nor ``session`` is given, and the session's start
+    errors (AngvelError).
     """
     if session is None:
         if driver is None:
             raise ParameterError("run_measure needs the rig's DAQ driver (driver=) or a prepared session (session=)")
         rec_settings = recording_settings_for(rig, path=Path(record)) if record is not None else None
-        session = LiveSession(rig, driver=driver, record=rec_settings)
+        session = LiveSession(rig, driver=driver, record=rec_settings, flow_calibration=flow_calibration)
     stop_asked = threading.Event()
     previous: dict = {}
     if handle_signals and threading.current_thread() is threading.main_thread():
@@ -611,7 +621,7 @@ def _run(
         take()
         if tty:
             print(file=err)
-    summary = summarize(session, tally, time.monotonic() - t0, in_time, model=rig.analysis.model)
+    summary = summarize(session, tally, time.monotonic() - t0, in_time, model=rig.analysis.model, err=err)
     print(format_summary(summary, rig, session), file=out, flush=True)
     return summary
 
@@ -622,10 +632,13 @@ def summarize(
     duration_s: float,
     stopped_in_time: bool,
     model: str | None = None,
+    err: TextIO | None = None,
 ) -> MeasureSummary:
     """Build the :class:`MeasureSummary` of a stopped session from the tally of its results
     (or from the results themselves, tallied here against the session's whole truth); the
-    flow's Ω is calibrated with the card of ``model`` (a spec of
+    flow's Ω is calibrated by simulating the stated flow when the session simulated its first
+    point (:attr:`LiveSession.flow_point`; the further points are simulated here, a line on
+    ``err`` says so), else with the card of ``model`` (a spec of
     :func:`~angvel.instrument.acquire.model.check_model_spec`; None: not calibrated)."""
     from angvel.instrument.acquire.model import model_card_of
     st = session.status()
@@ -664,10 +677,30 @@ def summarize(
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
         model_identity=session.model_identity,
-        flow=tally.flow.result(calibration, why, geometry=getattr(session, "flow_axis", None)),
+        flow=tally.flow.result(calibration, why, geometry=getattr(session, "flow_axis", None),
+                               simulated=_simulated_calibration(session, tally.flow, err)),
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
     )
+
+
+def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextIO | None) -> FlowCalibration | None:
+    """The stated flow's simulated calibration of the run's mean estimate, or None (no first
+    point, no positive mean, or a simulation that failed: logged, the card calibrates)."""
+    from angvel.instrument.errors import AngvelError
+    from angvel.instrument.regress.flowcal import calibrate
+
+    sim, first, mean = getattr(session, "flow_simulation", None), getattr(session, "flow_point", None), flow.mean
+    if sim is None or first is None or mean is None or not mean > 0:
+        return None
+    if err is not None:
+        print(f"calibrating the flow's Ω: simulating the stated {sim.kind} flow through the model "
+              f"({sim.n_transits} transits a point) ...", file=err, flush=True)
+    try:
+        return calibrate(mean, sim.point, first, sim.kind, max_steps=session.flow_calibration.max_steps)
+    except AngvelError as exc:
+        log.warning("the flow's Ω could not be calibrated by simulation (%s): the model card calibrates it", exc)
+        return None
 
 
 def _truth_lines(t: TruthScore, recent: list[ResultDigest], true_omega: list[float | None]) -> list[str]:
@@ -709,7 +742,8 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
     if s.include_flagged:
         lines.append(f"flow Ω over every estimate, the {s.flagged} flagged ones included (--include-flagged)")
     if f.low is not None and f.high is not None:
-        how = (f"calibrated with the model's response, systematic ±{100 * f.systematic_rel:.1f} %" if f.calibrated
+        by = "by simulating the stated flow" if f.simulation else "with the model's response"
+        how = (f"calibrated {by}, systematic ±{100 * f.systematic_rel:.1f} %" if f.calibrated
                else f"Student t only: {f.calibration_note}")
         lines.append(f"flow Ω: {f.omega:.1f} rad/s, {100 * f.confidence:.0f} % interval [{f.low:.1f}, {f.high:.1f}] "
                      f"(±{100 * (f.half_width_rel or 0):.1f} %, {how})")
@@ -721,7 +755,10 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
         why = (": σ_Ω grows with Ω̂, so the low estimates weigh more" if f.weighted_mean < f.mean else "")
         lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (the plain mean {f.mean:.1f}{why})")
     if f.chi2 is not None:
+        kind = (f.simulation or {}).get("kind")
         verdict = ("consistent with one Ω" if f.consistent else
+                   f"NOT consistent with one Ω, as a {kind} flow is not: Ω varies with R across the probe"
+                   if kind in ("free-vortex", "rankine") else
                    "NOT consistent with one Ω: the flow is not steady, or σ_Ω is too small for this experiment")
         lines.append(f"  χ² {f.chi2:.1f} on {f.dof} dof (χ²/dof {f.chi2 / max(f.dof, 1):.2f}, p {f.chi2_p:.2g}): {verdict}")
     need = f.n_for_precision(0.01)

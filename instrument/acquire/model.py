@@ -128,6 +128,13 @@ class ModelPredictor:
                         self.name, scene_name, "; ".join(verdict.outside))
         return verdict
 
+    def expect_flow(self, rate: float, n: int, kind: str) -> None:
+        """From now on the run check expects ``rate`` of estimates less certain than the trust
+        limit — a simulated ``kind`` flow's (``n`` estimates; :meth:`ModelExpectation.for_flow`)
+        — instead of the model's own scene's. Call after :meth:`check_scene` (which starts a
+        new run). Raises ParameterError for a rate outside [0, 1] or n < 1."""
+        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card).for_flow(rate, n, kind))
+
     def predict(
         self,
         features: np.ndarray,

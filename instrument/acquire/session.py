@@ -43,6 +43,7 @@ from angvel.instrument.sim.stream import TransitTruth
 
 if TYPE_CHECKING:
     from angvel.instrument.regress.aggregate import AxisGeometry
+    from angvel.instrument.regress.flowcal import FlowCalibrationSettings, FlowPoint, FlowSimulation
 
 log = logging.getLogger(__name__)
 
@@ -75,7 +76,12 @@ class LiveSession:
     (default: the rig's model); executor: a fit pool to share (else the worker makes one);
     detector: detector settings to use (else derived from the scene for the DAQ's rate —
     ~0.5 s); max_samples: end the run after this many samples; throttle_hz: pace a
-    free-running DAQ (benchmarks); processing: worker settings (default from the rig).
+    free-running DAQ (benchmarks); processing: worker settings (default from the rig);
+    flow_calibration: simulate the run's stated flow before acquiring
+    (:mod:`angvel.instrument.regress.flowcal`; None: not) — with a model and a flow about one
+    axis (the simulated DAQ's, else the scene's ``[flow]``) the first point is simulated while
+    the DAQ is open and idle (:attr:`flow_point`, :attr:`flow_simulation`), and the run check
+    expects that flow's share of uncertain estimates.
     """
 
     def __init__(
@@ -90,8 +96,13 @@ class LiveSession:
         max_samples: int | None = None,
         throttle_hz: float | None = None,
         processing: ProcessingSettings | None = None,
+        flow_calibration: FlowCalibrationSettings | None = None,
     ) -> None:
         self.rig = rig
+        self.flow_calibration = flow_calibration
+        #: The stated flow, ready to simulate, and its first point (None: not simulated).
+        self.flow_simulation: FlowSimulation | None = None
+        self.flow_point: FlowPoint | None = None
         self.record_settings = record
         self._driver = driver
         self._predictor = predictor
@@ -201,6 +212,8 @@ class LiveSession:
         measured = self.scene.with_fs(fs)  # the scene as measured, at the DAQ's rate
         if hasattr(self._predictor, "check_scene"):  # refuse another probe or rate; flag outside the envelope
             self._predictor.check_scene(measured.content_hash(), self.scene.name, measured)
+        if self.flow_calibration is not None:
+            self._simulate_stated_flow(measured, preset.name)
         self.meta = RunMetadata(
             run_id=RunMetadata.new_id(),
             start_unix=time.time(),
@@ -386,6 +399,46 @@ class LiveSession:
         v = stream.scene.flow.velocity
         return {"kind": v.kind, "truth_omega": stream.probe_omega,
                 "particle_mean_factor": v.particle_mean_factor(probe_reach(stream.scene))}
+
+    def stated_flow_scene(self, fs: float) -> Scene | None:
+        """The run's stated flow as a scene at ``fs`` Hz: the analysis scene — what the run
+        declares its experiment to be — with the flow about one axis that the simulated DAQ
+        streams (the virtual bench's ``--flow``), else with the analysis scene's own ``[flow]``;
+        None without a flow about one axis (or before :meth:`start` has loaded the scene). The
+        simulated DAQ's other conditions (its noise, particles, beam) are not taken: a lab does
+        not know them, and the run check is there to notice them."""
+        if self.scene is None:
+            return None
+        core_scene = getattr(getattr(self._sim_device, "core", None), "scene", None)
+        velocity = self.scene.flow.velocity
+        if core_scene is not None and not core_scene.flow.velocity.is_orbits:
+            velocity = core_scene.flow.velocity
+        if velocity.is_orbits:
+            return None
+        return replace(self.scene, flow=replace(self.scene.flow, velocity=velocity)).with_fs(fs)
+
+    def _simulate_stated_flow(self, measured: Scene, preset: str) -> None:
+        from angvel.instrument.errors import AngvelError
+        from angvel.instrument.regress.flowcal import FlowSimulation
+
+        model = getattr(self._predictor, "model", None)
+        stated = self.stated_flow_scene(measured.fs)
+        settings = self.flow_calibration
+        if model is None or stated is None or settings is None:
+            return
+        try:
+            sim = FlowSimulation(model, stated, measured, preset, n_transits=settings.n_transits,
+                                 cache_dir=settings.cache_dir, workers=settings.workers)
+            point = sim.point(sim.stated_omega)
+        except AngvelError as exc:  # the run goes on; its flow is then calibrated from the card
+            log.warning("the stated flow could not be simulated (%s): the flow's Ω is calibrated from the model card", exc)
+            return
+        self.flow_simulation, self.flow_point = sim, point
+        if point.n_estimates and hasattr(self._predictor, "expect_flow"):
+            self._predictor.expect_flow(point.uncertain_fraction, point.n_estimates, sim.kind)
+        log.info("the stated %s flow simulated at %g rad/s (%d transits, %.1f s): %.0f %% of its estimates are "
+                 "less certain than the model's trust limit", sim.kind, point.omega, point.n_transits,
+                 point.seconds, 100 * point.uncertain_fraction)
 
     @property
     def flow_axis(self) -> AxisGeometry | None:

@@ -37,6 +37,13 @@ tolerance (a uniform half-width: |∂b/∂D| δD/√3, likewise for φ). A burst
 particle's speed at the probe, so Ω scales with the distance to the axis the model assumed:
 how well the experiment knows D sets the floor of the flow's interval.
 
+When the run simulated the flow it states (:mod:`angvel.instrument.regress.flowcal`), that
+simulation is the calibration instead of the card's curve and geometry fit: the flow's Ω is the
+one whose simulated mean estimate is the run's, dΩ/dΩ̂ the inverse response there, and u_sys
+combines the simulation's own uncertainty with the model's scene spread (the experiment lies in
+the envelope, not necessarily at the declared scene) — no geometry term, since the simulated
+transits are the stated flow's.
+
 The 95 % interval of the flow's Ω is the calibrated mean ± √(h² + (1.96 u_sys Ω)²), h the Student-t
 half-width carried through the inverse curve — so that it holds the truth and not only the
 mean of the estimates.
@@ -46,11 +53,15 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy import stats
 
 from angvel.instrument.errors import ParameterError
+
+if TYPE_CHECKING:
+    from angvel.instrument.regress.flowcal import FlowCalibration
 
 #: Confidence level of the flow's interval.
 CONFIDENCE = 0.95
@@ -129,13 +140,22 @@ class GeometryResponse:
         gradient of b across the tolerance box (uniform half-widths)."""
         row = self._row(g.D, g.phi)
         b = float(row @ self.coefficients)
+        var = max(float(row @ self.covariance @ row), 0.0) + self.lack_of_fit ** 2
+        var += self._tolerance_var(g)
+        return (1.0 + b) / (1.0 + self.mean_rel_error), math.sqrt(var) / (1.0 + b)
+
+    def _tolerance_var(self, g: AxisGeometry) -> float:
+        row = self._row(g.D, g.phi)
         c = self.coefficients
         x, y = row[1], row[2]
         db_dD = (c[1] + 2 * c[3] * x + c[4] * y) / self.scale[0]
         db_dphi = (c[2] + c[4] * x + 2 * c[5] * y) / self.scale[1]
-        var = max(float(row @ self.covariance @ row), 0.0) + self.lack_of_fit ** 2
-        var += (db_dD * g.D_tolerance) ** 2 / 3.0 + (db_dphi * g.phi_tolerance) ** 2 / 3.0
-        return (1.0 + b) / (1.0 + self.mean_rel_error), math.sqrt(var) / (1.0 + b)
+        return (db_dD * g.D_tolerance) ** 2 / 3.0 + (db_dphi * g.phi_tolerance) ** 2 / 3.0
+
+    def tolerance_term(self, g: AxisGeometry) -> float:
+        """The relative uncertainty of the bias from where in its tolerance box the axis lies:
+        the gradient of b across it, uniform half-widths (|∂b/∂D| δD/√3 ⊕ |∂b/∂φ| δφ/√3)."""
+        return math.sqrt(self._tolerance_var(g)) / (1.0 + self.bias(g.D, g.phi))
 
 
 @dataclass(frozen=True)
@@ -260,7 +280,9 @@ class FlowOmega:
     is no calibration, if there is none; chi2, dof, chi2_p: the consistency check (None for
     n < 2 or without finite σ); consistent: chi2_p ≥ :data:`CHI2_P_WARN` (None when unknown);
     geometry_note: which geometry term the systematic uncertainty holds, and its size
-    (:meth:`ResponseCalibration.geometry_term`; None without a calibration).
+    (:meth:`ResponseCalibration.geometry_term`; None without a calibration) — or, calibrated by
+    simulating the stated flow, what was simulated; simulation: that calibration
+    (:meth:`~angvel.instrument.regress.flowcal.FlowCalibration.to_json`; None: the card's).
     """
 
     n: int
@@ -281,6 +303,7 @@ class FlowOmega:
     chi2_p: float | None
     confidence: float = CONFIDENCE
     geometry_note: str | None = None
+    simulation: dict | None = None
 
     @property
     def half_width_rel(self) -> float | None:
@@ -321,11 +344,29 @@ class FlowOmega:
             "omega": num(self.omega), "calibrated": self.calibrated,
             "half_width_rel": num(self.half_width_rel), "systematic_rel": num(self.systematic_rel),
             "calibration_note": self.calibration_note, "geometry_note": self.geometry_note,
+            "calibrated_by": (None if not self.calibrated else "simulation" if self.simulation else "card"),
+            "simulation": self.simulation,
             "student_t_ci95": [num(self.t_low), num(self.t_high)] if self.t_low is not None else None,
             "weighted_mean": num(self.weighted_mean), "weighted_sem": num(self.weighted_sem),
             "chi2": num(self.chi2), "dof": self.dof, "chi2_p": num(self.chi2_p), "consistent": self.consistent,
             "n_for_1pct": self.n_for_precision(0.01), "reachable_1pct": self.reachable(0.01),
         }
+
+
+def _tolerance(calibration: ResponseCalibration | None, geometry: AxisGeometry | None) -> tuple[float, str]:
+    """The part of a simulated calibration's uncertainty from the axis tolerances (the
+    simulation puts the axis at its stated place): the card's geometry gradient across the
+    tolerance box, or, without a fit that covers it, the card's whole geometry spread; 0 for
+    an exact axis."""
+    if geometry is None or (geometry.D_tolerance == 0 and geometry.phi_tolerance == 0):
+        return 0.0, ""
+    fit = calibration.geometry if calibration is not None else None
+    if fit is not None and fit.covers(geometry):
+        u = fit.tolerance_term(geometry)
+        return u, f"; the axis tolerance (D ± {geometry.D_tolerance:g} px, φ ± {geometry.phi_tolerance:.3g} rad) ± {100 * u:.2f} %"
+    u = calibration.geometry_spread if calibration is not None else 0.0
+    return u, (f"; the axis tolerance is outside the card's geometry fit: its whole geometry spread ± {100 * u:.2f} %"
+               if calibration is not None else "; the axis tolerance is not accounted for (no model card)")
 
 
 class FlowAggregate:
@@ -344,6 +385,11 @@ class FlowAggregate:
         self._sw = 0.0
         self._swx = 0.0
         self._swxx = 0.0
+
+    @property
+    def mean(self) -> float | None:
+        """The plain mean of the estimates so far, rad/s (None with none)."""
+        return self._mean if self.n else None
 
     def add(self, omega: float, sigma: float | None) -> None:
         """One unflagged estimate Ω̂ ± σ (rad/s; σ None or not finite: kept out of the
@@ -395,10 +441,13 @@ class FlowAggregate:
             self._swxx += float((w * xg * xg).sum())
 
     def result(self, calibration: ResponseCalibration | None, why_none: str | None = None,
-               confidence: float = CONFIDENCE, geometry: AxisGeometry | None = None) -> FlowOmega | None:
+               confidence: float = CONFIDENCE, geometry: AxisGeometry | None = None,
+               simulated: FlowCalibration | None = None) -> FlowOmega | None:
         """The flow's Ω (module docstring), or None with no estimate. ``why_none`` is the note
         kept when ``calibration`` is None; ``geometry``: the flow's axis as the experiment
-        states it (:meth:`ResponseCalibration.geometry_term`)."""
+        states it (:meth:`ResponseCalibration.geometry_term`); ``simulated``: the stated flow's
+        simulated calibration of this aggregate's mean (it replaces the card's curve; the
+        card's scene spread is still added)."""
         n = self.n
         if n == 0:
             return None
@@ -415,10 +464,19 @@ class FlowAggregate:
             p = float(stats.chi2.sf(chi2, dof))
         omega, low, high, sys_rel, note, calibrated = mean, None, None, None, why_none, False
         inv = geometry_note = None
-        if calibration is not None:
+        if simulated is not None:
+            if not math.isclose(simulated.mean_estimate, mean, rel_tol=1e-9):
+                raise ParameterError(f"the simulated calibration inverts a mean of {simulated.mean_estimate!r} rad/s, "
+                                     f"not this aggregate's {mean!r}")
+            spread = calibration.scene_spread if calibration is not None else 0.0
+            u_tol, tol_note = _tolerance(calibration, geometry)
+            inv = (simulated.omega, simulated.slope, math.hypot(simulated.u_sim, spread, u_tol))
+            geometry_note = (simulated.note + (f"; the model's bias spread over its envelope ± {100 * spread:.2f} %"
+                                               if calibration is not None else "") + tol_note)
+        elif calibration is not None:
             factor, u_geo, geometry_note = calibration.geometry_term(geometry)
             inv = calibration.invert_with(mean, factor, u_geo)
-        if calibration is not None and inv is None:
+        if simulated is None and calibration is not None and inv is None:
             note = (f"the mean estimate {mean:.1f} rad/s lies outside the model's calibrated response "
                     f"({calibration.omega_range[0]:g}–{calibration.omega_range[1]:g} rad/s): not corrected")
         if inv is not None:
@@ -435,5 +493,5 @@ class FlowAggregate:
             t_high=None if t_half is None else mean + t_half, weighted_mean=wmean, weighted_sem=wsem,
             omega=omega, low=low, high=high, calibrated=calibrated, systematic_rel=sys_rel,
             calibration_note=note, chi2=chi2, dof=max(dof, 0), chi2_p=p, confidence=confidence,
-            geometry_note=geometry_note,
+            geometry_note=geometry_note, simulation=simulated.to_json() if simulated is not None else None,
         )

@@ -58,7 +58,10 @@ class DatasetSpec:
     detector_scene: the scene whose burst-detector tuning is used (default: ``scene``'s own) —
     a held-out set of a changed scene is detected as a model's live run would detect it;
     flank_cut: the samples of each transit's power below this fraction of its peak are zeroed
-    (:class:`FlowStream`'s ``flank_cut``; None: the flanks stay) — held-out sets of the flank test."""
+    (:class:`FlowStream`'s ``flank_cut``; None: the flanks stay) — held-out sets of the flank test;
+    measured_flow: draw the transits as a measurement of the scene's flow does (its own axis and
+    Ω, :class:`FlowStream` without ``training_draws``) instead of as a training set — the
+    simulated measurements of a stated flow (:mod:`angvel.instrument.regress.flowcal`)."""
 
     scene: str
     n_bursts: int
@@ -69,6 +72,7 @@ class DatasetSpec:
     schema_version: int = 1
     detector_scene: str | None = None
     flank_cut: float | None = None
+    measured_flow: bool = False
 
     def __post_init__(self) -> None:
         if self.n_bursts < 1:
@@ -134,7 +138,7 @@ def _simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec,
     n = spec.chunk_transits(k)
     # every transit draws the scene's per-run nuisances anew, so a set covers the envelope
     stream = FlowStream(scene, stream_rng, n_transits=n, simulator=_simulator(scene), per_transit_runs=True,
-                        flank_cut=spec.flank_cut, training_draws=True)
+                        flank_cut=spec.flank_cut, training_draws=not spec.measured_flow)
     signal = stream.read_to_end()
     bursts = detect_bursts(signal, settings)
     schema = FeatureSchema(scene.fit_slots, spec.schema_version)
@@ -214,6 +218,8 @@ def _spec_json(spec: DatasetSpec, scene: Scene) -> str:
         del d["detector_scene"]  # files made before the key existed resume as before
     if d["flank_cut"] is None:
         del d["flank_cut"]
+    if not d["measured_flow"]:
+        del d["measured_flow"]
     return json.dumps({"spec": d, "scene_hash": scene.content_hash()}, sort_keys=True)
 
 

@@ -23,7 +23,13 @@ the model was trained on:
   for 500). The check looks after every burst, so the bound must hold over millions of looks
   of an overnight run: at 6 standard deviations a run of the model's own scene crosses it
   about once in 10⁹ windows. A flow the model cannot resolve (tracers far from its size) mostly shows as
-  estimates it is unsure of, not as features far from its training set.
+  estimates it is unsure of, not as features far from its training set. A flow about one axis
+  sits at one geometry, where the model may be unsure of far more (or fewer) bursts than over
+  its whole prior (36 % for the default model on the paper probe's solid-body flow at D = 500
+  px, φ = π/4); when the run states its flow, the rate is that flow's, simulated
+  (:mod:`angvel.instrument.regress.flowcal`, :meth:`ModelExpectation.for_flow`), and the
+  bound adds the simulation's own binomial variance, rate + Z · √(rate (1 − rate) (1/n + 1/N)),
+  N the estimates simulated.
 
 A run is judged once :data:`MIN_BURSTS` bursts are in; a fraction above :data:`MAX_FRACTION`
 — a hundred times what the model's own scene gives — or a median noise outside the range makes
@@ -60,7 +66,10 @@ class ModelExpectation:
     noise_std: (low, high) V, or None; peak_snr, duration, n_samples: (low, high) of the training
     bursts (the card's ``feature_ranges``), or None; model: the model's name (for messages);
     uncertain_rate: the fraction of the model's validation bursts above its trust limit on
-    σ_Ω/Ω (1 − the card's ``trust_quantile``), or None for a model without one.
+    σ_Ω/Ω (1 − the card's ``trust_quantile``), or None for a model without one — or of a
+    simulated flow's estimates (:meth:`for_flow`); uncertain_n: the simulated estimates behind
+    that rate (None: the card's, exact by definition); uncertain_source: where the rate comes
+    from (for the warning).
     """
 
     model: str
@@ -69,6 +78,23 @@ class ModelExpectation:
     duration: tuple[float, float] | None
     n_samples: tuple[float, float] | None
     uncertain_rate: float | None = None
+    uncertain_n: int | None = None
+    uncertain_source: str = "on its own scene"
+
+    def for_flow(self, rate: float, n: int, kind: str) -> "ModelExpectation":
+        """This expectation with the rate of uncertain estimates of a simulated ``kind`` flow
+        (``rate`` of ``n`` simulated estimates, :mod:`angvel.instrument.regress.flowcal`).
+        Raises ParameterError for a rate outside [0, 1] or n < 1."""
+        from dataclasses import replace
+
+        from angvel.instrument.errors import ParameterError
+
+        if not (isinstance(rate, (int, float)) and 0.0 <= rate <= 1.0):
+            raise ParameterError(f"a rate of uncertain estimates must lie in [0, 1], got {rate!r}")
+        if not (isinstance(n, int) and n >= 1):
+            raise ParameterError(f"the simulated estimates behind a rate must be >= 1, got {n!r}")
+        return replace(self, uncertain_rate=float(rate), uncertain_n=n,
+                       uncertain_source=f"for the stated {kind} flow, simulated")
 
     @classmethod
     def from_card(cls, card: dict) -> "ModelExpectation":
@@ -184,10 +210,11 @@ class RunCheck:
         rate = e.uncertain_rate
         if rate is not None and 0.0 < rate < 1.0:
             frac = float(np.mean([x.uncertain for x in b]))
-            bound = rate + BINOMIAL_Z * math.sqrt(rate * (1.0 - rate) / len(b))
+            var = 1.0 / len(b) + (1.0 / e.uncertain_n if e.uncertain_n else 0.0)
+            bound = rate + BINOMIAL_Z * math.sqrt(rate * (1.0 - rate) * var)
             if frac > bound:
                 out.append(f"{100 * frac:.0f} % of estimates are less certain than the model's trust limit "
-                           f"(on its own scene {100 * rate:.0f} %)")
+                           f"({e.uncertain_source} {100 * rate:.0f} %)")
         return out
 
 

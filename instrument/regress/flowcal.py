@@ -1,0 +1,334 @@
+"""A stated flow's response by simulation: what the instrument reads for the flow it is told of.
+
+The particles of a flow about one axis all cross the probe at one geometry — the axis at
+(D, φ) from the beam, R spread over the band that reaches the petals, Ω(R) as the flow kind
+says (:mod:`angvel.instrument.sim.flow`). Their mean estimate carries the model's bias at that
+geometry and for that spread, which the card's held-out set (orbits over the whole prior)
+averages away, and the share of estimates the model is unsure of is that geometry's, not the
+prior's. When the experiment states its flow (the scene's ``[flow]``: kind, axis, an expected
+Ω), the instrument can simulate it instead of reading a card: transits of exactly that flow
+(:class:`~angvel.instrument.regress.dataset.DatasetSpec` with ``measured_flow``) through the
+run's detector tuning, fitter preset and model, as the live run analyses its own bursts.
+
+One simulated point (:class:`FlowPoint`) at a flow whose Ω at the probe is Ω gives m(Ω), the
+mean of the unflagged estimates (the per-estimate flags only: the run check is what the point
+sets up), its standard error, and the fraction of estimates less certain than the model's trust
+limit. :func:`calibrate` inverts the run's mean estimate Ω̄: the flow's Ω is the one whose
+simulated mean estimate is the run's, m(Ω) = Ω̄. The response is not proportional to Ω: the
+estimates the model flags as uncertain are selected out, and which ones depends on Ω (for the
+default model on the paper probe's free vortex, m rises about twice as fast as Ω near 400
+rad/s). So the second point goes where the first one's ratio puts the answer (at least
+:data:`STEP` away, for a slope), and secant steps follow through the two points nearest the
+answer until it lies within STEP of a simulated point (at most :data:`MAX_STEPS` points).
+Every point simulates the same seed at another Ω, and each new Ω is rounded to
+:data:`OMEGA_DIGITS` significant digits so that a repeated measurement of a flow reuses the
+cached points (:class:`FlowSimulation`).
+
+The calibration's relative uncertainty u_sim follows from the two points' standard errors
+through the line that inverts them; dΩ/dΩ̄ is the line's inverse slope, which carries the run's
+Student-t half-width. The model's spread of bias between the scenes of its envelope
+(:class:`~angvel.instrument.regress.aggregate.ResponseCalibration` ``scene_spread``) is added
+by the aggregate: the experiment lies somewhere in the model's envelope, not necessarily at the
+declared scene. The simulation knows only what the scene file
+says: a beam, particle or noise it misdescribes is the run check's to catch
+(:mod:`angvel.instrument.regress.runcheck`), which takes this flow's fraction of uncertain
+estimates as what to expect. The first point is simulated before a run starts
+(:class:`~angvel.instrument.acquire.session.LiveSession`), the others after it.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+import tempfile
+import time
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Callable
+
+import numpy as np
+
+from angvel.instrument import __version__
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.errors import ModelError
+from angvel.instrument.sim.scene import Scene, scene_toml
+
+#: Transits simulated per point (the ratio's standard error is about the per-burst spread over √n).
+DEFAULT_TRANSITS = 1000
+#: The seed of every point: the same stated flow always gives the same response.
+FLOW_SEED = 20_261_217
+#: Points of one calibration at most (the first included).
+MAX_STEPS = 4
+#: Significant digits of the Ω of a new point (so that repeated measurements reuse points).
+OMEGA_DIGITS = 4
+#: Relative spacing of the first two points (the response's slope needs two), and how close
+#: to a simulated point an answer must lie to be final.
+STEP = 0.05
+
+
+@dataclass(frozen=True)
+class FlowCalibrationSettings:
+    """How a run simulates its stated flow: n_transits per point (≥ 1), cache_dir for the
+    points (None: none kept), workers (processes; None: all cores), max_steps points at most
+    (≥ 2). Raises ParameterError for a bad value."""
+
+    n_transits: int = DEFAULT_TRANSITS
+    cache_dir: Path | None = None
+    workers: int | None = None
+    max_steps: int = MAX_STEPS
+
+    def __post_init__(self) -> None:
+        for name, low in (("n_transits", 1), ("max_steps", 2)):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
+                raise ParameterError(f"flow calibration {name} must be an integer >= {low}, got {v!r}")
+
+
+def default_cache_dir() -> Path:
+    """Where ``angvel measure`` keeps simulated flow points (the user's cache directory)."""
+    import platformdirs
+
+    return platformdirs.user_cache_path("angvel") / "flow-response"
+
+
+def round_significant(x: float, digits: int = OMEGA_DIGITS) -> float:
+    """``x`` rounded to ``digits`` significant digits (x > 0)."""
+    if not (math.isfinite(x) and x > 0):
+        raise ParameterError(f"an angular velocity to simulate must be finite and > 0 rad/s, got {x!r}")
+    return float(round(x, digits - 1 - int(math.floor(math.log10(x)))))
+
+
+@dataclass(frozen=True)
+class FlowPoint:
+    """One simulated point of a stated flow. rad/s unless said.
+
+    omega: the flow's Ω at the probe simulated (its ``omega``); n_transits: transits
+    simulated; n_estimates: bursts estimated; n: unflagged estimates; mean, std: of the
+    unflagged estimates (0 when n is 0); uncertain: estimates less certain than the model's
+    trust limit on σ_Ω/Ω (their count); seconds: how long the point took (0 from the cache).
+    """
+
+    omega: float
+    n_transits: int
+    n_estimates: int
+    n: int
+    mean: float
+    std: float
+    uncertain: int
+    seconds: float = 0.0
+
+    @property
+    def ratio(self) -> float:
+        """m(Ω) / Ω, the flow's response (NaN-free: raises ModelError without an unflagged estimate)."""
+        if self.n == 0:
+            raise ModelError(f"no unflagged estimate among the {self.n_estimates} simulated at {self.omega:g} rad/s")
+        return self.mean / self.omega
+
+    @property
+    def ratio_sem_rel(self) -> float:
+        """The relative standard error of m(Ω) (1 with fewer than two unflagged estimates)."""
+        if self.n < 2 or self.mean == 0:
+            return 1.0
+        return self.std / math.sqrt(self.n) / abs(self.mean)
+
+    @property
+    def uncertain_fraction(self) -> float:
+        """The fraction of estimates less certain than the trust limit (0 without estimates)."""
+        return self.uncertain / self.n_estimates if self.n_estimates else 0.0
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict of the point."""
+        return {"omega": self.omega, "n_transits": self.n_transits, "n_estimates": self.n_estimates,
+                "n_unflagged": self.n, "mean_estimate": self.mean, "std": self.std,
+                "uncertain_fraction": self.uncertain_fraction, "seconds": self.seconds}
+
+
+@dataclass(frozen=True)
+class FlowSimulation:
+    """A stated flow, ready to simulate at any Ω (module docstring).
+
+    model: the :class:`~angvel.instrument.regress.runtime.OmegaModel` of the run; scene: the
+    run's scene at the DAQ's rate with the stated ``[flow]`` (a flow about one axis);
+    detector_scene: the scene whose detector tuning the run uses; preset: the run's fitter
+    preset (its ``n_reparam`` parameterizations per burst); n_transits, seed: of every point;
+    cache_dir: where points are kept (by scene, Ω, detector, model, preset, seed and angvel
+    version; None: a temporary directory per point); workers: processes (None: all cores).
+    Raises ParameterError for a flow of independent orbits or n_transits < 1.
+    """
+
+    model: object
+    scene: Scene
+    detector_scene: Scene
+    preset: str
+    n_transits: int = DEFAULT_TRANSITS
+    seed: int = FLOW_SEED
+    cache_dir: Path | None = None
+    workers: int | None = None
+
+    def __post_init__(self) -> None:
+        if self.scene.flow.velocity.is_orbits:
+            raise ParameterError(f"scene {self.scene.name!r} has no flow about one axis to simulate (flow.kind 'orbits')")
+        if not (isinstance(self.n_transits, int) and self.n_transits >= 1):
+            raise ParameterError(f"transits per simulated point must be an integer >= 1, got {self.n_transits!r}")
+
+    @property
+    def kind(self) -> str:
+        """The flow's kind."""
+        return self.scene.flow.velocity.kind
+
+    @property
+    def stated_omega(self) -> float:
+        """The Ω at the probe the scene states (rad/s)."""
+        return float(self.scene.flow.velocity.probe_omega)
+
+    def scene_at(self, omega: float) -> Scene:
+        """The stated flow with its Ω at the probe set to ``omega`` (rad/s)."""
+        v = self.scene.flow.velocity
+        scale = omega / v.probe_omega  # Ω₀ of a Rankine vortex whose core misses the probe differs from Ω(D)
+        return replace(self.scene, flow=replace(self.scene.flow, velocity=replace(v, omega=float(v.omega) * scale)))
+
+    def _key(self, scene: Scene) -> str:
+        ident = getattr(self.model, "identity", {}) or {}
+        blob = json.dumps({"scene": scene.content_hash(), "detector": self.detector_scene.content_hash(),
+                           "model": ident.get("sha256"), "preset": self.preset, "n": self.n_transits,
+                           "seed": self.seed, "version": __version__}, sort_keys=True)
+        return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+    def point(self, omega: float) -> FlowPoint:
+        """The simulated point at ``omega`` (rad/s > 0), from the cache when it is there.
+        Raises ParameterError for a bad Ω, DatasetError or SceneError from the simulation."""
+        if not (isinstance(omega, (int, float)) and math.isfinite(omega) and omega > 0):
+            raise ParameterError(f"an angular velocity to simulate must be finite and > 0 rad/s, got {omega!r}")
+        scene = self.scene_at(float(omega))
+        key = self._key(scene)
+        cached = self.cache_dir / f"flowpoint-{key}.json" if self.cache_dir is not None else None
+        if cached is not None and cached.exists():
+            try:
+                return FlowPoint(**{**json.loads(cached.read_text()), "seconds": 0.0})
+            except (ValueError, TypeError):
+                pass  # an unreadable entry is simulated again and replaced
+        t0 = time.perf_counter()
+        if self.cache_dir is not None:
+            self.cache_dir.mkdir(parents=True, exist_ok=True)
+            point = self._simulate(scene, float(omega), self.cache_dir, key)
+        else:
+            with tempfile.TemporaryDirectory(prefix="angvel-flow-") as tmp:
+                point = self._simulate(scene, float(omega), Path(tmp), key)
+        point = replace(point, seconds=time.perf_counter() - t0)
+        if cached is not None:
+            d = point.__dict__.copy()
+            d.pop("seconds")
+            cached.write_text(json.dumps(d) + "\n")
+        return point
+
+    def _simulate(self, scene: Scene, omega: float, where: Path, key: str) -> FlowPoint:
+        from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+        from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS
+        from angvel.instrument.signal.features import FeatureSchema
+        from angvel.instrument.signal.presets import get_preset
+
+        schema = FeatureSchema.from_id(self.model.card["schema"])  # type: ignore[attr-defined]
+        scene_file = where / f"flow-{key}.toml"
+        det_file = where / f"detector-{key}.toml"
+        scene_file.write_text(scene_toml(scene.to_dict()))
+        det_file.write_text(scene_toml(self.detector_scene.to_dict()))
+        spec = DatasetSpec(str(scene_file), self.n_transits, self.seed, 250, self.preset,
+                           get_preset(self.preset).n_reparam, schema.version, detector_scene=str(det_file),
+                           measured_flow=True)
+        data = build_dataset(spec, where / f"flow-{key}.h5", workers=self.workers)
+        ts = load_dataset(data)
+        ids, first = np.unique(ts.burst, return_index=True)
+        est = self.model.estimate([ts.features[ts.burst == i] for i in ids],  # type: ignore[attr-defined]
+                                  n_samples=[int(ts.core_samples[j]) for j in first])
+        good = np.array([e.omega for e in est if not e.flags], dtype=np.float64)
+        uncertain = sum(1 for e in est if FLAG_AMBIGUOUS in e.flags)
+        for p in (scene_file, det_file, data):
+            p.unlink(missing_ok=True)  # the point is what is kept
+        return FlowPoint(omega=omega, n_transits=self.n_transits, n_estimates=len(est), n=int(good.size),
+                         mean=float(good.mean()) if good.size else 0.0,
+                         std=float(good.std(ddof=1)) if good.size > 1 else 0.0, uncertain=int(uncertain))
+
+
+@dataclass(frozen=True)
+class FlowCalibration:
+    """The run's mean estimate inverted through simulated points of the stated flow.
+
+    kind: the flow kind; mean_estimate: the run's mean unflagged estimate Ω̄ (rad/s); points:
+    the simulated points in the order they were simulated; omega: the flow's Ω at the probe
+    (rad/s); slope: dΩ/dΩ̄, the inverse of the response's slope between the two points that
+    bracket (or lie nearest) the answer; u_sim: relative, the uncertainty of ``omega`` from
+    those two points' standard errors; converged: the answer lies within
+    :data:`STEP` of a simulated point (else it is extrapolated further and says so).
+    """
+
+    kind: str
+    mean_estimate: float
+    points: tuple[FlowPoint, ...]
+    omega: float
+    slope: float
+    u_sim: float
+    converged: bool
+
+    @property
+    def note(self) -> str:
+        """One line for the summary: what was simulated and what it gave."""
+        per = self.points[0].n_transits
+        return (f"the stated {self.kind} flow simulated at {', '.join(f'{p.omega:g}' for p in self.points)} rad/s "
+                f"({len(self.points)} × {per} transits through the model): response slope dΩ̄/dΩ "
+                f"{1.0 / self.slope:.3f}, the simulation's uncertainty ± {100 * self.u_sim:.2f} %"
+                + ("" if self.converged else f" (NOT converged in {len(self.points)} points: extrapolated)"))
+
+    def to_json(self) -> dict:
+        """A JSON-ready dict of the calibration."""
+        return {"kind": self.kind, "mean_estimate": self.mean_estimate, "omega": self.omega, "slope": self.slope,
+                "u_sim_rel": self.u_sim, "converged": self.converged, "points": [p.to_json() for p in self.points]}
+
+
+def _secant(a: FlowPoint, b: FlowPoint, mean: float) -> tuple[float, float, float]:
+    """(Ω, dΩ/dΩ̄, σ_Ω) on the line through points a and b where the response equals ``mean``;
+    raises ModelError when the response does not increase between them."""
+    rise = b.mean - a.mean
+    if not (b.n and a.n) or not rise * (b.omega - a.omega) > 0:
+        raise ModelError(f"the simulated response does not increase between {a.omega:g} rad/s "
+                         f"(mean estimate {a.mean:.1f}) and {b.omega:g} rad/s ({b.mean:.1f}): it cannot be inverted")
+    slope = rise / (b.omega - a.omega)
+    w = (mean - a.mean) / rise
+    omega = a.omega + w * (b.omega - a.omega)
+    sa, sb = a.ratio_sem_rel * a.mean, b.ratio_sem_rel * b.mean
+    return omega, 1.0 / slope, math.hypot((1.0 - w) * sa, w * sb) / slope
+
+
+def calibrate(mean_estimate: float, simulate: Callable[[float], FlowPoint], first: FlowPoint, kind: str,
+              max_steps: int = MAX_STEPS) -> FlowCalibration:
+    """The Ω whose simulated mean estimate is ``mean_estimate`` (rad/s > 0), from the point
+    ``first`` (module docstring); ``simulate(Ω)`` gives the point at Ω.
+
+    The second point is where the first one's ratio m/Ω puts the answer, at least
+    :data:`STEP` away from it; then secant steps through the two points nearest the last
+    answer, until an answer lies within STEP of a simulated point or ``max_steps`` points
+    are simulated. The answer is read on the line through the two points nearest it (the
+    response between simulated points is taken as linear). Raises ParameterError for a bad
+    mean or ``max_steps`` < 2, ModelError when a point has no unflagged estimate or the
+    response does not increase."""
+    if not (isinstance(mean_estimate, (int, float)) and math.isfinite(mean_estimate) and mean_estimate > 0):
+        raise ParameterError(f"the run's mean estimate must be finite and > 0 rad/s, got {mean_estimate!r}")
+    if not (isinstance(max_steps, int) and max_steps >= 2):
+        raise ParameterError(f"max_steps must be an integer >= 2 (the response's slope needs two points), got {max_steps!r}")
+    guess = mean_estimate / first.ratio
+    side = 1.0 if guess >= first.omega else -1.0
+    if abs(guess - first.omega) < STEP * first.omega:
+        guess = first.omega * (1.0 + side * STEP)
+    points = [first, simulate(round_significant(guess))]
+    while True:
+        a, b = sorted(points, key=lambda p: abs(p.omega - guess))[:2]
+        omega, slope, sd = _secant(a, b, float(mean_estimate))
+        if not (math.isfinite(omega) and omega > 0):
+            raise ModelError(f"the simulated response puts the flow's Ω at {omega!r} rad/s: it cannot be inverted")
+        near = min(abs(p.omega - omega) for p in points) <= STEP * omega
+        if near or len(points) >= max_steps:
+            break
+        guess = omega
+        points.append(simulate(round_significant(omega)))
+    return FlowCalibration(kind=kind, mean_estimate=float(mean_estimate), points=tuple(points), omega=float(omega),
+                           slope=float(slope), u_sim=float(sd / omega), converged=bool(near))
