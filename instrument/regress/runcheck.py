@@ -39,6 +39,7 @@ numbers are not tuned to any test scene: they follow from the card's quantiles.
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections import deque
 from dataclasses import dataclass
@@ -151,19 +152,45 @@ def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain
 class RunCheck:
     """Compares a run's bursts with a :class:`ModelExpectation` (module docstring).
 
-    window: bursts kept (the latest); min_bursts: bursts before the first verdict.
+    window: bursts kept (the latest); min_bursts: bursts before the first verdict. The window's
+    counts (bursts outside each training range, unlike, uncertain) and its sorted noise σ are
+    kept up to date as bursts come and go, so that a look costs the same whatever the window
+    (the live path looks after every burst: recounting 500 bursts each time cost ~0.5 ms a
+    burst, a tenth of a core at 200 bursts/s).
     """
 
     def __init__(self, expect: ModelExpectation, window: int = WINDOW, min_bursts: int = MIN_BURSTS) -> None:
         self.expect = expect
         self.min_bursts = int(min_bursts)
         self._bursts: deque[BurstSummary] = deque(maxlen=int(window))
+        self._marks: deque[tuple[int, ...]] = deque()
+        self._counts = [0] * 5  # outside peak SNR, duration, samples; unlike; uncertain
+        self._noise: list[float] = []  # the window's noise σ, sorted
         self.warning: str | None = None
         self.seen = 0  # bursts added over the run
 
+    def _mark(self, b: BurstSummary) -> tuple[int, ...]:
+        e = self.expect
+
+        def out(rng: tuple[float, float] | None, v: float) -> int:
+            return int(rng is not None and (v < rng[0] or v > rng[1]))
+
+        return (out(e.peak_snr, b.peak_snr), out(e.duration, b.duration), out(e.n_samples, float(b.n_samples)),
+                int(bool(b.unlike)), int(bool(b.uncertain)))
+
     def add(self, burst: BurstSummary) -> str | None:
         """Add one accepted burst; returns the run's warning the first time there is one."""
+        if len(self._bursts) == self._bursts.maxlen:
+            old = self._bursts[0]
+            for k, m in enumerate(self._marks.popleft()):
+                self._counts[k] -= m
+            del self._noise[bisect.bisect_left(self._noise, float(old.noise_sigma))]
         self._bursts.append(burst)
+        marks = self._mark(burst)
+        self._marks.append(marks)
+        for k, m in enumerate(marks):
+            self._counts[k] += m
+        bisect.insort(self._noise, float(burst.noise_sigma))
         self.seen += 1
         if self.warning is not None or len(self._bursts) < self.min_bursts:
             return None
@@ -179,38 +206,37 @@ class RunCheck:
 
     def problems(self) -> list[str]:
         """Why the kept bursts do not look like the model's (empty when they do)."""
-        b = list(self._bursts)
-        if not b:
+        n = len(self._bursts)
+        if not n:
             return []
         out = []
         e = self.expect
         if e.noise_std is not None:
-            sigma = float(np.median([x.noise_sigma for x in b]))
+            mid = n // 2
+            sigma = self._noise[mid] if n % 2 else 0.5 * (self._noise[mid - 1] + self._noise[mid])
             lo, hi = e.noise_std
             if sigma > hi * (1 + NOISE_TOLERANCE):
                 out.append(f"noise σ {sigma:.3g} V is {sigma / hi:.1f} × the top of the model's range {lo:.3g}–{hi:.3g} V")
             elif sigma < lo / (1 + NOISE_TOLERANCE):
                 ratio = lo / sigma if sigma > 0 else math.inf
                 out.append(f"noise σ {sigma:.3g} V is {ratio:.1f} × below the model's range {lo:.3g}–{hi:.3g} V")
-        for label, rng, values in (
-            ("peak SNR", e.peak_snr, [x.peak_snr for x in b]),
-            ("burst duration", e.duration, [x.duration for x in b]),
-            ("samples per burst", e.n_samples, [float(x.n_samples) for x in b]),
-        ):
-            if rng is None:
+        for k, (label, rng, value) in enumerate((
+            ("peak SNR", e.peak_snr, lambda x: x.peak_snr),
+            ("burst duration", e.duration, lambda x: x.duration),
+            ("samples per burst", e.n_samples, lambda x: float(x.n_samples)),
+        )):
+            if rng is None or self._counts[k] / n <= MAX_FRACTION:
                 continue
-            v = np.asarray(values)
-            frac = float(np.mean((v < rng[0]) | (v > rng[1])))
-            if frac > MAX_FRACTION:
-                out.append(f"{100 * frac:.0f} % of bursts have a {label} outside the model's training range "
-                           f"{rng[0]:.3g}–{rng[1]:.3g} (median {np.median(v):.3g})")
-        unlike = float(np.mean([x.unlike for x in b]))
+            median = float(np.median([value(x) for x in self._bursts]))  # only for the message
+            out.append(f"{100 * self._counts[k] / n:.0f} % of bursts have a {label} outside the model's training range "
+                       f"{rng[0]:.3g}–{rng[1]:.3g} (median {median:.3g})")
+        unlike = self._counts[3] / n
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
         rate = e.uncertain_rate
         if rate is not None and 0.0 < rate < 1.0:
-            frac = float(np.mean([x.uncertain for x in b]))
-            var = 1.0 / len(b) + (1.0 / e.uncertain_n if e.uncertain_n else 0.0)
+            frac = self._counts[4] / n
+            var = 1.0 / n + (1.0 / e.uncertain_n if e.uncertain_n else 0.0)
             bound = rate + BINOMIAL_Z * math.sqrt(rate * (1.0 - rate) * var)
             if frac > bound:
                 out.append(f"{100 * frac:.0f} % of estimates are less certain than the model's trust limit "
