@@ -13,6 +13,7 @@ from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.aggregate import AxisGeometry, FlowAggregate
 from angvel.instrument.regress.errors import ModelError
 from angvel.instrument.regress.flowcal import (
+    MAX_STEPS,
     STEP,
     FlowCalibrationSettings,
     FlowPoint,
@@ -51,22 +52,39 @@ def test_the_inverse_of_a_known_response_from_any_start(start, m, slope):
     cal = calibrate(m(truth), simulate, simulate(start), "solid-body")
     assert cal.omega == pytest.approx(truth, rel=2e-3)
     assert cal.slope == pytest.approx(1.0 / slope, rel=0.06)
-    assert cal.converged and 2 <= len(cal.points) <= 4
+    assert cal.converged and 3 <= len(cal.points) <= MAX_STEPS
     assert all(p.omega == round_significant(p.omega) for p in cal.points[1:])
-    # the second point is at least STEP from the first: a slope needs two points apart
-    assert abs(cal.points[1].omega - cal.points[0].omega) >= STEP * cal.points[0].omega * 0.999
+    # the line is drawn through three points STEP apart around the answer
+    near = sorted(p.omega for p in cal.points if abs(p.omega - truth) <= 2 * STEP * truth)
+    assert len(near) >= 3 and min(near) <= cal.omega <= max(near)
     assert 0.0 < cal.u_sim < 0.01
 
 
-def test_the_simulations_uncertainty_is_the_two_points_through_the_line():
-    """Both points at 0.3 %: an answer between them carries at most that, divided by the slope."""
+def test_the_simulations_uncertainty_is_the_lines_inverse_prediction():
+    """Three points at 0.3 % on a straight response: the inverse prediction's standard error,
+    divided by the slope — smaller for a steeper response."""
     for slope in (1.0, 3.0):
         simulate, _ = responder(lambda w, s=slope: 400.0 + s * (w - 400.0), rel_sem=0.003)
         cal = calibrate(410.0, simulate, simulate(400.0), "free-vortex")
-        a, b = cal.points[:2]
-        w = (410.0 - a.mean) / (b.mean - a.mean)
-        expect = math.hypot((1 - w) * 0.003 * a.mean, w * 0.003 * b.mean) / slope / cal.omega
-        assert cal.u_sim == pytest.approx(expect, rel=1e-9)
+        x = np.array([p.omega for p in cal.points])
+        y = np.array([p.mean for p in cal.points])
+        w = 1 / (0.003 * y) ** 2
+        xw = np.sum(w * x) / w.sum()
+        var = (1 / w.sum() + (cal.omega - xw) ** 2 / np.sum(w * (x - xw) ** 2)) / slope ** 2
+        assert cal.omega == pytest.approx(400.0 + 10.0 / slope, rel=1e-9)
+        assert cal.u_sim == pytest.approx(math.sqrt(var) / cal.omega, rel=1e-6)
+        assert cal.slope == pytest.approx(1.0 / slope, rel=1e-9)
+
+
+def test_points_that_scatter_about_the_line_widen_its_uncertainty():
+    """A response with a kink at the middle point: the points lie off any straight line by more
+    than their errors, and the uncertainty grows by the Birge ratio √(χ²/dof)."""
+    straight, _ = responder(lambda w: 400.0 + 2.0 * (w - 400.0), rel_sem=0.002)
+    kinked, _ = responder(lambda w: 400.0 + (3.0 if w < 400 else 1.0) * (w - 400.0) + (15.0 if w == 400 else 0.0),
+                          rel_sem=0.002)
+    a = calibrate(405.0, straight, straight(400.0), "free-vortex")
+    b = calibrate(405.0, kinked, kinked(400.0), "free-vortex")
+    assert b.u_sim > 3 * a.u_sim
 
 
 def test_a_response_that_does_not_rise_cannot_be_inverted():
@@ -82,12 +100,12 @@ def test_a_point_without_an_unflagged_estimate_is_refused():
 
 
 def test_the_search_stops_at_max_steps_and_says_it_did_not_converge():
-    """A response with a jump no line through two points crosses: each secant lands between
-    the points, far from both, until max_steps points are spent; the result says so."""
-    simulate, calls = responder(lambda w: w if w < 500.0 else w + 1000.0)
-    cal = calibrate(1200.0, simulate, simulate(400.0), "solid-body", max_steps=3)
-    assert len(cal.points) == 3 and len(calls) == 3
-    assert not cal.converged and "NOT converged in 3 points" in cal.note
+    """A response far flatter than the first point's ratio says: the line puts the answer
+    beyond its three points each time, until max_steps points are spent; the result says so."""
+    simulate, calls = responder(lambda w: 400.0 + 0.05 * (w - 400.0))
+    cal = calibrate(440.0, simulate, simulate(400.0), "solid-body", max_steps=4)
+    assert len(cal.points) == 4 and len(calls) == 4
+    assert not cal.converged and "NOT converged in 4 points" in cal.note
 
 
 @pytest.mark.parametrize("mean", [0.0, -1.0, math.nan, math.inf])
@@ -101,10 +119,10 @@ def test_bad_settings_are_refused():
     with pytest.raises(ParameterError, match="n_transits"):
         FlowCalibrationSettings(n_transits=0)
     with pytest.raises(ParameterError, match="max_steps"):
-        FlowCalibrationSettings(max_steps=1)
+        FlowCalibrationSettings(max_steps=2)
     simulate, _ = responder(lambda w: w)
     with pytest.raises(ParameterError, match="max_steps"):
-        calibrate(400.0, simulate, simulate(400.0), "solid-body", max_steps=1)
+        calibrate(400.0, simulate, simulate(400.0), "solid-body", max_steps=2)
 
 
 @pytest.mark.parametrize("x, digits, expect", [(401.2345, 4, 401.2), (0.0123456, 3, 0.0123), (12345.0, 2, 12000.0)])
@@ -204,3 +222,18 @@ def test_the_flows_interval_from_a_simulated_calibration():
     other.add(310.0, 10.0)
     with pytest.raises(ParameterError, match="not this aggregate"):
         other.result(card, simulated=cal)
+
+
+def test_a_mean_over_every_estimate_is_calibrated_with_every_simulated_estimate():
+    """--include-flagged: the run's mean is over all its estimates, so the points' must be (the
+    unflagged ones of the free vortex read 20 % lower than all of them at 300 rad/s)."""
+    def simulate(omega):
+        return FlowPoint(omega=omega, n_transits=300, n_estimates=300, n=160, mean=0.95 * omega, std=30.0,
+                         uncertain=140, mean_all=1.25 * omega, std_all=40.0)
+
+    run_mean = 1.25 * 300.0
+    every = calibrate(run_mean, simulate, simulate(300.0), "free-vortex", include_flagged=True)
+    assert every.omega == pytest.approx(300.0, rel=1e-9) and every.over_all
+    assert every.points[0].n == 300 and every.to_json()["statistic"] == "every estimate"
+    unflagged = calibrate(run_mean, simulate, simulate(300.0), "free-vortex")
+    assert unflagged.omega == pytest.approx(run_mean / 0.95, rel=1e-9) and not unflagged.over_all

@@ -63,6 +63,9 @@ def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
     assert f["kind"] == kind and f["truth_omega"] == 300.0 and f["calibrated_by"] == "simulation"
     assert f["particle_mean_factor"] == pytest.approx(factor, abs=1e-3)
     assert f["n_estimates"] > 0 and f["particle_mean_truth"] is not None
+    # the simulated calibration measures Ω at the probe, Ω(D), not the crossing particles' mean
+    # (22 % above it for the free vortex): a few seconds of a generic model, so loosely
+    assert abs(f["error_rel"]) < 0.1 and f["simulation"]["statistic"] == "every estimate"
 
 
 @pytest.mark.parametrize("args, message", [

@@ -678,15 +678,17 @@ def summarize(
         run_warning=p.get("run_warning"),
         model_identity=session.model_identity,
         flow=tally.flow.result(calibration, why, geometry=getattr(session, "flow_axis", None),
-                               simulated=_simulated_calibration(session, tally.flow, err)),
+                               simulated=_simulated_calibration(session, tally.flow, err, tally.include_flagged)),
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
     )
 
 
-def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextIO | None) -> FlowCalibration | None:
-    """The stated flow's simulated calibration of the run's mean estimate, or None (no first
-    point, no positive mean, or a simulation that failed: logged, the card calibrates)."""
+def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextIO | None,
+                           include_flagged: bool = False) -> FlowCalibration | None:
+    """The stated flow's simulated calibration of the run's mean estimate (over every
+    estimate with ``include_flagged``, as the run's), or None (no first point, no positive
+    mean, or a simulation that failed: logged, the card calibrates)."""
     from angvel.instrument.errors import AngvelError
     from angvel.instrument.regress.flowcal import calibrate
 
@@ -697,7 +699,8 @@ def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextI
         print(f"calibrating the flow's Ω: simulating the stated {sim.kind} flow through the model "
               f"({sim.n_transits} transits a point) ...", file=err, flush=True)
     try:
-        return calibrate(mean, sim.point, first, sim.kind, max_steps=session.flow_calibration.max_steps)
+        return calibrate(mean, sim.point, first, sim.kind, max_steps=session.flow_calibration.max_steps,
+                         include_flagged=include_flagged)
     except AngvelError as exc:
         log.warning("the flow's Ω could not be calibrated by simulation (%s): the model card calibrates it", exc)
         return None

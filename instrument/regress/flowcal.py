@@ -16,20 +16,21 @@ sets up), its standard error, and the fraction of estimates less certain than th
 limit. :func:`calibrate` inverts the run's mean estimate Ω̄: the flow's Ω is the one whose
 simulated mean estimate is the run's, m(Ω) = Ω̄. The response is not proportional to Ω: the
 estimates the model flags as uncertain are selected out, and which ones depends on Ω (for the
-default model on the paper probe's free vortex, m rises about twice as fast as Ω near 400
-rad/s). So the second point goes where the first one's ratio puts the answer (at least
-:data:`STEP` away, for a slope), and secant steps follow through the two points nearest the
-answer until it lies within STEP of a simulated point (at most :data:`MAX_STEPS` points).
-Every point simulates the same seed at another Ω, and each new Ω is rounded to
+default model on the paper probe's free vortex, m rises about three times as fast as Ω just
+below 400 rad/s and 1.4 times just above). So the answer is read on a weighted straight line
+through three points :data:`STEP` apart around it, and the points' scatter about that line,
+when larger than their errors allow, widens its uncertainty (the Birge ratio); when the line
+puts the answer outside the three, they are centred on it again (at most :data:`MAX_STEPS`
+points). Every point simulates the same seed at another Ω, and each new Ω is rounded to
 :data:`OMEGA_DIGITS` significant digits so that a repeated measurement of a flow reuses the
 cached points (:class:`FlowSimulation`).
 
-The calibration's relative uncertainty u_sim follows from the two points' standard errors
-through the line that inverts them; dΩ/dΩ̄ is the line's inverse slope, which carries the run's
-Student-t half-width. The model's spread of bias between the scenes of its envelope
-(:class:`~angvel.instrument.regress.aggregate.ResponseCalibration` ``scene_spread``) is added
-by the aggregate: the experiment lies somewhere in the model's envelope, not necessarily at the
-declared scene. The simulation knows only what the scene file
+The calibration's relative uncertainty u_sim is the inverse prediction's standard error on
+that line (the points' standard errors, and their scatter about it); dΩ/dΩ̄ is the line's
+inverse slope, which carries the run's Student-t half-width. The model's spread of bias
+between the scenes of its envelope (:class:`~angvel.instrument.regress.aggregate.ResponseCalibration`
+``scene_spread``) is added by the aggregate: the experiment lies somewhere in the model's
+envelope, not necessarily at the declared scene. The simulation knows only what the scene file
 says: a beam, particle or noise it misdescribes is the run check's to catch
 (:mod:`angvel.instrument.regress.runcheck`), which takes this flow's fraction of uncertain
 estimates as what to expect. The first point is simulated before a run starts
@@ -59,11 +60,10 @@ DEFAULT_TRANSITS = 1000
 #: The seed of every point: the same stated flow always gives the same response.
 FLOW_SEED = 20_261_217
 #: Points of one calibration at most (the first included).
-MAX_STEPS = 4
+MAX_STEPS = 8
 #: Significant digits of the Ω of a new point (so that repeated measurements reuse points).
 OMEGA_DIGITS = 4
-#: Relative spacing of the first two points (the response's slope needs two), and how close
-#: to a simulated point an answer must lie to be final.
+#: Relative spacing of the three points a line is drawn through.
 STEP = 0.05
 
 
@@ -71,7 +71,7 @@ STEP = 0.05
 class FlowCalibrationSettings:
     """How a run simulates its stated flow: n_transits per point (≥ 1), cache_dir for the
     points (None: none kept), workers (processes; None: all cores), max_steps points at most
-    (≥ 2). Raises ParameterError for a bad value."""
+    (≥ 3). Raises ParameterError for a bad value."""
 
     n_transits: int = DEFAULT_TRANSITS
     cache_dir: Path | None = None
@@ -79,7 +79,7 @@ class FlowCalibrationSettings:
     max_steps: int = MAX_STEPS
 
     def __post_init__(self) -> None:
-        for name, low in (("n_transits", 1), ("max_steps", 2)):
+        for name, low in (("n_transits", 1), ("max_steps", 3)):
             v = getattr(self, name)
             if not (isinstance(v, int) and not isinstance(v, bool) and v >= low):
                 raise ParameterError(f"flow calibration {name} must be an integer >= {low}, got {v!r}")
@@ -106,7 +106,9 @@ class FlowPoint:
     omega: the flow's Ω at the probe simulated (its ``omega``); n_transits: transits
     simulated; n_estimates: bursts estimated; n: unflagged estimates; mean, std: of the
     unflagged estimates (0 when n is 0); uncertain: estimates less certain than the model's
-    trust limit on σ_Ω/Ω (their count); seconds: how long the point took (0 from the cache).
+    trust limit on σ_Ω/Ω (their count); mean_all, std_all: of every estimate, flagged ones
+    too (a run's flow Ω with ``--include-flagged``; :meth:`over_all`); seconds: how long the
+    point took (0 from the cache).
     """
 
     omega: float
@@ -116,7 +118,14 @@ class FlowPoint:
     mean: float
     std: float
     uncertain: int
+    mean_all: float = 0.0
+    std_all: float = 0.0
     seconds: float = 0.0
+
+    def over_all(self) -> "FlowPoint":
+        """This point with every estimate as its statistic (n, mean, std over all of them), so
+        that it calibrates a run's mean over every estimate."""
+        return replace(self, n=self.n_estimates, mean=self.mean_all, std=self.std_all)
 
     @property
     def ratio(self) -> float:
@@ -141,6 +150,7 @@ class FlowPoint:
         """A JSON-ready dict of the point."""
         return {"omega": self.omega, "n_transits": self.n_transits, "n_estimates": self.n_estimates,
                 "n_unflagged": self.n, "mean_estimate": self.mean, "std": self.std,
+                "mean_all": self.mean_all, "std_all": self.std_all,
                 "uncertain_fraction": self.uncertain_fraction, "seconds": self.seconds}
 
 
@@ -192,7 +202,7 @@ class FlowSimulation:
         ident = getattr(self.model, "identity", {}) or {}
         blob = json.dumps({"scene": scene.content_hash(), "detector": self.detector_scene.content_hash(),
                            "model": ident.get("sha256"), "preset": self.preset, "n": self.n_transits,
-                           "seed": self.seed, "version": __version__}, sort_keys=True)
+                           "seed": self.seed, "version": __version__, "point": 2}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
     def point(self, omega: float) -> FlowPoint:
@@ -242,12 +252,15 @@ class FlowSimulation:
         est = self.model.estimate([ts.features[ts.burst == i] for i in ids],  # type: ignore[attr-defined]
                                   n_samples=[int(ts.core_samples[j]) for j in first])
         good = np.array([e.omega for e in est if not e.flags], dtype=np.float64)
+        every = np.array([e.omega for e in est], dtype=np.float64)
         uncertain = sum(1 for e in est if FLAG_AMBIGUOUS in e.flags)
         for p in (scene_file, det_file, data):
             p.unlink(missing_ok=True)  # the point is what is kept
         return FlowPoint(omega=omega, n_transits=self.n_transits, n_estimates=len(est), n=int(good.size),
                          mean=float(good.mean()) if good.size else 0.0,
-                         std=float(good.std(ddof=1)) if good.size > 1 else 0.0, uncertain=int(uncertain))
+                         std=float(good.std(ddof=1)) if good.size > 1 else 0.0, uncertain=int(uncertain),
+                         mean_all=float(every.mean()) if every.size else 0.0,
+                         std_all=float(every.std(ddof=1)) if every.size > 1 else 0.0)
 
 
 @dataclass(frozen=True)
@@ -256,10 +269,11 @@ class FlowCalibration:
 
     kind: the flow kind; mean_estimate: the run's mean unflagged estimate Ω̄ (rad/s); points:
     the simulated points in the order they were simulated; omega: the flow's Ω at the probe
-    (rad/s); slope: dΩ/dΩ̄, the inverse of the response's slope between the two points that
-    bracket (or lie nearest) the answer; u_sim: relative, the uncertainty of ``omega`` from
-    those two points' standard errors; converged: the answer lies within
-    :data:`STEP` of a simulated point (else it is extrapolated further and says so).
+    (rad/s); slope: dΩ/dΩ̄, the inverse slope of the line through the three points around the
+    answer; u_sim: relative, the uncertainty of ``omega`` on that line (:func:`_line`);
+    converged: the answer lies within the points the line was drawn through (else it is
+    extrapolated, and says so); over_all: the statistic is the mean of every estimate (the
+    points then hold it in ``n``, ``mean`` and ``std``), else of the unflagged ones.
     """
 
     kind: str
@@ -269,6 +283,7 @@ class FlowCalibration:
     slope: float
     u_sim: float
     converged: bool
+    over_all: bool = False
 
     @property
     def note(self) -> str:
@@ -282,53 +297,76 @@ class FlowCalibration:
     def to_json(self) -> dict:
         """A JSON-ready dict of the calibration."""
         return {"kind": self.kind, "mean_estimate": self.mean_estimate, "omega": self.omega, "slope": self.slope,
-                "u_sim_rel": self.u_sim, "converged": self.converged, "points": [p.to_json() for p in self.points]}
+                "u_sim_rel": self.u_sim, "converged": self.converged,
+                "statistic": "every estimate" if self.over_all else "unflagged estimates",
+                "points": [p.to_json() for p in self.points]}
 
 
-def _secant(a: FlowPoint, b: FlowPoint, mean: float) -> tuple[float, float, float]:
-    """(Ω, dΩ/dΩ̄, σ_Ω) on the line through points a and b where the response equals ``mean``;
-    raises ModelError when the response does not increase between them."""
-    rise = b.mean - a.mean
-    if not (b.n and a.n) or not rise * (b.omega - a.omega) > 0:
-        raise ModelError(f"the simulated response does not increase between {a.omega:g} rad/s "
-                         f"(mean estimate {a.mean:.1f}) and {b.omega:g} rad/s ({b.mean:.1f}): it cannot be inverted")
-    slope = rise / (b.omega - a.omega)
-    w = (mean - a.mean) / rise
-    omega = a.omega + w * (b.omega - a.omega)
-    sa, sb = a.ratio_sem_rel * a.mean, b.ratio_sem_rel * b.mean
-    return omega, 1.0 / slope, math.hypot((1.0 - w) * sa, w * sb) / slope
+def _line(points: list[FlowPoint], mean: float) -> tuple[float, float, float]:
+    """(Ω, dΩ/dΩ̄, σ_Ω) where the weighted straight line through ``points`` (weights 1/SE² of
+    their mean estimates) equals ``mean``. σ_Ω is the inverse prediction's standard error,
+    var = (1/Σw + (Ω − Ω̄_w)²/Σw(Ω_i − Ω̄_w)²)/b², scaled by χ²/dof when the points scatter
+    about the line more than their errors allow (the response is not straight there: the
+    Birge ratio). Raises ModelError when the line does not rise."""
+    x = np.array([p.omega for p in points], dtype=np.float64)
+    y = np.array([p.mean for p in points], dtype=np.float64)
+    se = np.array([max(p.ratio_sem_rel * abs(p.mean), 1e-12) for p in points], dtype=np.float64)
+    w = 1.0 / se ** 2
+    xw, yw = float(np.sum(w * x) / w.sum()), float(np.sum(w * y) / w.sum())
+    sxx = float(np.sum(w * (x - xw) ** 2))
+    b = float(np.sum(w * (x - xw) * (y - yw)) / sxx) if sxx > 0 else 0.0
+    if not b > 0:
+        raise ModelError("the simulated response does not increase over "
+                         + ", ".join(f"{p.omega:g} rad/s (mean estimate {p.mean:.1f})" for p in points)
+                         + ": it cannot be inverted")
+    omega = xw + (mean - yw) / b
+    dof = len(points) - 2
+    chi2 = float(np.sum(w * (y - (yw + b * (x - xw))) ** 2))
+    birge = max(1.0, chi2 / dof) if dof > 0 else 1.0
+    var = birge * (1.0 / float(w.sum()) + (omega - xw) ** 2 / sxx) / b ** 2
+    return omega, 1.0 / b, math.sqrt(var)
 
 
 def calibrate(mean_estimate: float, simulate: Callable[[float], FlowPoint], first: FlowPoint, kind: str,
-              max_steps: int = MAX_STEPS) -> FlowCalibration:
+              max_steps: int = MAX_STEPS, include_flagged: bool = False) -> FlowCalibration:
     """The Ω whose simulated mean estimate is ``mean_estimate`` (rad/s > 0), from the point
-    ``first`` (module docstring); ``simulate(Ω)`` gives the point at Ω.
+    ``first`` (module docstring); ``simulate(Ω)`` gives the point at Ω. ``include_flagged``:
+    the run's mean is over every estimate, and so is the points' (:meth:`FlowPoint.over_all`).
 
-    The second point is where the first one's ratio m/Ω puts the answer, at least
-    :data:`STEP` away from it; then secant steps through the two points nearest the last
-    answer, until an answer lies within STEP of a simulated point or ``max_steps`` points
-    are simulated. The answer is read on the line through the two points nearest it (the
-    response between simulated points is taken as linear). Raises ParameterError for a bad
-    mean or ``max_steps`` < 2, ModelError when a point has no unflagged estimate or the
-    response does not increase."""
+    The answer is read on a weighted straight line through three points :data:`STEP` apart,
+    Ω_c (1 − STEP), Ω_c, Ω_c (1 + STEP), centred where the first point's ratio m/Ω puts it (on
+    the first point when that lies within STEP, so that it is reused); when the line puts the
+    answer outside those three, they are centred on it again, until ``max_steps`` points are
+    simulated. Raises ParameterError for a bad mean or ``max_steps`` < 3, ModelError when a
+    point has no unflagged estimate or the response does not increase."""
     if not (isinstance(mean_estimate, (int, float)) and math.isfinite(mean_estimate) and mean_estimate > 0):
         raise ParameterError(f"the run's mean estimate must be finite and > 0 rad/s, got {mean_estimate!r}")
-    if not (isinstance(max_steps, int) and max_steps >= 2):
-        raise ParameterError(f"max_steps must be an integer >= 2 (the response's slope needs two points), got {max_steps!r}")
+    if not (isinstance(max_steps, int) and max_steps >= 3):
+        raise ParameterError(f"max_steps must be an integer >= 3 (a line and its scatter need three points), "
+                             f"got {max_steps!r}")
+    if include_flagged:
+        first = first.over_all()
+        simulate = (lambda raw: lambda omega: raw(omega).over_all())(simulate)
+    points = [first]
     guess = mean_estimate / first.ratio
-    side = 1.0 if guess >= first.omega else -1.0
-    if abs(guess - first.omega) < STEP * first.omega:
-        guess = first.omega * (1.0 + side * STEP)
-    points = [first, simulate(round_significant(guess))]
+    centre = first.omega if abs(guess - first.omega) <= STEP * first.omega else round_significant(guess)
     while True:
-        a, b = sorted(points, key=lambda p: abs(p.omega - guess))[:2]
-        omega, slope, sd = _secant(a, b, float(mean_estimate))
+        used: list[FlowPoint] = []
+        for target in (centre * (1.0 - STEP), centre, centre * (1.0 + STEP)):
+            have = [p for p in points if abs(p.omega - target) <= 0.2 * STEP * target]
+            if not have and len(points) < max_steps:
+                have = [simulate(round_significant(target))]
+                points.extend(have)
+            used.extend(have[:1])
+        if len(used) < 2:
+            raise ModelError(f"{max_steps} simulated points do not bracket the answer: it cannot be inverted")
+        omega, slope, sd = _line(used, float(mean_estimate))
         if not (math.isfinite(omega) and omega > 0):
             raise ModelError(f"the simulated response puts the flow's Ω at {omega!r} rad/s: it cannot be inverted")
-        near = min(abs(p.omega - omega) for p in points) <= STEP * omega
-        if near or len(points) >= max_steps:
+        inside = min(p.omega for p in used) <= omega <= max(p.omega for p in used)
+        if inside or len(points) >= max_steps:
             break
-        guess = omega
-        points.append(simulate(round_significant(omega)))
+        centre = round_significant(omega)
     return FlowCalibration(kind=kind, mean_estimate=float(mean_estimate), points=tuple(points), omega=float(omega),
-                           slope=float(slope), u_sim=float(sd / omega), converged=bool(near))
+                           slope=float(slope), u_sim=float(sd / omega), converged=bool(inside),
+                           over_all=bool(include_flagged))
