@@ -22,8 +22,10 @@ imported only when a Dask scheduler is asked for.
 from __future__ import annotations
 
 import argparse
+import multiprocessing
 import os
 import re
+import threading
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -183,7 +185,11 @@ def open_pool(scheduler: str | SchedulerSpec | Any | None = None, workers: int |
         if n == 1:
             yield WorkPool(spec, None, 1)
             return
-        with ProcessPoolExecutor(max_workers=n) as pool:
+        # Forking a process that runs other threads (a live session's DAQ and pool threads,
+        # the GUI's) can hand a child a lock some thread held: such a process spawns its workers
+        # (a second or so of imports each); a plain command-line process forks them.
+        ctx = multiprocessing.get_context("spawn") if threading.active_count() > 1 else None
+        with ProcessPoolExecutor(max_workers=n, mp_context=ctx) as pool:
             yield WorkPool(spec, pool, n)
         return
     distributed = _import_distributed(spec)
