@@ -257,12 +257,12 @@ class EngineWorker(QObject):
             record = recording_settings_for(rig, path=spec.record_path) if spec.record_path is not None else None
             if spec.record_path is not None:
                 spec.record_path.parent.mkdir(parents=True, exist_ok=True)
-            from angvel.instrument.regress.flowcal import FlowCalibrationSettings, default_cache_dir
+            from angvel.instrument.regress.flowcal import FlowCalibrationSettings
 
             # a stated flow is simulated first: the run check then expects its share of
             # uncertain estimates (instrument/regress/flowcal.py; ~4 s, then from the cache)
             session = LiveSession(rig, driver=build_rig(rig).daq, record=record, executor=self._ready_pool(),
-                                  flow_calibration=FlowCalibrationSettings(cache_dir=default_cache_dir()))
+                                  flow_calibration=FlowCalibrationSettings.for_user())
             sub = session.subscribe("gui", capacity=512, policy="latest")
             t0 = time.monotonic()
             session.start()

@@ -205,11 +205,11 @@ def cmd_measure(args: argparse.Namespace) -> int:
     from angvel.drivers.compose import build_rig
     from angvel.instrument.acquire.measure import run_measure
 
-    from angvel.instrument.regress.flowcal import DEFAULT_TRANSITS, FlowCalibrationSettings, default_cache_dir
+    from angvel.instrument.regress.flowcal import DEFAULT_TRANSITS, FlowCalibrationSettings
 
     config = _rig(args)
     n = DEFAULT_TRANSITS if args.flow_calibration_transits is None else args.flow_calibration_transits
-    calibration = FlowCalibrationSettings(n_transits=n, cache_dir=default_cache_dir()) if n else None
+    calibration = FlowCalibrationSettings.for_user(n) if n else None
     with build_rig(config) as rig:
         summary = run_measure(config, args.duration, driver=rig.daq, record=args.record,
                               include_flagged=args.include_flagged, flow_calibration=calibration)

@@ -145,12 +145,12 @@ def _serve(
         record = recording_settings_for(rig, directory=directory)
     else:
         log.warning("no recording directory (--record-dir or [recording] directory): results are not recorded")
-    from angvel.instrument.regress.flowcal import FlowCalibrationSettings, default_cache_dir
+    from angvel.instrument.regress.flowcal import FlowCalibrationSettings
 
     # a stated flow about one axis is simulated at start, so that the run check expects its
     # share of uncertain estimates (instrument/regress/flowcal.py)
     session = LiveSession(rig, driver=driver, record=record,
-                          flow_calibration=FlowCalibrationSettings(cache_dir=default_cache_dir()))
+                          flow_calibration=FlowCalibrationSettings.for_user())
     status_path = Path(status_file) if status_file is not None else None
 
     def publish_status(extra: dict | None = None) -> None:

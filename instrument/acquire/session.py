@@ -407,15 +407,19 @@ class LiveSession:
         None without a flow about one axis (or before :meth:`start` has loaded the scene). The
         simulated DAQ's other conditions (its noise, particles, beam) are not taken: a lab does
         not know them, and the run check is there to notice them."""
-        if self.scene is None:
-            return None
-        core_scene = getattr(getattr(self._sim_device, "core", None), "scene", None)
-        velocity = self.scene.flow.velocity
-        if core_scene is not None and not core_scene.flow.velocity.is_orbits:
-            velocity = core_scene.flow.velocity
-        if velocity.is_orbits:
+        velocity = self._stated_velocity()
+        if self.scene is None or velocity is None:
             return None
         return replace(self.scene, flow=replace(self.scene.flow, velocity=velocity)).with_fs(fs)
+
+    def _stated_velocity(self) -> Any:
+        """The stated flow about one axis (a FlowField): the simulated DAQ's, else the analysis
+        scene's; None without one. The one rule for the simulation and the axis geometry."""
+        core_scene = getattr(getattr(self._sim_device, "core", None), "scene", None)
+        for scene in (core_scene, self.scene):
+            if scene is not None and not scene.flow.velocity.is_orbits:
+                return scene.flow.velocity
+        return None
 
     def _simulate_stated_flow(self, measured: Scene, preset: str) -> None:
         from angvel.instrument.errors import AngvelError
@@ -445,17 +449,12 @@ class LiveSession:
         """Where the flow's rotation axis is, as the experiment states it (D, φ and their
         tolerances, :class:`~angvel.instrument.regress.aggregate.AxisGeometry`): the simulated
         device's flow about one axis, else the analysis scene's ``[flow]`` when it is a flow
-        about one axis (a lab states its axis there); None otherwise."""
+        about one axis (a lab states its axis there); None otherwise — the flow that
+        :meth:`stated_flow_scene` simulates."""
         from angvel.instrument.regress.aggregate import AxisGeometry
 
-        found = self._sim_flow()
-        if found is not None:
-            v = found[0].scene.flow.velocity
-        elif self.scene is not None:
-            v = self.scene.flow.velocity
-        else:
-            return None
-        if v.is_orbits:
+        v = self._stated_velocity()
+        if v is None:
             return None
         return AxisGeometry(v.axis_D, v.axis_phi, v.axis_D_tolerance, v.axis_phi_tolerance)
 

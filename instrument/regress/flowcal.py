@@ -44,7 +44,7 @@ import json
 import math
 import tempfile
 import time
-from dataclasses import dataclass, replace
+from dataclasses import asdict, dataclass, replace
 from pathlib import Path
 from typing import Callable
 
@@ -77,6 +77,12 @@ class FlowCalibrationSettings:
     cache_dir: Path | None = None
     workers: int | None = None
     max_steps: int = MAX_STEPS
+
+    @classmethod
+    def for_user(cls, n_transits: int = DEFAULT_TRANSITS) -> "FlowCalibrationSettings":
+        """The settings of ``angvel measure``, the daemon and the GUI: points kept in the
+        user's cache directory (:func:`default_cache_dir`)."""
+        return cls(n_transits=n_transits, cache_dir=default_cache_dir())
 
     def __post_init__(self) -> None:
         for name, low in (("n_transits", 1), ("max_steps", 3)):
@@ -227,7 +233,7 @@ class FlowSimulation:
                 point = self._simulate(scene, float(omega), Path(tmp), key)
         point = replace(point, seconds=time.perf_counter() - t0)
         if cached is not None:
-            d = point.__dict__.copy()
+            d = asdict(point)
             d.pop("seconds")
             cached.write_text(json.dumps(d) + "\n")
         return point
