@@ -177,6 +177,21 @@ def test_model_refusals(small_set, tmp_path):
         OmegaModel(tmp_path / "missing.onnx")
 
 
+def test_the_cosine_schedule_ends_on_its_smallest_step_and_the_card_says_so(small_set):
+    pytest.importorskip("torch")
+    from angvel.instrument.regress.train import LR_END, LR_START, train_model
+
+    ts = load_dataset(small_set)
+    res = train_model(ts, "default", seed=1, max_epochs=4, patience=10, members=1, hidden=16, lr_schedule="cosine")
+    lrs = [h["lr"] for h in res.history]
+    assert len(lrs) == 4 and lrs[0] == pytest.approx(LR_START)
+    assert all(a > b for a, b in zip(lrs, lrs[1:]))  # falls every epoch, whatever validation does
+    assert res.history[-1]["lr"] == pytest.approx(LR_END, rel=1e-6)
+    assert res.card["lr_schedule"] == "cosine"
+    with pytest.raises(DatasetError, match="'linear'"):
+        train_model(ts, "default", max_epochs=1, lr_schedule="linear")
+
+
 def test_training_refuses_an_empty_set(small_set):
     pytest.importorskip("torch")
     from angvel.instrument.regress.train import train_model

@@ -51,6 +51,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     ts = combine_training_sets([load_dataset(p) for p in args.dataset], args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
                       members=args.members, hidden=args.hidden, batch=args.batch,
+                      lr_schedule=args.lr_schedule,
                       log=None if args.quiet else lambda s: print(s, file=sys.stderr))
     out = Path(args.out)
     command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -285,6 +286,9 @@ def add_subcommands(sub, float_type) -> None:
     t.add_argument("--members", type=int, default=5, help="ensemble members (default arch)")
     t.add_argument("--hidden", type=int, default=128, help="units per hidden layer (default arch; 3 layers)")
     t.add_argument("--batch", type=int, default=None, help="mini-batch size (default: 256 paper, 512 default)")
+    t.add_argument("--lr-schedule", choices=["plateau", "cosine"], default="plateau",
+                   help="default arch: halve the step when validation stalls (plateau) or lower it along a "
+                        "cosine over --max-epochs (cosine)")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train, command_line="angvel train …")

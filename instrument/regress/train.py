@@ -34,6 +34,15 @@ from angvel.instrument.signal.features import FeatureSchema
 
 ARCHS = ("paper", "default")
 PAPER_TRAINABLE_WEIGHTS = 6210
+#: How the ``default`` network's step size changes over training: ``plateau`` halves it when the
+#: validation loss stalls (the recipe of the bundled ``paper-ideal``); ``cosine`` lowers it along
+#: half a cosine from :data:`LR_START` to :data:`LR_END` over ``max_epochs``, so that the last
+#: epochs take small steps whatever the validation loss does. A noisy validation loss can keep
+#: ``plateau`` at a large step: then the network's output offset in ln Ω wanders by a few % from
+#: epoch to epoch and the chosen epoch keeps one (``models/README.md``).
+LR_SCHEDULES = ("plateau", "cosine")
+LR_START = 2e-3
+LR_END = 2e-5
 
 
 #: Fraction of validation bursts whose σ_Ω/Ω lies below the trust limit of a ``default`` model.
@@ -99,7 +108,7 @@ def _weights(seq) -> MLPWeights:
 
 
 def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag,
-         sched=None, clip=None):
+         sched=None, clip=None, epoch_sched=None):
     best, best_state, bad = math.inf, None, 0
     n = xt.shape[0]
     history = []
@@ -126,6 +135,8 @@ def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch
             log(f"{tag} epoch {epoch:3d}  train {total / n:.5f}  val {v:.5f}  lr {lr:.2g}")
         if sched is not None:
             sched.step(v)
+        if epoch_sched is not None:
+            epoch_sched.step()
         if best_state is None or v < best - 1e-6 * abs(best):
             best, bad = v, 0
             best_state = {k: t.clone() for k, t in model.state_dict().items()}
@@ -164,13 +175,18 @@ def train_model(
     hidden: int = 128,
     batch: int | None = None,
     log: Callable[[str], None] | None = None,
+    lr_schedule: str = "plateau",
 ) -> TrainResult:
     """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
+    ``lr_schedule`` (one of :data:`LR_SCHEDULES`) sets how the ``default`` network's step size
+    falls; the ``paper`` network keeps RMSprop's fixed step.
 
-    Raises DatasetError for an unknown architecture, an empty set or missing torch.
+    Raises DatasetError for an unknown architecture or schedule, an empty set or missing torch.
     """
     if arch not in ARCHS:
         raise DatasetError(f"unknown --arch {arch!r}; choose one of {ARCHS}")
+    if lr_schedule not in LR_SCHEDULES:
+        raise DatasetError(f"unknown --lr-schedule {lr_schedule!r}; choose one of {LR_SCHEDULES}")
     torch = _torch()
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, torch.get_num_threads()))
@@ -244,13 +260,18 @@ def train_model(
         for m in range(members):
             torch.manual_seed(seed * 1000 + m)
             net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
-            opt = torch.optim.AdamW(net.parameters(), lr=2e-3, weight_decay=1e-4)
-            # halve the step when validation stalls: the early-stopping patience then spans
-            # several rates, so training ends on a fine step rather than on a noisy plateau
-            sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, patience // 3),
-                                                               min_lr=2e-5)
+            opt = torch.optim.AdamW(net.parameters(), lr=LR_START, weight_decay=1e-4)
+            sched = epoch_sched = None
+            if lr_schedule == "plateau":
+                # halve the step when validation stalls: the early-stopping patience then spans
+                # several rates, so training ends on a fine step rather than on a noisy plateau
+                sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, patience // 3),
+                                                                   min_lr=LR_END)
+            else:
+                epoch_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, max_epochs - 1),
+                                                                         eta_min=LR_END)
             history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log,
-                            f"member{m}", sched=sched, clip=5.0)
+                            f"member{m}", sched=sched, clip=5.0, epoch_sched=epoch_sched)
             mw.append(_weights(net))
             nets.append(net)
         raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
@@ -286,6 +307,7 @@ def train_model(
             "trust_relative_sigma": trust_limit,
             "trust_quantile": TRUST_QUANTILE,
             "reparam_average": True,
+            "lr_schedule": lr_schedule,
         }
     # Where the training features lie (in the network's input transform), so that a burst unlike
     # them is flagged; the threshold is a quantile of the validation split's distances.
