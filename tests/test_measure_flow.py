@@ -44,6 +44,13 @@ def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
     points = f["simulation"]["points"]
     assert len(points) >= 2 and points[0]["omega"] == 400.0 and all(p["n_transits"] == 300 for p in points)
     assert s["run_warning"] is None
+    # which flags the flagged estimates carry, by name, in the JSON and on one printed line
+    from angvel.instrument.acquire.results import FLAG_BITS
+
+    counts = s["flag_counts"]
+    assert set(counts) <= set(FLAG_BITS) and sum(counts.values()) >= s["flagged"]
+    if s["flagged"]:
+        assert counts and "  flagged: " in text
 
 
 @pytest.mark.slow

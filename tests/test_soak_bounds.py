@@ -6,6 +6,7 @@ direct computation over everything."""
 from __future__ import annotations
 
 import math
+from collections import Counter
 
 import numpy as np
 import pytest
@@ -19,6 +20,7 @@ from angvel.instrument.acquire.measure import (
     score_against_truth,
     student_t_interval,
 )
+from angvel.instrument.acquire.results import flag_names
 from angvel.instrument.acquire.running import LogHistogram, RecentWindow, RunningMoments
 from angvel.instrument.acquire.worker import LATENCY_WINDOW, MAX_REASONS, REASON_OTHER, ProcessingStats
 from angvel.instrument.errors import ParameterError
@@ -134,7 +136,7 @@ def _bursts(truth: list[TransitTruth], rng: np.random.Generator) -> list[ResultD
         else:
             om = (omega_true or 500.0) * (1 + rng.normal(0, 0.05))
             std = float("nan") if 0.85 < kind < 0.86 else abs(om) * 0.04
-            out.append(ResultDigest(a, b, "accepted", "", om, std, int(kind > 0.9)))
+            out.append(ResultDigest(a, b, "accepted", "", om, std, int(kind > 0.9) | (2 if kind > 0.95 else 0)))
 
     k = 0
     while k < len(truth):
@@ -208,6 +210,10 @@ def test_run_tally_is_bounded_and_matches_a_direct_computation() -> None:
     ci = moments_interval(tally.omega)
     assert ci.n == direct.n and ci.mean == pytest.approx(direct.mean) and ci.high == pytest.approx(direct.high)
     assert tally.flagged == sum(1 for r in results if r.accepted and r.omega is not None and r.flags)
+    # each flag counted once per flagged estimate that carries it
+    flagged = [r for r in results if r.accepted and r.omega is not None and r.flags]
+    want = Counter(name for r in flagged for name in flag_names(r.flags))
+    assert tally.flag_counts == want and len(want) == 2 and sum(want.values()) > tally.flagged > 0
     last = [r for r in results if r.accepted and r.omega is not None][-RECENT:]
     assert [r for r, _ in tally.recent] == last
     index = {t.start: t for t in truth}

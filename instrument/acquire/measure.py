@@ -40,7 +40,7 @@ from scipy import stats
 
 from angvel.drivers.daq.base import DaqDriver
 from angvel.instrument.acquire.bus import FullPolicy
-from angvel.instrument.acquire.results import LiveResult
+from angvel.instrument.acquire.results import LiveResult, flag_names
 from angvel.instrument.acquire.rig import RigConfig
 from angvel.instrument.acquire.running import LogHistogram, RunningMoments
 from angvel.instrument.acquire.session import LiveSession, recording_settings_for
@@ -335,7 +335,8 @@ class TruthScorer:
 class RunTally:
     """What the summary needs of a run's results, in memory that does not grow with the run:
     counts by status and reason (at most :data:`MAX_REASONS` distinct reasons), running
-    moments of the unflagged Ω (Welford), the flagged count, the latest :data:`RECENT`
+    moments of the unflagged Ω (Welford), the flagged count and the count of each flag (the
+    flags are the runtime's fixed set of names, so this stays small), the latest :data:`RECENT`
     estimates with their true Ω, a :class:`TruthScorer` when the flow's truth is known
     (``truth=True``), and the flow's Ω (:class:`~angvel.instrument.regress.aggregate.FlowAggregate`)
     over the unflagged estimates, or over every estimate with ``include_flagged``."""
@@ -349,6 +350,7 @@ class RunTally:
         self.omega = RunningMoments()
         self.flow = FlowAggregate()
         self.flagged = 0
+        self.flag_counts: Counter = Counter()
         self.recent: deque[tuple[ResultDigest, float | None]] = deque(maxlen=RECENT)
         self.scorer: TruthScorer | None = TruthScorer() if truth else None
 
@@ -374,6 +376,7 @@ class RunTally:
         if r.accepted and r.omega is not None:
             if r.flags:
                 self.flagged += 1
+                self.flag_counts.update(flag_names(r.flags))
             else:
                 self.omega.add(r.omega)
             if not r.flags or self.include_flagged:
@@ -424,12 +427,14 @@ class MeasureSummary:
     flow: FlowOmega | None = None
     flow_truth: dict | None = None
     include_flagged: bool = False
+    flag_counts: dict = field(default_factory=dict)
 
     def to_json(self) -> dict:
         """The summary as a JSON-ready dict (``angvel measure --json``): the counts, rates and
         latency, ``model`` and ``model_sha256`` (the model's card name and the SHA-256 of its
-        .onnx file; null without a model), the Ω statistics over the unflagged estimates, the
-        truth score on a simulated flow, the recording, errors and the exit status; ``flow``:
+        .onnx file; null without a model), the Ω statistics over the unflagged estimates,
+        ``flag_counts`` (how many flagged estimates carry each flag; one estimate may carry
+        several), the truth score on a simulated flow, the recording, errors and the exit status; ``flow``:
         the flow's Ω (:meth:`angvel.instrument.regress.aggregate.FlowOmega.to_json`: ``omega``,
         ``omega_mean``, ``omega_ci95``, ``n_estimates``, ``half_width_rel``, the weighted mean,
         χ², the estimates a ±1 % mean needs) with, on a simulated flow about one axis,
@@ -455,7 +460,7 @@ class MeasureSummary:
                 "n": o.n, "mean": num(o.mean), "std": num(o.std), "ci_low": num(o.low),
                 "ci_high": num(o.high), "confidence": o.confidence,
             },
-            "flagged": self.flagged, "truth": None, "recording": self.recording,
+            "flagged": self.flagged, "flag_counts": dict(self.flag_counts), "truth": None, "recording": self.recording,
             "failure": self.failure, "recorder_error": self.recorder_error,
             "stopped_in_time": self.stopped_in_time, "run_warning": self.run_warning,
             "exit_status": self.exit_status,
@@ -669,6 +674,7 @@ def summarize(
         omega=moments_interval(tally.omega),
         truth=score,
         flagged=tally.flagged,
+        flag_counts=dict(tally.flag_counts),
         recent=[r for r, _ in tally.recent],
         recording=st["recorder"],
         failure=str(failure) if failure is not None else None,
@@ -682,6 +688,11 @@ def summarize(
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
     )
+
+
+def _flag_breakdown(counts: dict) -> str:
+    """``counts`` (flag name → estimates carrying it) as one line, the most frequent first."""
+    return "; ".join(f"{name} {n}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
 def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextIO | None,
@@ -806,9 +817,11 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
         ci = f", {100 * o.confidence:.0f} % CI of the mean (Student t) [{o.low:.1f}, {o.high:.1f}]" if o.low is not None else ""
         lines.append(f"Ω ({rig.analysis.model}): n {o.n} unflagged (+{s.flagged} flagged), mean {o.mean:.1f} rad/s, "
                      f"std {o.std:.1f} rad/s{ci}")
+        if s.flag_counts:
+            lines.append(f"  flagged: {_flag_breakdown(s.flag_counts)}")
         lines.extend(_flow_lines(s))
     elif s.flagged:
-        lines.append(f"Ω ({rig.analysis.model}): {s.flagged} estimates, all flagged")
+        lines.append(f"Ω ({rig.analysis.model}): {s.flagged} estimates, all flagged: {_flag_breakdown(s.flag_counts)}")
     else:
         lines.append(f"Ω: no estimates (model {rig.analysis.model})")
     t = s.truth
