@@ -5,7 +5,8 @@ over the seeds is the calibration's own error, to compare with the u_sim each on
     python benchmarks/bench_flowcal.py --flow free-vortex --mean 436.9 [--omega 400]
         [--model default] [--seeds 0,1,2,3,4] [--transits 1000] [--cache DIR]
 
-``--mean`` is a run's mean unflagged estimate (``flow.omega_mean`` of ``angvel measure --json``);
+``--mean`` is a run's mean unflagged estimate carried to the probe by the flow's law (``flow.omega_mean``
+of ``angvel measure --json``, the statistic the points average: instrument/regress/flowcal.py);
 the flow is the paper scene's with the stated kind and Ω, as the virtual bench declares it.
 Not part of the test suite; about 4 s a point on 2 cores.
 """

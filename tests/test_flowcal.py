@@ -19,6 +19,7 @@ from angvel.instrument.regress.flowcal import (
     FlowPoint,
     FlowSimulation,
     calibrate,
+    carried_to_probe,
     round_significant,
 )
 from angvel.instrument.regress.runcheck import BurstSummary, ModelExpectation, RunCheck
@@ -62,7 +63,8 @@ def test_the_inverse_of_a_known_response_from_any_start(start, m, slope):
 
 def test_the_simulations_uncertainty_is_the_lines_inverse_prediction():
     """Three points at 0.3 % on a straight response: the inverse prediction's standard error,
-    divided by the slope — smaller for a steeper response."""
+    divided by the slope — smaller for a steeper response — with the line's level as uncertain
+    as one point (the points share a seed, so their errors move together)."""
     for slope in (1.0, 3.0):
         simulate, _ = responder(lambda w, s=slope: 400.0 + s * (w - 400.0), rel_sem=0.003)
         cal = calibrate(410.0, simulate, simulate(400.0), "free-vortex")
@@ -70,7 +72,9 @@ def test_the_simulations_uncertainty_is_the_lines_inverse_prediction():
         y = np.array([p.mean for p in cal.points])
         w = 1 / (0.003 * y) ** 2
         xw = np.sum(w * x) / w.sum()
-        var = (1 / w.sum() + (cal.omega - xw) ** 2 / np.sum(w * (x - xw) ** 2)) / slope ** 2
+        level = np.sum(w * 0.003 * y) / w.sum()  # ≈ one point's standard error, not 1/√Σw
+        var = (level ** 2 + (cal.omega - xw) ** 2 / np.sum(w * (x - xw) ** 2)) / slope ** 2
+        assert level ** 2 > 2.5 / w.sum()
         assert cal.omega == pytest.approx(400.0 + 10.0 / slope, rel=1e-9)
         assert cal.u_sim == pytest.approx(math.sqrt(var) / cal.omega, rel=1e-6)
         assert cal.slope == pytest.approx(1.0 / slope, rel=1e-9)
@@ -146,6 +150,57 @@ def test_the_stated_flow_is_scaled_to_its_omega_at_the_probe():
     assert sim.scene_at(250.0).flow.velocity.probe_omega == pytest.approx(250.0)
     with pytest.raises(ParameterError):
         sim.point(-5.0)
+
+
+@pytest.mark.parametrize("axis_D", [1.0, 500.0, 5000.0])
+def test_estimates_are_carried_to_the_probe_by_the_flows_own_law(axis_D):
+    """Particles at R with the flow's exact Ω(R) all give Ω(D): the free vortex's α/D², the
+    Rankine core's Ω₀ on either side of R_core, the solid body's Ω₀; an unusable R̂ gives NaN."""
+    from angvel.instrument.sim.flow import FlowField
+
+    R = np.array([0.5, 0.9, 1.0, 1.1, 2.0, 7.5]) * axis_D
+    for flow in (FlowField("free-vortex", 400.0, axis_D=axis_D), FlowField("solid-body", 400.0, axis_D=axis_D),
+                 FlowField("rankine", 400.0, axis_D=axis_D, core_radius=axis_D),
+                 FlowField("rankine", 400.0, axis_D=axis_D, core_radius=0.7 * axis_D)):
+        q = carried_to_probe(flow, flow.omega_at(R), R)
+        np.testing.assert_allclose(q, flow.probe_omega, rtol=1e-12)
+    fv = FlowField("free-vortex", 400.0, axis_D=axis_D)
+    np.testing.assert_allclose(carried_to_probe(fv, 100.0, 2.0 * axis_D), 400.0)  # (R̂/D)² = 4
+    bad = carried_to_probe(fv, np.array([400.0, 400.0, 400.0]), np.array([0.0, -3.0, np.nan]))
+    assert np.isnan(bad).all()
+    with pytest.raises(Exception, match="orbits"):
+        carried_to_probe(FlowField(), 400.0, 500.0)
+
+
+@pytest.mark.slow
+def test_a_free_vortex_point_carried_to_the_probe_scatters_less_than_its_estimates(tmp_path):
+    """300 transits of the bench's free vortex at 400 rad/s through the default model: its
+    particles' Ω spans ~4× across the probe, but carried to the probe by the flow's law through
+    R̂ the estimates scatter by less than half as much, near Ω(D)."""
+    from angvel.instrument.regress.runtime import resolve_model
+
+    paper = load_scene("paper")
+    scene = paper.with_flow({"kind": "free-vortex", "omega": 400.0})
+    model = resolve_model("default")
+    sim = FlowSimulation(model, scene, paper, "fast", n_transits=300, cache_dir=tmp_path, workers=1)
+    p = sim.point(400.0)
+    raw = replace_carry(sim)  # the same point without carrying, for comparison
+    assert p.n > 100 and raw.n == p.n
+    assert p.std / p.mean < 0.6 * raw.std / raw.mean
+    assert 0.8 * 400 < p.mean < 1.4 * 400
+
+
+def replace_carry(sim):
+    """``sim``'s point at 400 rad/s with the estimates averaged as they are (R̂ = D for all)."""
+    import dataclasses
+
+    class Raw(FlowSimulation):
+        def carry(self, omega, R):
+            return np.asarray(omega, dtype=np.float64) * np.isfinite(np.asarray(R, dtype=np.float64))
+
+    fields = {f.name: getattr(sim, f.name) for f in dataclasses.fields(sim)}
+    fields["cache_dir"] = None
+    return Raw(**fields).point(400.0)
 
 
 @pytest.mark.slow
@@ -234,6 +289,6 @@ def test_a_mean_over_every_estimate_is_calibrated_with_every_simulated_estimate(
     run_mean = 1.25 * 300.0
     every = calibrate(run_mean, simulate, simulate(300.0), "free-vortex", include_flagged=True)
     assert every.omega == pytest.approx(300.0, rel=1e-9) and every.over_all
-    assert every.points[0].n == 300 and every.to_json()["statistic"] == "every estimate"
+    assert every.points[0].n == 300 and every.to_json()["statistic"].startswith("every estimate, carried")
     unflagged = calibrate(run_mean, simulate, simulate(300.0), "free-vortex")
     assert unflagged.omega == pytest.approx(run_mean / 0.95, rel=1e-9) and not unflagged.over_all

@@ -31,7 +31,8 @@ def test_the_flow_row_is_the_calibrated_mean_of_the_window(qtbot):
     panel.count.setValue(1000)
     assert panel.calibration is not None
     rng = np.random.default_rng(0)
-    x = rng.normal(426.0, 40.0, 300)  # the default model reads ~6.6 % high at 400 rad/s
+    # the estimates a flow at 400 rad/s gives through the card's response (its bias), ±10 %
+    x = rng.normal(panel.calibration.expected(400.0), 40.0, 300)
     panel.add_results(results(x, np.full(300, 40.0)))
     panel.add_results(results([5000.0], [1.0], flags=4))  # a flagged estimate stays out
     assert panel.render()
@@ -40,7 +41,7 @@ def test_the_flow_row_is_the_calibrated_mean_of_the_window(qtbot):
     agg.extend(x, np.full(300, 40.0))
     want = agg.result(panel.calibration)
     assert f.n == 300 and f.omega == pytest.approx(want.omega) and f.calibrated
-    assert abs(f.omega - 400.0) < 15.0
+    assert abs(f.omega - 400.0) < 3 * 40.0 / np.sqrt(300)  # the calibrated mean, within 3 standard errors
     assert panel.flow.text() == flow_text(f) and "calibrated" in panel.flow.text()
     # the window: the last 50 estimates only
     panel.count.setValue(50)

@@ -72,7 +72,13 @@ def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
     assert f["n_estimates"] > 0 and f["particle_mean_truth"] is not None
     # the simulated calibration measures Ω at the probe, Ω(D), not the crossing particles' mean
     # (22 % above it for the free vortex): a few seconds of a generic model, so loosely
-    assert abs(f["error_rel"]) < 0.1 and f["simulation"]["statistic"] == "every estimate"
+    assert abs(f["error_rel"]) < 0.1
+    assert f["simulation"]["statistic"] == "every estimate, carried to the probe by the flow's law"
+    # the flow's statistic is each estimate carried to the probe through its R̂, so a free
+    # vortex's particles (Ω spans ~4× across the probe) scatter less there than as estimated
+    assert f["skipped_estimates"] == 0
+    if kind == "free-vortex":
+        assert f["omega_std"] / f["omega_mean"] < 0.7 * s["omega"]["std"] / s["omega"]["mean"]
 
 
 @pytest.mark.parametrize("args, message", [

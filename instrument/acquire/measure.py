@@ -30,7 +30,7 @@ import sys
 import threading
 import time
 from collections import Counter, deque
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, TextIO
@@ -173,7 +173,8 @@ class TruthScore:
 @dataclass(frozen=True)
 class ResultDigest:
     """What the summary keeps of one result (not its samples): burst core indices, status,
-    reason, Ω and σ_Ω (rad/s; None without one) and the estimate's flags."""
+    reason, Ω and σ_Ω (rad/s; None without one), the estimate's flags and its orbit radius R
+    (px; None without one)."""
 
     core_start: int
     core_stop: int
@@ -182,6 +183,7 @@ class ResultDigest:
     omega: float | None
     omega_std: float | None = None
     flags: int = 0
+    R: float | None = None
 
     @property
     def accepted(self) -> bool:
@@ -193,7 +195,8 @@ class ResultDigest:
         """The digest of a live result."""
         has = r.has_omega
         return cls(r.burst.core_start, r.burst.core_stop, r.status.value, r.reason,
-                   r.omega if has else None, r.omega_std if has else None, r.flags)
+                   r.omega if has else None, r.omega_std if has else None, r.flags,
+                   r.R if has else None)
 
 
 class TruthIndex:
@@ -339,9 +342,13 @@ class RunTally:
     flags are the runtime's fixed set of names, so this stays small), the latest :data:`RECENT`
     estimates with their true Ω, a :class:`TruthScorer` when the flow's truth is known
     (``truth=True``), and the flow's Ω (:class:`~angvel.instrument.regress.aggregate.FlowAggregate`)
-    over the unflagged estimates, or over every estimate with ``include_flagged``."""
+    over the unflagged estimates, or over every estimate with ``include_flagged``: ``flow`` of
+    the estimates themselves (what a card calibrates) and, given ``carry`` (Ω̂, R̂ → q, rad/s:
+    :meth:`~angvel.instrument.regress.flowcal.FlowSimulation.carry`), ``carried`` of the
+    estimates carried to the probe by the stated flow's law (what its simulation calibrates)."""
 
-    def __init__(self, truth: bool = False, include_flagged: bool = False) -> None:
+    def __init__(self, truth: bool = False, include_flagged: bool = False,
+                 carry: Callable[[float, float], float] | None = None) -> None:
         self.include_flagged = bool(include_flagged)
         self.bursts = 0
         self.accepted = 0
@@ -349,6 +356,8 @@ class RunTally:
         self.reasons: Counter = Counter()
         self.omega = RunningMoments()
         self.flow = FlowAggregate()
+        self._carry = carry
+        self.carried: FlowAggregate | None = FlowAggregate() if carry is not None else None
         self.flagged = 0
         self.flag_counts: Counter = Counter()
         self.recent: deque[tuple[ResultDigest, float | None]] = deque(maxlen=RECENT)
@@ -381,6 +390,11 @@ class RunTally:
                 self.omega.add(r.omega)
             if not r.flags or self.include_flagged:
                 self.flow.add(r.omega, r.omega_std)
+                if self.carried is not None and self._carry is not None:
+                    q = float(self._carry(r.omega, r.R if r.R is not None else math.nan))
+                    # σ carried by the same factor: R̂'s own error is not in it (the χ² says so)
+                    sq = r.omega_std * q / r.omega if r.omega_std is not None and r.omega else None
+                    self.carried.add(q, sq)
             true = self.scorer.true_omega(r) if self.scorer is not None else None
             self.recent.append((r, true))
 
@@ -592,7 +606,9 @@ def _run(
           f"{rig.analysis.preset}, model {rig.analysis.model}; starting ...", file=err, flush=True)
     results_sub = session.subscribe("measure", capacity=1 << 14, policy=FullPolicy.BLOCK)
     session.start()
-    tally = RunTally(truth=session.truth_since(0) is not None, include_flagged=include_flagged)
+    sim = getattr(session, "flow_simulation", None)  # simulated in start(): its law carries the estimates
+    tally = RunTally(truth=session.truth_since(0) is not None, include_flagged=include_flagged,
+                     carry=sim.carry if sim is not None else None)
     seen_transits = 0
 
     def take() -> None:  # the flow's new transits first: a result's transits are scheduled before it
@@ -683,8 +699,7 @@ def summarize(
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
         model_identity=session.model_identity,
-        flow=tally.flow.result(calibration, why, geometry=getattr(session, "flow_axis", None),
-                               simulated=_simulated_calibration(session, tally.flow, err, tally.include_flagged)),
+        flow=_flow_omega(session, tally, calibration, why, err),
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
     )
@@ -695,10 +710,24 @@ def _flag_breakdown(counts: dict) -> str:
     return "; ".join(f"{name} {n}" for name, n in sorted(counts.items(), key=lambda kv: (-kv[1], kv[0])))
 
 
+def _flow_omega(session: LiveSession, tally: RunTally, calibration: ResponseCalibration | None,
+                why: str | None, err: TextIO | None) -> FlowOmega | None:
+    """The run's flow Ω: its estimates carried to the probe by the stated flow's law and
+    calibrated by simulating that flow when the session simulated it, else the estimates
+    themselves with the card's ``calibration`` (``why``: the note when there is none)."""
+    geometry = getattr(session, "flow_axis", None)
+    if tally.carried is not None:
+        simulated = _simulated_calibration(session, tally.carried, err, tally.include_flagged)
+        if simulated is not None:
+            return tally.carried.result(calibration, why, geometry=geometry, simulated=simulated)
+    return tally.flow.result(calibration, why, geometry=geometry)
+
+
 def _simulated_calibration(session: LiveSession, flow: FlowAggregate, err: TextIO | None,
                            include_flagged: bool = False) -> FlowCalibration | None:
-    """The stated flow's simulated calibration of the run's mean estimate (over every
-    estimate with ``include_flagged``, as the run's), or None (no first point, no positive
+    """The stated flow's simulated calibration of the run's mean estimate carried to the probe
+    (``flow``: the tally's ``carried``; over every estimate with ``include_flagged``, as the
+    run's), or None (no first point, no positive
     mean, or a simulation that failed: logged, the card calibrates)."""
     from angvel.instrument.errors import AngvelError
     from angvel.instrument.regress.flowcal import calibrate
@@ -765,13 +794,20 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
         lines.append(f"flow Ω: {f.omega:.1f} rad/s from {f.n} estimate (no interval)")
     if f.calibrated and f.geometry_note:
         lines.append(f"  {f.geometry_note}")
+    kind = (f.simulation or {}).get("kind")
+    if kind in ("free-vortex", "rankine") and f.mean:
+        lines.append(f"  each estimate carried to the probe by the {kind} law, Ω̂ Ω(D)/Ω(R̂): mean {f.mean:.1f} rad/s, "
+                     f"scatter {100 * f.std / abs(f.mean):.0f} % (the estimates themselves: above)")
+    if f.skipped:
+        lines.append(f"  {f.skipped} estimates left out of the flow's Ω: no usable orbit radius R̂ to carry them by")
     if f.weighted_mean is not None:
         why = (": σ_Ω grows with Ω̂, so the low estimates weigh more" if f.weighted_mean < f.mean else "")
         lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (the plain mean {f.mean:.1f}{why})")
     if f.chi2 is not None:
         kind = (f.simulation or {}).get("kind")
         verdict = ("consistent with one Ω" if f.consistent else
-                   f"NOT consistent with one Ω, as a {kind} flow is not: Ω varies with R across the probe"
+                   f"NOT consistent with one Ω at the probe: each estimate is carried there by the {kind} law "
+                   "through its R̂, whose own error σ_Ω leaves out"
                    if kind in ("free-vortex", "rankine") else
                    "NOT consistent with one Ω: the flow is not steady, or σ_Ω is too small for this experiment")
         lines.append(f"  χ² {f.chi2:.1f} on {f.dof} dof (χ²/dof {f.chi2 / max(f.dof, 1):.2f}, p {f.chi2_p:.2g}): {verdict}")

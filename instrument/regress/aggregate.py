@@ -282,7 +282,9 @@ class FlowOmega:
     geometry_note: which geometry term the systematic uncertainty holds, and its size
     (:meth:`ResponseCalibration.geometry_term`; None without a calibration) — or, calibrated by
     simulating the stated flow, what was simulated; simulation: that calibration
-    (:meth:`~angvel.instrument.regress.flowcal.FlowCalibration.to_json`; None: the card's).
+    (:meth:`~angvel.instrument.regress.flowcal.FlowCalibration.to_json`; None: the card's);
+    skipped: estimates the aggregate refused (not finite: an estimate carried to the probe by
+    the flow's law without a usable orbit radius, :func:`~angvel.instrument.regress.flowcal.carried_to_probe`).
     """
 
     n: int
@@ -304,6 +306,7 @@ class FlowOmega:
     confidence: float = CONFIDENCE
     geometry_note: str | None = None
     simulation: dict | None = None
+    skipped: int = 0
 
     @property
     def half_width_rel(self) -> float | None:
@@ -350,6 +353,7 @@ class FlowOmega:
             "weighted_mean": num(self.weighted_mean), "weighted_sem": num(self.weighted_sem),
             "chi2": num(self.chi2), "dof": self.dof, "chi2_p": num(self.chi2_p), "consistent": self.consistent,
             "n_for_1pct": self.n_for_precision(0.01), "reachable_1pct": self.reachable(0.01),
+            "skipped_estimates": self.skipped,
         }
 
 
@@ -494,4 +498,5 @@ class FlowAggregate:
             omega=omega, low=low, high=high, calibrated=calibrated, systematic_rel=sys_rel,
             calibration_note=note, chi2=chi2, dof=max(dof, 0), chi2_p=p, confidence=confidence,
             geometry_note=geometry_note, simulation=simulated.to_json() if simulated is not None else None,
+            skipped=self.skipped,
         )

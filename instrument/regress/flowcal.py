@@ -10,8 +10,18 @@ prior's. When the experiment states its flow (the scene's ``[flow]``: kind, axis
 (:class:`~angvel.instrument.regress.dataset.DatasetSpec` with ``measured_flow``) through the
 run's detector tuning, fitter preset and model, as the live run analyses its own bursts.
 
+**What is averaged.** The particles of a free vortex do not share one Ω (Ω = α/R²: across the
+probe's band it spans ~4×), but they share α, and the model estimates each particle's orbit
+radius R̂ beside its Ω̂. So every estimate is first carried to the probe's distance by the
+stated flow's own law, q = Ω̂ · Ω(D)/Ω(R̂) (:func:`carried_to_probe`): Ω̂ for a solid body,
+Ω̂ (R̂/D)² for a free vortex, and for a Rankine vortex Ω̂ inside its core and Ω̂ (R̂/R_core)²
+outside (when the core holds the probe). On the paper probe's free vortex at 400 rad/s, 1000
+simulated transits through the ``default`` model: Ω̂ scatters by 43 %, q by 20 % (R̂'s own
+error, ~14 %, is anti-correlated with Ω̂'s), which halves the statistical part of the flow's
+interval. The run's mean of q and the points' means of q are what the calibration compares.
+
 One simulated point (:class:`FlowPoint`) at a flow whose Ω at the probe is Ω gives m(Ω), the
-mean of the unflagged estimates (the per-estimate flags only: the run check is what the point
+mean of the unflagged estimates' q (the per-estimate flags only: the run check is what the point
 sets up), its standard error, and the fraction of estimates less certain than the model's trust
 limit. :func:`calibrate` inverts the run's mean estimate Ω̄: the flow's Ω is the one whose
 simulated mean estimate is the run's, m(Ω) = Ω̄. The response is not proportional to Ω: the
@@ -53,6 +63,7 @@ import numpy as np
 from angvel.instrument import __version__
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.errors import ModelError
+from angvel.instrument.sim.flow import FlowField
 from angvel.instrument.sim.scene import Scene, scene_toml
 
 #: Transits simulated per point (the ratio's standard error is about the per-burst spread over √n).
@@ -105,15 +116,29 @@ def round_significant(x: float, digits: int = OMEGA_DIGITS) -> float:
     return float(round(x, digits - 1 - int(math.floor(math.log10(x)))))
 
 
+def carried_to_probe(flow: FlowField, omega: np.ndarray | float, R: np.ndarray | float) -> np.ndarray:
+    """Estimates carried from their particles' orbit radii to the probe's distance by the flow's
+    law (module docstring): q = Ω̂ · Ω(D)/Ω(R̂), rad/s, for estimates Ω̂ (rad/s) with orbit radii
+    R̂ (px) about the flow's axis at D = ``flow.axis_D``. An R̂ that is not finite and > 0 gives
+    no q: NaN there, which the flow's aggregate refuses and counts (``skipped``). Raises
+    SceneError for a flow of kind ``orbits`` (no law to carry by)."""
+    om = np.asarray(omega, dtype=np.float64)
+    r = np.asarray(R, dtype=np.float64)
+    usable = np.isfinite(r) & (r > 0)
+    safe = np.where(usable, r, flow.axis_D)
+    factor = flow.omega_at(flow.axis_D) / flow.omega_at(safe)
+    return np.where(usable, om * factor, np.nan)
+
+
 @dataclass(frozen=True)
 class FlowPoint:
     """One simulated point of a stated flow. rad/s unless said.
 
     omega: the flow's Ω at the probe simulated (its ``omega``); n_transits: transits
     simulated; n_estimates: bursts estimated; n: unflagged estimates; mean, std: of the
-    unflagged estimates (0 when n is 0); uncertain: estimates less certain than the model's
+    unflagged estimates carried to the probe (:func:`carried_to_probe`; 0 when n is 0); uncertain: estimates less certain than the model's
     trust limit on σ_Ω/Ω (their count); mean_all, std_all: of every estimate, flagged ones
-    too (a run's flow Ω with ``--include-flagged``; :meth:`over_all`); seconds: how long the
+    too, carried the same way (a run's flow Ω with ``--include-flagged``; :meth:`over_all`); seconds: how long the
     point took (0 from the cache).
     """
 
@@ -208,8 +233,13 @@ class FlowSimulation:
         ident = getattr(self.model, "identity", {}) or {}
         blob = json.dumps({"scene": scene.content_hash(), "detector": self.detector_scene.content_hash(),
                            "model": ident.get("sha256"), "preset": self.preset, "n": self.n_transits,
-                           "seed": self.seed, "version": __version__, "point": 2}, sort_keys=True)
+                           "seed": self.seed, "version": __version__, "point": 3}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
+
+    def carry(self, omega: np.ndarray | float, R: np.ndarray | float) -> np.ndarray:
+        """Estimates Ω̂ (rad/s) of particles at orbit radii R̂ (px) carried to the probe by this
+        flow's law (:func:`carried_to_probe`), rad/s: the statistic the points average."""
+        return carried_to_probe(self.scene.flow.velocity, omega, R)
 
     def point(self, omega: float) -> FlowPoint:
         """The simulated point at ``omega`` (rad/s > 0), from the cache when it is there.
@@ -257,8 +287,11 @@ class FlowSimulation:
         ids, first = np.unique(ts.burst, return_index=True)
         est = self.model.estimate([ts.features[ts.burst == i] for i in ids],  # type: ignore[attr-defined]
                                   n_samples=[int(ts.core_samples[j]) for j in first])
-        good = np.array([e.omega for e in est if not e.flags], dtype=np.float64)
-        every = np.array([e.omega for e in est], dtype=np.float64)
+        q = self.carry(np.array([e.omega for e in est], dtype=np.float64),
+                       np.array([e.R for e in est], dtype=np.float64))
+        ok = np.isfinite(q)
+        good = q[ok & np.array([not e.flags for e in est], dtype=bool)]
+        every = q[ok]
         uncertain = sum(1 for e in est if FLAG_AMBIGUOUS in e.flags)
         for p in (scene_file, det_file, data):
             p.unlink(missing_ok=True)  # the point is what is kept
@@ -304,16 +337,22 @@ class FlowCalibration:
         """A JSON-ready dict of the calibration."""
         return {"kind": self.kind, "mean_estimate": self.mean_estimate, "omega": self.omega, "slope": self.slope,
                 "u_sim_rel": self.u_sim, "converged": self.converged,
-                "statistic": "every estimate" if self.over_all else "unflagged estimates",
+                "statistic": ("every estimate" if self.over_all else "unflagged estimates")
+                + ", carried to the probe by the flow's law",
                 "points": [p.to_json() for p in self.points]}
 
 
 def _line(points: list[FlowPoint], mean: float) -> tuple[float, float, float]:
     """(Ω, dΩ/dΩ̄, σ_Ω) where the weighted straight line through ``points`` (weights 1/SE² of
     their mean estimates) equals ``mean``. σ_Ω is the inverse prediction's standard error,
-    var = (1/Σw + (Ω − Ω̄_w)²/Σw(Ω_i − Ω̄_w)²)/b², scaled by χ²/dof when the points scatter
+    var = (s_c² + (Ω − Ω̄_w)²/Σw(Ω_i − Ω̄_w)²)/b², scaled by χ²/dof when the points scatter
     about the line more than their errors allow (the response is not straight there: the
-    Birge ratio). Raises ModelError when the line does not rise."""
+    Birge ratio). s_c = Σ w_i SE_i / Σ w is the line's level error: every point simulates the
+    same seed — the same particles, noise and geometry at another Ω — so their sampling errors
+    move together, and the level is as uncertain as one point, not 1/√Σw as for independent
+    points (over five simulation seeds of the bench's free vortex at 400 rad/s the answers
+    spread by 0.68 % where 1/√Σw claimed 0.28–0.31 %). Raises ModelError when the line does
+    not rise."""
     x = np.array([p.omega for p in points], dtype=np.float64)
     y = np.array([p.mean for p in points], dtype=np.float64)
     se = np.array([max(p.ratio_sem_rel * abs(p.mean), 1e-12) for p in points], dtype=np.float64)
@@ -329,7 +368,8 @@ def _line(points: list[FlowPoint], mean: float) -> tuple[float, float, float]:
     dof = len(points) - 2
     chi2 = float(np.sum(w * (y - (yw + b * (x - xw))) ** 2))
     birge = max(1.0, chi2 / dof) if dof > 0 else 1.0
-    var = birge * (1.0 / float(w.sum()) + (omega - xw) ** 2 / sxx) / b ** 2
+    level = float(np.sum(w * se) / w.sum())
+    var = birge * (level ** 2 + (omega - xw) ** 2 / sxx) / b ** 2
     return omega, 1.0 / b, math.sqrt(var)
 
 
