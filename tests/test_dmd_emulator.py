@@ -422,6 +422,53 @@ def test_mirror_states_select_planes_in_device_order(backend):
     assert np.array_equal(states[26].image, ~states[5].image)  # inverted
 
 
+def test_mirror_states_equal_the_plane_formula_inverted_repeated_and_from_a_strided_frame(backend):
+    """The decoding (each channel copied out once, bits taken in place) gives what the formula
+    (frame[:, :, ch] >> bit) & 1 == 1 gives, for every plane inverted too, for entries that
+    share a plane (each its own array), and for a frame that is a view of a larger array."""
+    rng = np.random.default_rng(2)
+    big = rng.integers(0, 256, size=(1140, 912, 4), dtype=np.uint8)
+    frame = big[:, :, 1:]  # not contiguous: the channels are a stride of 4 apart
+    words = [LutWord(0, k, 1, 7, True, False, False, False) for k in (*range(26), 0x3F)]
+    words += [LutWord(0, 13, 1, 7, False, False, False, False)] * 2
+    states = backend.device.mirror_states(frame, words)
+    for k in range(24):
+        ch, bit = ((1, 0, 2)[k // 8], k % 8)
+        expected = (frame[:, :, ch] >> bit) & 1 == 1
+        assert states[k].image.dtype == bool and np.array_equal(states[k].image, ~expected), k
+    assert states[24].image.all() and not states[25].image.any() and states[26].image.all()  # inverted fills
+    assert np.array_equal(states[27].image, (frame[:, :, 0] >> 5) & 1 == 1)
+    assert np.array_equal(states[27].image, states[28].image) and states[27].image is not states[28].image
+    assert [s.entry for s in states] == list(range(len(words)))
+
+
+def test_a_held_frame_shows_the_very_same_mirror_images_and_a_changed_one_new_ones(dev, backend, clock):
+    configure_24(dev)
+    assert validate(dev, clock).ok
+    write_ok(dev, c.SEQUENCE_START_STOP, c.SequenceAction.START)
+    dmd = backend.device
+    frame = np.zeros((1140, 912, 3), np.uint8)
+    frame[10:20, 30:40, 1] = 0b101  # planes 0 and 2
+    assert dmd.feed_video_frame(frame) == []  # nothing received before
+    first = dmd.feed_video_frame(frame)
+    assert first[0].image.sum() == 100 and first[2].image.sum() == 100 and not first[1].image.any()
+    again = dmd.feed_video_frame(frame.copy())  # an equal frame in another array: held
+    assert all(a.image is b.image for a, b in zip(first, again, strict=True))
+    frame[10:20, 30:40, 1] = 0b10  # the same writeable array, changed in place: a new frame
+    late = dmd.feed_video_frame(frame)  # still the frame before (one VSYNC of latency)
+    assert all(a.image is b.image for a, b in zip(first, late, strict=True))
+    changed = dmd.feed_video_frame(frame)
+    assert changed[1].image.sum() == 100 and not changed[0].image.any() and not changed[2].image.any()
+    kept = np.zeros_like(frame)
+    kept[500, 600, 2] = 0x80  # plane 23
+    kept.setflags(write=False)  # read-only and owning its memory: kept without a copy
+    dmd.feed_video_frame(kept)
+    shown = dmd.feed_video_frame(kept)
+    assert shown[23].image[500, 600] and shown[23].image.sum() == 1
+    assert sum(s.image.sum() for s in shown[:23]) == 0
+    assert all(a.image is b.image for a, b in zip(shown, dmd.feed_video_frame(kept), strict=True))
+
+
 def test_video_frames_show_one_frame_late_and_only_while_running(dev, backend, clock):
     f1 = np.zeros((1140, 912, 3), np.uint8)
     f1[100:110, 200:210, 1] = 0b1  # plane 0

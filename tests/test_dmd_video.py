@@ -14,7 +14,7 @@ from angvel.instrument.sim.simulator import Simulator
 from angvel.instrument.sim.trajectory import ArcTrajectory
 
 from angvel.drivers.dmd import commands as c
-from angvel.drivers.dmd.bitplanes import pack_bit_planes, set_plane_region, unpack_bit_planes
+from angvel.drivers.dmd.bitplanes import pack_bit_planes, set_plane_region, set_planes_region, unpack_bit_planes
 from angvel.drivers.dmd.errors import DmdParameterError, DmdVideoError
 from angvel.instrument.optics.dmd_geometry import BeamOnDmd, DiamondArray
 from angvel.instrument.optics.dmd_render import DiscTransit, render_transit
@@ -159,6 +159,21 @@ def test_plane_order_is_green_red_blue():
     region = np.zeros((4, 4, 3), np.uint8)
     set_plane_region(region, 9, 1, 2, np.array([[True, False]]))
     assert region[1, 2, 0] == 2 and region.sum() == 2
+
+
+def test_setting_several_planes_at_once_equals_setting_them_one_by_one():
+    rng = np.random.default_rng(5)
+    base = rng.integers(0, 256, size=(30, 40, 3), dtype=np.uint8)
+    mask = rng.random((7, 9)) < 0.5
+    for planes in ((3,), (0, 9, 23), range(24), (8, 8, 15)):
+        one_by_one = base.copy()
+        for plane in planes:
+            set_plane_region(one_by_one, plane, 4, 11, mask)
+        at_once = base.copy()
+        set_planes_region(at_once, planes, 4, 11, mask)
+        assert np.array_equal(at_once, one_by_one), planes
+    with pytest.raises(DmdParameterError, match="plane must be 0..23"):
+        set_planes_region(base, (0, 24), 0, 0, mask)
 
 
 def test_pack_refuses_bad_planes():

@@ -11,6 +11,14 @@ from angvel.drivers.dmd.emulator import MirrorState
 from angvel.drivers.dmd.video import DmdVideo
 
 
+def _read_only(frame: np.ndarray) -> np.ndarray:
+    """``frame``, no longer writeable: the port's own frames never change once made, and the
+    emulator knows a read-only frame it has just been sent again (a held frame) for the same
+    without comparing its 3 MB."""
+    frame.setflags(write=False)
+    return frame
+
+
 class MirrorSink(Protocol):
     """Where the mirror states of each VSYNC go (a :class:`~angvel.drivers.bench.light.BenchLight`)."""
 
@@ -36,7 +44,7 @@ class SimulatedVideoPort:
         self.device = device
         self.clock = clock
         self._light = light
-        self._dark = np.zeros((1140, 912, 3), dtype=np.uint8)
+        self._dark = _read_only(np.zeros((1140, 912, 3), dtype=np.uint8))
         self._playing: _Playing | None = None
         clock.set_tick_handler(self._on_vsync)
 
@@ -56,7 +64,7 @@ class SimulatedVideoPort:
             self._playing = None
             return self._dark
         if p.cached is None or p.cached[0] != i:
-            p.cached = (i, p.video.video_frame(i))
+            p.cached = (i, _read_only(p.video.video_frame(i)))
             p.flips.append(self.clock.tick_time(k))
         return p.cached[1]
 

@@ -10,6 +10,8 @@ goes into plane k, so a LUT with pattern numbers 0…23 in order plays the frame
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from angvel.drivers.dmd.errors import DmdParameterError
@@ -68,9 +70,22 @@ def set_plane_region(frame: np.ndarray, plane: int, row0: int, col0: int, mask: 
     """Turn on, in place, the pixels of ``mask`` (a bool array placed with its [0, 0] at
     (row0, col0)) in bit plane ``plane`` (0–23) of an (H, W, 3) uint8 ``frame``. Used to
     draw a small disc without building a full-size binary image."""
-    if not 0 <= plane < PLANES_PER_FRAME:
-        raise DmdParameterError(f"plane must be 0..{PLANES_PER_FRAME - 1}, got {plane!r}")
-    channel, bit = PLANE_ORDER[plane]
+    set_planes_region(frame, (plane,), row0, col0, mask)
+
+
+def set_planes_region(
+    frame: np.ndarray, planes: Iterable[int], row0: int, col0: int, mask: np.ndarray
+) -> None:
+    """:func:`set_plane_region` for several bit planes at once: the pixels of ``mask`` are
+    turned on in every plane of ``planes`` (each 0–23) with one pass over the region, where
+    a hold-mode frame (the same disc in all 24 planes) would otherwise take 24."""
+    bits = np.zeros(3, dtype=np.uint8)  # per channel R, G, B: the bits to turn on
+    for plane in planes:
+        if not 0 <= plane < PLANES_PER_FRAME:
+            raise DmdParameterError(f"plane must be 0..{PLANES_PER_FRAME - 1}, got {plane!r}")
+        channel, bit = PLANE_ORDER[plane]
+        bits[channel] |= np.uint8(1 << bit)
     h, w = mask.shape
-    view = frame[row0 : row0 + h, col0 : col0 + w, channel]
-    view |= mask.astype(np.uint8) << np.uint8(bit)
+    view = frame[row0 : row0 + h, col0 : col0 + w, :]
+    # 0/1 times the bits: the channel's bits where the mask is on, 0 elsewhere (no overflow)
+    view |= mask.astype(np.uint8)[:, :, None] * bits

@@ -71,6 +71,34 @@ _SEQUENCE_CONFIG = (_PAT_SOURCE, _TRIG_MODE, _EXPOSURE, _PAT_CONFIG, _MB_DATA)
 _STANDBY_OK = (_POWER, _VERSION, _HW_STATUS, _SYS_STATUS, _MAIN_STATUS, _FW_TAG)
 
 
+#: The colour channel (index in an R, G, B frame) of 1-bit pattern numbers 0–7, 8–15 and 16–23:
+#: green, red, blue (video-port order G, R, B).
+_CHANNEL_OF_GROUP = (1, 0, 2)
+
+
+def _bit_plane(channel: np.ndarray, bit: int) -> np.ndarray:
+    """Bit ``bit`` (0–7) of a contiguous (rows, cols) uint8 ``channel`` as a new bool image.
+
+    The same values as ``(channel >> bit) & 1 == 1``, computed in place in the result's own
+    buffer (seen as uint8, where the 0/1 bytes are valid bools): two passes instead of three
+    and no temporaries.
+    """
+    img = np.empty(channel.shape, dtype=bool)
+    raw = img.view(np.uint8)
+    np.right_shift(channel, np.uint8(bit), out=raw)
+    np.bitwise_and(raw, np.uint8(1), out=raw)
+    return img
+
+
+def _same_pixels(a: np.ndarray, b: np.ndarray) -> bool:
+    """``np.array_equal`` for two video-port frames of the same shape and dtype. Contiguous
+    frames (3 119 040 bytes, a multiple of 8) are compared as 64-bit words: an eighth of the
+    element comparisons, and this runs at every VSYNC."""
+    if a.flags.c_contiguous and b.flags.c_contiguous and a.nbytes % 8 == 0:
+        return bool(np.array_equal(a.reshape(-1).view(np.uint64), b.reshape(-1).view(np.uint64)))
+    return bool(np.array_equal(a, b))
+
+
 class _Refuse(Exception):
     """Internal: the command is refused; the reply gets the NACK bit."""
 
@@ -666,22 +694,26 @@ class SimulatedDlpc350:
         words = self.lut_words() if entries is None else list(entries)
         st = self.state
         out = []
-        # Green carries planes 0–7, red 8–15, blue 16–23 (video-port order G, R, B).
-        channel_of_group = (1, 0, 2)
+        # Each colour channel the LUT uses is copied out of the interleaved frame once: reading
+        # a (rows, cols) plane from an (rows, cols, 3) array strides over the other channels,
+        # and 24 entries would do that 8 times per channel.
+        channels: dict[int, np.ndarray] = {}
         for k, w in enumerate(words):
             if w.bit_depth != 1:
                 raise DmdError(
                     f"LUT entry {k} has bit depth {w.bit_depth}; only 1-bit patterns are rendered"
                 )
             if w.pattern_number < 24:
-                ch = channel_of_group[w.pattern_number // 8]
-                img = (frame[:, :, ch] >> (w.pattern_number % 8)) & 1 == 1
+                ch = _CHANNEL_OF_GROUP[w.pattern_number // 8]
+                if ch not in channels:
+                    channels[ch] = np.ascontiguousarray(frame[:, :, ch])
+                img = _bit_plane(channels[ch], w.pattern_number % 8)
             elif w.pattern_number == 25:
                 img = np.ones((DMD_ROWS, DMD_COLUMNS), dtype=bool)
             else:
                 img = np.zeros((DMD_ROWS, DMD_COLUMNS), dtype=bool)
             if w.invert:
-                img = ~img
+                np.logical_not(img, out=img)  # img is this entry's own array
             out.append(MirrorState(k, img, st.exposure_us, st.period_us, w.leds, w.black_fill))
         return out
 
@@ -708,9 +740,13 @@ class SimulatedDlpc350:
             previous = self._previous_frame
             # the same read-only array again cannot have changed; anything else is compared
             same = previous is not None and (
-                (frame is self._last_input and not frame.flags.writeable) or np.array_equal(previous, frame))
+                (frame is self._last_input and not frame.flags.writeable) or _same_pixels(previous, frame))
             if not same:
-                self._previous_frame = frame.copy()  # a held frame keeps its copy (and its states)
+                # a held frame keeps its copy (and its states). A read-only array that owns its
+                # memory is kept as it is (the port's frames): it cannot change under us, the
+                # trust the identity test above already places in read-only frames.
+                owned = not frame.flags.writeable and frame.flags.owndata
+                self._previous_frame = frame if owned else frame.copy()
             self._last_input = frame
             if not playing or previous is None:
                 return []

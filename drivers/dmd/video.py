@@ -28,7 +28,7 @@ import numpy as np
 from angvel.instrument.checks import integer, positive_float
 
 from angvel.drivers.dmd import rules
-from angvel.drivers.dmd.bitplanes import PLANES_PER_FRAME, set_plane_region, unpack_bit_planes
+from angvel.drivers.dmd.bitplanes import PLANES_PER_FRAME, set_planes_region, unpack_bit_planes
 from angvel.drivers.dmd.commands import ExposurePeriod, LutTrigger, PatternLutEntry
 from angvel.drivers.dmd.errors import DmdParameterError
 from angvel.instrument.optics.dmd_geometry import BeamOnDmd
@@ -190,8 +190,7 @@ class DmdVideo:
         for k in range(i * per, min((i + 1) * per, self.n_binary_frames)):
             d = self.rendered.discs[k]
             planes = range(PLANES_PER_FRAME) if per == 1 else (k - i * per,)
-            for plane in planes:
-                set_plane_region(frame, plane, d.row0, d.col0, d.mask)
+            set_planes_region(frame, planes, d.row0, d.col0, d.mask)
         return frame
 
     def video_frames(self) -> Iterator[np.ndarray]:
