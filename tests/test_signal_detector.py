@@ -285,3 +285,20 @@ def test_samples_to_frame_counts_what_completes_the_current_frame(paper_detector
     assert det.samples_to_frame == f
     det.push(np.zeros(3 * f + 7))
     assert det.samples_to_frame == f - 7
+
+
+def test_the_pilot_of_a_scene_is_measured_once_and_gives_what_measuring_it_again_gives(paper_scene):
+    """for_scene keeps the pilot's parameters per pilot scene: asking again (another tail seed,
+    the same scene with other noise) gives the very parameters a fresh pilot measures; another
+    rate or another beam is another pilot."""
+    from dataclasses import replace
+
+    first = DetectorSettings.for_scene(paper_scene, tail_seed=5)
+    pilot = paper_scene.with_detector(noise_std=0.0)
+    assert D._pilot_key(pilot) in D._PILOTS
+    again = DetectorSettings.for_scene(paper_scene.with_detector(noise_std=3.0 * paper_scene.detector.noise_std))
+    fresh = D._pilot_parameters(pilot)  # measured anew, not from the cache
+    assert vars(first) == {**vars(again), "tail_seed": 5} == {**vars(DetectorSettings(**fresh)), "tail_seed": 5}
+    slower = DetectorSettings.for_scene(paper_scene, fs=paper_scene.fs / 2)
+    assert slower.fs == paper_scene.fs / 2 and slower.max_duration_s != first.max_duration_s  # measured at its rate
+    assert D._pilot_key(replace(pilot, beam=replace(pilot.beam, l=3))) != D._pilot_key(pilot)

@@ -18,7 +18,9 @@ what :func:`detect_bursts` returns on the whole array.
 
 from __future__ import annotations
 
+import json
 import math
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -119,63 +121,94 @@ class DetectorSettings:
         (:meth:`~angvel.instrument.sim.scene.Scene.time_scaled`) are detected alike, sample for
         sample. ``fs`` (Hz) defaults to the scene's.
         """
-        from angvel.instrument.sim.sampler import sample_orbits
-        from angvel.instrument.sim.simulator import Simulator
-
         fs = scene.fs if fs is None else positive_float("fs", fs)
         pilot_scene = scene.with_fs(fs).with_detector(noise_std=0.0)
-        sim = Simulator(pilot_scene)
-        orbits = sample_orbits(pilot_scene, 2000, np.random.default_rng(20240601))
-        longest_null = 1
-        longest_lit = 1
-        qs = (0.003, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5)
-        alpha = {q: 0.0 for q in qs}
-        kappa = {q: 0.0 for q in qs}
-        rho = {q: 1.0 for q in qs}
-        for power in sim.clean_power_batch(orbits):
-            if power.size == 0 or power.max() <= 0:
-                continue
-            lit = np.nonzero(power > 0.05 * power.max())[0]
-            if lit.size > 1:
-                longest_null = max(longest_null, int(np.diff(lit).max()) - 1)
-                longest_lit = max(longest_lit, int(lit[-1] - lit[0] + 1))
-            for q in qs:
-                runs = [(a, b, float(power[a:b].max())) for a, b in _runs(power > q * power.max())]
-                if len(runs) < 2:
-                    continue
-                link = _linkage(runs, float(power.max()), 3 * 2 * abs(getattr(scene.beam, "l", 4)) + 1)
-                step = next(link)
-                while not isinstance(step, list):
-                    _, a_ratio, k_ratio, r_ratio, big_enough = step
-                    if big_enough:  # the detector never splits off a smaller fragment
-                        alpha[q] = max(alpha[q], a_ratio)
-                        kappa[q] = max(kappa[q], k_ratio)
-                        if r_ratio is not None:
-                            rho[q] = max(rho[q], r_ratio)
-                    step = link.send(True)
-        rect_long = 1.25 * longest_null / fs
-        l = abs(getattr(scene.beam, "l", 4))
-        # Margins over the largest ratios seen in the pilot (its tail is thin), never
-        # decreasing with q.
-        table = []
-        a_run = k_run = 0.0
-        r_run = 0.0
-        for q in qs:
-            a_run, k_run = max(a_run, 1.25 * alpha[q]), max(k_run, 1.5 * kappa[q])
-            r_run = max(r_run, 1.5 * rho[q])
-            table.append((q, a_run, k_run, r_run))
-        params = dict(
-            fs=fs,
-            noise_tau_s=NOISE_TAU_SAMPLES / fs,
-            rect_long_s=max(rect_long, 5.0 / fs),
-            rect_short_s=max(rect_long / 40.0, 1.0 / fs),
-            min_samples=3 * 2 * l + 1,
-            max_peaks=2 * l,
-            max_duration_s=2.0 * longest_lit / fs,
-            split_table=tuple(table),
-        )
+        # The pilot is a pure function of the pilot scene (a fixed seed, no noise) and takes
+        # ~2 s: a process that asks again for the same scene (a live run and each simulated
+        # point of its stated flow, the datasets of one scene) gets the parameters measured once.
+        key = _pilot_key(pilot_scene)
+        with _PILOT_LOCK:
+            measured = _PILOTS.get(key)
+        if measured is None:
+            measured = _pilot_parameters(pilot_scene)
+            with _PILOT_LOCK:
+                _PILOTS[key] = measured
+        params = dict(measured)
         params.update(overrides)
         return cls(**params)
+
+
+#: The pilot's parameters per pilot scene (:func:`_pilot_key`), measured once per process.
+_PILOTS: dict[str, dict] = {}
+_PILOT_LOCK = threading.Lock()
+
+
+def _pilot_key(pilot_scene) -> str:
+    """What the pilot of :meth:`DetectorSettings.for_scene` depends on: the whole noise-free
+    scene at its rate as its file says it (nothing left out, unlike ``content_hash``), and the
+    beam's exact pattern (an image beam's pixels, which its file only names)."""
+    blob = json.dumps(pilot_scene.to_dict(), sort_keys=True, separators=(",", ":"))
+    return blob + "|" + repr(pilot_scene.beam.cache_key())
+
+
+def _pilot_parameters(pilot_scene) -> dict:
+    """The detector parameters :meth:`DetectorSettings.for_scene` measures on a pilot of
+    noise-free bursts of ``pilot_scene`` (the scene at the detector's rate, without noise)."""
+    from angvel.instrument.sim.sampler import sample_orbits
+    from angvel.instrument.sim.simulator import Simulator
+
+    fs = pilot_scene.fs
+    sim = Simulator(pilot_scene)
+    orbits = sample_orbits(pilot_scene, 2000, np.random.default_rng(20240601))
+    longest_null = 1
+    longest_lit = 1
+    qs = (0.003, 0.01, 0.03, 0.1, 0.2, 0.3, 0.5)
+    alpha = {q: 0.0 for q in qs}
+    kappa = {q: 0.0 for q in qs}
+    rho = {q: 1.0 for q in qs}
+    for power in sim.clean_power_batch(orbits):
+        if power.size == 0 or power.max() <= 0:
+            continue
+        lit = np.nonzero(power > 0.05 * power.max())[0]
+        if lit.size > 1:
+            longest_null = max(longest_null, int(np.diff(lit).max()) - 1)
+            longest_lit = max(longest_lit, int(lit[-1] - lit[0] + 1))
+        for q in qs:
+            runs = [(a, b, float(power[a:b].max())) for a, b in _runs(power > q * power.max())]
+            if len(runs) < 2:
+                continue
+            link = _linkage(runs, float(power.max()), 3 * 2 * abs(getattr(pilot_scene.beam, "l", 4)) + 1)
+            step = next(link)
+            while not isinstance(step, list):
+                _, a_ratio, k_ratio, r_ratio, big_enough = step
+                if big_enough:  # the detector never splits off a smaller fragment
+                    alpha[q] = max(alpha[q], a_ratio)
+                    kappa[q] = max(kappa[q], k_ratio)
+                    if r_ratio is not None:
+                        rho[q] = max(rho[q], r_ratio)
+                step = link.send(True)
+    rect_long = 1.25 * longest_null / fs
+    l = abs(getattr(pilot_scene.beam, "l", 4))
+    # Margins over the largest ratios seen in the pilot (its tail is thin), never
+    # decreasing with q.
+    table = []
+    a_run = k_run = 0.0
+    r_run = 0.0
+    for q in qs:
+        a_run, k_run = max(a_run, 1.25 * alpha[q]), max(k_run, 1.5 * kappa[q])
+        r_run = max(r_run, 1.5 * rho[q])
+        table.append((q, a_run, k_run, r_run))
+    params = dict(
+        fs=fs,
+        noise_tau_s=NOISE_TAU_SAMPLES / fs,
+        rect_long_s=max(rect_long, 5.0 / fs),
+        rect_short_s=max(rect_long / 40.0, 1.0 / fs),
+        min_samples=3 * 2 * l + 1,
+        max_peaks=2 * l,
+        max_duration_s=2.0 * longest_lit / fs,
+        split_table=tuple(table),
+    )
+    return params
 
 
 @dataclass(frozen=True, eq=False)
