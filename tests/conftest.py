@@ -39,6 +39,17 @@ def paper_detector_settings(paper_scene):
     return DetectorSettings.for_scene(paper_scene)
 
 
+@pytest.fixture(scope="session")
+def shared_flow_cache_home(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """An ``XDG_CACHE_HOME`` shared by the ``angvel measure`` runs of one test session, so that
+    a stated flow's simulated point (instrument/regress/flowcal.py, kept by a content key of
+    scene, Ω, detector, model, preset, transits, seed and version) is simulated once for the
+    session: the solid-body flow at 400 rad/s with 300 transits a point is the first point of
+    tests in test_measure_flow.py and test_beyond_envelope.py alike. The key's correctness is
+    tests/test_flowcal.py's; a test of the cache's behaviour keeps a directory of its own."""
+    return tmp_path_factory.mktemp("xdg-cache")
+
+
 @pytest.fixture(scope="module")
 def pool():
     """A started fit-process pool (2 processes) shared by one test module's live sessions."""

@@ -57,7 +57,7 @@ def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_pat
 
 
 @pytest.mark.slow
-def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path):
+def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path, shared_flow_cache_home):
     """A solid-body flow measured with noise × 6 while the rig declares the paper scene: the
     stated flow is simulated as declared (the analysis scene with the flow's axis and Ω, not
     the simulated DAQ's noise), so the run check expects the declared flow's share of uncertain
@@ -78,7 +78,7 @@ def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path):
         [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
          "--duration", "8", "--flow-calibration-transits", "300", "--json", str(out)],
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")},
+        env={**os.environ, "XDG_CACHE_HOME": str(shared_flow_cache_home)},  # its first point: test_measure_flow's
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]

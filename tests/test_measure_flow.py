@@ -17,18 +17,20 @@ from angvel.instrument.cli import main as angvel
 DEADLINE_S = 180.0  # generous: a loaded 2-core machine
 
 
-def measure(tmp_path: Path, *args: str) -> tuple[dict, str]:
+def measure(tmp_path: Path, cache_home: Path, *args: str) -> tuple[dict, str]:
+    """``angvel measure`` for 6 s with ``args``; the simulated flow points are kept in
+    ``cache_home`` (the session's shared one: the same points are simulated once)."""
     out = tmp_path / "s.json"
     proc = subprocess.run([sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--duration", "6",
                            "--json", str(out), *args], cwd=tmp_path, capture_output=True, text=True,
-                          timeout=DEADLINE_S, env={**os.environ, "XDG_CACHE_HOME": str(tmp_path / "cache")})
+                          timeout=DEADLINE_S, env={**os.environ, "XDG_CACHE_HOME": str(cache_home)})
     assert proc.returncode == 0, proc.stdout + proc.stderr
     return json.loads(out.read_text()), proc.stdout
 
 
 @pytest.mark.slow
-def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
-    s, text = measure(tmp_path, "--include-flagged", "--flow-calibration-transits", "300")
+def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path, shared_flow_cache_home):
+    s, text = measure(tmp_path, shared_flow_cache_home, "--include-flagged", "--flow-calibration-transits", "300")
     f = s["flow"]
     assert f["kind"] == "solid-body" and f["truth_omega"] == 400.0 and f["include_flagged"] is True
     assert f["n_estimates"] > 20 and f["calibrated"] is True and f["particle_mean_truth"] == pytest.approx(400.0)
@@ -47,9 +49,9 @@ def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path):
 
 
 @pytest.mark.slow
-def test_without_the_simulation_the_card_calibrates_the_flow(tmp_path):
+def test_without_the_simulation_the_card_calibrates_the_flow(tmp_path, shared_flow_cache_home):
     """--flow-calibration-transits 0: the card's response and its geometry fit at the stated axis."""
-    s, _ = measure(tmp_path, "--include-flagged", "--flow-calibration-transits", "0")
+    s, _ = measure(tmp_path, shared_flow_cache_home, "--include-flagged", "--flow-calibration-transits", "0")
     f = s["flow"]
     assert f["calibrated_by"] == "card" and f["simulation"] is None
     assert f["geometry_note"].startswith("geometry D = 500 ± 0 px") and "corrected" in f["geometry_note"]
@@ -57,8 +59,8 @@ def test_without_the_simulation_the_card_calibrates_the_flow(tmp_path):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("kind, factor", [("free-vortex", 1.2226), ("rankine", 0.9761)])
-def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, kind, factor):
-    s, _ = measure(tmp_path, "--flow", kind, "--flow-omega", "300", "--include-flagged", "--flow-calibration-transits", "300")
+def test_each_flow_kind_reports_its_truth_at_the_probe(tmp_path, shared_flow_cache_home, kind, factor):
+    s, _ = measure(tmp_path, shared_flow_cache_home, "--flow", kind, "--flow-omega", "300", "--include-flagged", "--flow-calibration-transits", "300")
     f = s["flow"]
     assert f["kind"] == kind and f["truth_omega"] == 300.0 and f["calibrated_by"] == "simulation"
     assert f["particle_mean_factor"] == pytest.approx(factor, abs=1e-3)
