@@ -7,12 +7,27 @@ subprocesses the tests start (``python -m angvel.instrument...``) import the sam
 
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 from angvel.instrument.sim.scene import Scene, load_scene
 from angvel.instrument.sim.simulator import Simulator
+
+
+@pytest.fixture(scope="session", autouse=True)
+def _session_cache_home(tmp_path_factory: pytest.TempPathFactory):
+    """The whole session's ``XDG_CACHE_HOME`` (and so every subprocess's): a test never reads
+    or writes the user's own cache (simulated flow points, held-out sets), and the points one
+    test simulates are the next one's. A test that checks a cache gives it its own folder."""
+    old = os.environ.get("XDG_CACHE_HOME")
+    os.environ["XDG_CACHE_HOME"] = str(tmp_path_factory.mktemp("user-cache"))
+    yield
+    if old is None:
+        os.environ.pop("XDG_CACHE_HOME", None)
+    else:
+        os.environ["XDG_CACHE_HOME"] = old
 
 
 @pytest.fixture(scope="session")
