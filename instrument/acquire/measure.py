@@ -390,7 +390,7 @@ class RunTally:
                 self.omega.add(r.omega)
             if not r.flags or self.include_flagged:
                 self.flow.add(r.omega, r.omega_std)
-                if self.carried is not None and self._carry is not None:
+                if self._carry is not None and self.carried is not None:
                     q = float(self._carry(r.omega, r.R if r.R is not None else math.nan))
                     # σ carried by the same factor: R̂'s own error is not in it (the χ² says so)
                     sq = r.omega_std * q / r.omega if r.omega_std is not None and r.omega else None
@@ -804,7 +804,6 @@ def _flow_lines(s: MeasureSummary) -> list[str]:
         why = (": σ_Ω grows with Ω̂, so the low estimates weigh more" if f.weighted_mean < f.mean else "")
         lines.append(f"  σ-weighted mean {f.weighted_mean:.1f} rad/s (the plain mean {f.mean:.1f}{why})")
     if f.chi2 is not None:
-        kind = (f.simulation or {}).get("kind")
         verdict = ("consistent with one Ω" if f.consistent else
                    f"NOT consistent with one Ω at the probe: each estimate is carried there by the {kind} law "
                    "through its R̂, whose own error σ_Ω leaves out"

@@ -44,6 +44,7 @@ from angvel.instrument.sim.stream import TransitTruth
 if TYPE_CHECKING:
     from angvel.instrument.regress.aggregate import AxisGeometry
     from angvel.instrument.regress.flowcal import FlowCalibrationSettings, FlowPoint, FlowSimulation
+    from angvel.instrument.sim.flow import FlowField
 
 log = logging.getLogger(__name__)
 
@@ -412,7 +413,7 @@ class LiveSession:
             return None
         return replace(self.scene, flow=replace(self.scene.flow, velocity=velocity)).with_fs(fs)
 
-    def _stated_velocity(self) -> Any:
+    def _stated_velocity(self) -> FlowField | None:
         """The stated flow about one axis (a FlowField): the simulated DAQ's, else the analysis
         scene's; None without one. The one rule for the simulation and the axis geometry."""
         core_scene = getattr(getattr(self._sim_device, "core", None), "scene", None)

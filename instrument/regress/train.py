@@ -108,7 +108,7 @@ def _weights(seq) -> MLPWeights:
 
 
 def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag,
-         sched=None, clip=None, epoch_sched=None):
+         after_epoch=None, clip=None):
     best, best_state, bad = math.inf, None, 0
     n = xt.shape[0]
     history = []
@@ -133,10 +133,8 @@ def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch
         history.append({"member": tag, "epoch": epoch, "train_loss": total / n, "val_loss": v, "lr": lr})
         if log:
             log(f"{tag} epoch {epoch:3d}  train {total / n:.5f}  val {v:.5f}  lr {lr:.2g}")
-        if sched is not None:
-            sched.step(v)
-        if epoch_sched is not None:
-            epoch_sched.step()
+        if after_epoch is not None:  # the step schedule, told the epoch's validation loss
+            after_epoch(v)
         if best_state is None or v < best - 1e-6 * abs(best):
             best, bad = v, 0
             best_state = {k: t.clone() for k, t in model.state_dict().items()}
@@ -261,17 +259,17 @@ def train_model(
             torch.manual_seed(seed * 1000 + m)
             net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
             opt = torch.optim.AdamW(net.parameters(), lr=LR_START, weight_decay=1e-4)
-            sched = epoch_sched = None
             if lr_schedule == "plateau":
                 # halve the step when validation stalls: the early-stopping patience then spans
                 # several rates, so training ends on a fine step rather than on a noisy plateau
-                sched = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, patience // 3),
-                                                                   min_lr=LR_END)
+                plateau = torch.optim.lr_scheduler.ReduceLROnPlateau(opt, factor=0.5, patience=max(1, patience // 3),
+                                                                     min_lr=LR_END)
+                after_epoch = plateau.step
             else:
-                epoch_sched = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, max_epochs - 1),
-                                                                         eta_min=LR_END)
+                cosine = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, max_epochs - 1), eta_min=LR_END)
+                after_epoch = lambda _v, c=cosine: c.step()  # noqa: E731 - falls whatever validation does
             history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log,
-                            f"member{m}", sched=sched, clip=5.0, epoch_sched=epoch_sched)
+                            f"member{m}", after_epoch=after_epoch, clip=5.0)
             mw.append(_weights(net))
             nets.append(net)
         raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
