@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import re
 import shutil
 
 import h5py
@@ -220,6 +221,31 @@ def test_training_sets_of_different_seeds_combine(small_set, tmp_path):
         combine_training_sets([a, a])
     with pytest.raises(DatasetError, match=r"training set 'x.h5' has fitter preset 'balanced', 'train.h5' has 'fast'"):
         combine_training_sets([a, dc_replace(b, spec={**b.spec, "preset": "balanced"})], ["train.h5", "x.h5"])
+
+
+def test_sets_of_different_parameterizations_combine_once_cut(small_set, tmp_path):
+    """A set cut to its first parameterizations (tests/test_tradeoff.py: the cut is what a set
+    made with fewer holds) combines with a set made with that many."""
+    from dataclasses import replace as dc_replace
+
+    from angvel.instrument.regress.dataset import combine_training_sets, first_parameterizations
+
+    two = load_dataset(small_set)
+    assert two.reparam.max() == 1  # the fixture has 2 per burst
+    other = tmp_path / "r1_seed7.h5"
+    build_dataset(dc_replace(SPEC, n_reparam=1, seed=7), other, workers=1)
+    one = load_dataset(other)
+    with pytest.raises(DatasetError, match="parameterizations per burst"):
+        combine_training_sets([two, one], ["train.h5", "r1_seed7.h5"])
+    cut = first_parameterizations(two, 1)
+    assert cut.spec["n_reparam"] == 1 and set(cut.reparam) == {0} and cut.n_transits == two.n_transits
+    both = combine_training_sets([cut, one], ["train.h5", "r1_seed7.h5"])
+    assert both.spec["n_reparam"] == 1 and both.spec["seeds"] == [5, 7]
+    assert both.features.shape[0] == cut.features.shape[0] + one.features.shape[0]
+    assert first_parameterizations(two, 2) is two  # asking for as many as there are changes nothing
+    for bad in (0, -1, 1.5, True):
+        with pytest.raises(DatasetError, match=re.escape(repr(bad))):
+            first_parameterizations(two, bad)
 
 
 def test_evaluate_compares_models_on_the_same_heldout_transits(small_set, tmp_path, capsys):

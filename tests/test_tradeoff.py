@@ -17,10 +17,10 @@ import pytest
 
 from angvel.instrument.cli import build_parser, main
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
+from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, first_parameterizations, load_dataset
 from angvel.instrument.regress.errors import ModelMismatchError
 from angvel.instrument.regress.runtime import resolve_model
-from angvel.instrument.regress.tradeoff import (ROW_KEYS, TradeoffPlan, TradeoffRow, first_parameterizations,
+from angvel.instrument.regress.tradeoff import (ROW_KEYS, TradeoffPlan, TradeoffRow,
                                                 format_table, member_subset, pareto_front, run_tradeoff,
                                                 training_seeds, transits_digest, valid_pairs, write_figure,
                                                 write_json)
@@ -87,7 +87,7 @@ def test_the_first_parameterizations_are_what_an_n_reparam_1_set_holds(tmp_path)
     spec = dict(scene="paper", n_bursts=40, seed=1001, chunk_size=250, preset="fast", schema_version=2)
     build_dataset(DatasetSpec(n_reparam=3, **spec), tmp_path / "r3.h5", workers=1)
     build_dataset(DatasetSpec(n_reparam=1, **spec), tmp_path / "r1.h5", workers=1)
-    view = first_parameterizations(load_dataset(tmp_path / "r3.h5"))
+    view = first_parameterizations(load_dataset(tmp_path / "r3.h5"), 1)
     one = load_dataset(tmp_path / "r1.h5")
     np.testing.assert_array_equal(view.features, one.features)
     np.testing.assert_array_equal(view.burst, one.burst)

@@ -45,10 +45,13 @@ def cmd_train(args: argparse.Namespace) -> int:
     import onnx
 
     from angvel.instrument.regress.card import make_card, write_card
-    from angvel.instrument.regress.dataset import combine_training_sets, load_dataset
+    from angvel.instrument.regress.dataset import combine_training_sets, first_parameterizations, load_dataset
     from angvel.instrument.regress.train import train_model
 
-    ts = combine_training_sets([load_dataset(p) for p in args.dataset], args.dataset)
+    sets = [load_dataset(p) for p in args.dataset]
+    if args.parameterizations is not None:
+        sets = [first_parameterizations(ts, args.parameterizations) for ts in sets]
+    ts = combine_training_sets(sets, args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
                       members=args.members, hidden=args.hidden, batch=args.batch,
                       lr_schedule=args.lr_schedule,
@@ -289,6 +292,9 @@ def add_subcommands(sub, float_type) -> None:
     t.add_argument("--lr-schedule", choices=["plateau", "cosine"], default="plateau",
                    help="default arch: halve the step when validation stalls (plateau) or lower it along a "
                         "cosine over --max-epochs (cosine)")
+    t.add_argument("--parameterizations", type=int, default=None, metavar="N",
+                   help="train on the first N parameterizations of each burst only (sets made with more "
+                        "are cut to N, so sets of --reparam 3 and 1 combine; default: all)")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train, command_line="angvel train …")

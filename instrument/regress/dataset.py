@@ -32,6 +32,7 @@ import json
 import math
 import os
 import time
+import dataclasses
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -406,6 +407,33 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             scene=json.loads(h5.attrs["scene"]),
             noise_sigma=np.concatenate(noise) if noise else None,
         )
+
+
+def first_parameterizations(ts: TrainingSet, n: int) -> TrainingSet:
+    """``ts`` with only the first ``n`` parameterizations of each burst (rows with reparam < n);
+    its ``spec`` then says ``n_reparam`` = min(n, the set's). Parameterization 0 is the live
+    path's fit (the detector's own tails), so cutting a set to ``n = 1`` gives the rows a set
+    made with ``--reparam 1`` and the same seed has. Why cut: a v4 input is an integral over the
+    burst's core, which the random tails do not move, so a burst's parameterizations differ only
+    in ``r2``, ``max_error`` and ``peak_snr`` (by < 0.25 of their spread) — near-copies that cost
+    training time and add no transits. A transit left without a row becomes a rejected transit
+    (status ``"first parameterization rejected"``, or ``"first n parameterizations rejected"``).
+    Raises DatasetError for an n that is not an integer >= 1."""
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise DatasetError(f"the number of parameterizations to keep must be an integer >= 1, got {n!r}")
+    have = int(ts.spec.get("n_reparam", 1))
+    if n >= have:
+        return ts
+    keep = ts.reparam < n
+    status = list(ts.status)
+    # a burst id is its transit's place in the status list (chunks hold chunk_size transits)
+    for b in np.setdiff1d(ts.burst, ts.burst[keep]):
+        status[int(b)] = "first parameterization rejected" if n == 1 else f"first {n} parameterizations rejected"
+    spec = dict(ts.spec, n_reparam=n)
+    return dataclasses.replace(
+        ts, features=ts.features[keep], omega=ts.omega[keep], R=ts.R[keep], D=ts.D[keep], phi=ts.phi[keep],
+        burst=ts.burst[keep], reparam=ts.reparam[keep], core_samples=ts.core_samples[keep], status=status,
+        spec=spec, noise_sigma=None if ts.noise_sigma is None else ts.noise_sigma[keep])
 
 
 def combine_training_sets(sets: Sequence[TrainingSet], names: Sequence[str] | None = None) -> TrainingSet:

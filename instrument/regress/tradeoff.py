@@ -39,7 +39,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.dataset import DatasetSpec, TrainingSet, build_dataset, load_dataset
+from angvel.instrument.regress.dataset import DatasetSpec, TrainingSet, build_dataset, first_parameterizations, load_dataset
 from angvel.instrument.regress.errors import DatasetError, ModelMismatchError
 from angvel.instrument.regress.evaluate import agg_pyplot, evaluate_model
 from angvel.instrument.regress.runtime import BUNDLED, OmegaModel, resolve_model
@@ -264,21 +264,6 @@ def transits_digest(path: Path) -> tuple[int, str]:
     return int(om.size), hashlib.sha256(np.ascontiguousarray(om, dtype=np.float64).tobytes()).hexdigest()
 
 
-def first_parameterizations(ts: TrainingSet) -> TrainingSet:
-    """``ts`` with only each burst's first parameterization (reparam 0, the detector's own
-    tails): the set an ``n_reparam = 1`` build of the same transits gives. A transit whose first
-    parameterization was rejected (but a later one accepted) becomes a rejected transit."""
-    keep = ts.reparam == 0
-    kept = set(np.unique(ts.burst[keep]).tolist())
-    status = [s if (s or i in kept) else "first parameterization rejected" for i, s in enumerate(ts.status)]
-    spec = dict(ts.spec, n_reparam=1)
-    return replace(
-        ts, features=ts.features[keep], omega=ts.omega[keep], R=ts.R[keep], D=ts.D[keep], phi=ts.phi[keep],
-        burst=ts.burst[keep], reparam=ts.reparam[keep], core_samples=ts.core_samples[keep], status=status,
-        spec=spec, noise_sigma=None if ts.noise_sigma is None else ts.noise_sigma[keep],
-    )
-
-
 def heldout_bursts(scene_name: str, n_bursts: int, seed: int, chunk_size: int = CHUNK_SIZE) -> tuple[list[Burst], float, int, str]:
     """The detected bursts (detector's verdict ok) of the held-out transits of ``seed``, drawn
     chunk by chunk exactly as :func:`build_dataset` draws them. Returns (bursts, fs in Hz,
@@ -459,7 +444,7 @@ def run_tradeoff(plan: TradeoffPlan, out_dir: str | Path, scheduler: Any = None,
             ts_full, _ = sets[(pair.schema_version, pair.preset)]
             schema = FeatureSchema.from_id(pair.model.card["schema"])
             for n_rep in reparam_counts(pair.n_reparam):
-                ts = ts_full if n_rep == int(ts_full.spec["n_reparam"]) else first_parameterizations(ts_full)
+                ts = first_parameterizations(ts_full, n_rep)
                 tkey = (pair.schema_version, pair.preset, n_rep)
                 if tkey not in fit_times:
                     say(f"timing preset {pair.preset} (schema v{pair.schema_version}, n_reparam {n_rep}) "
