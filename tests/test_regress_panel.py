@@ -30,6 +30,34 @@ def test_the_standard_panel_changes_what_it_says(paper_scene):
     assert beyond["l = 3"].beam.l == 3
 
 
+def test_the_lab_runs_panel_is_what_its_generator_draws_and_each_run_lies_inside_the_envelope():
+    from importlib import resources
+
+    from angvel.instrument.errors import ParameterError
+    from angvel.instrument.regress.panel import LAB_RUNS, lab_runs_panel
+    from angvel.instrument.sim.scene import load_scene
+
+    text = (resources.files("angvel.instrument.regress") / "panels" / "lab-runs.toml").read_text()
+    assert text == lab_runs_panel(*LAB_RUNS)  # the committed file is the seeded draw, not hand-edited
+    runs = load_panel("lab-runs")
+    assert len(runs) == LAB_RUNS[1] and len({p.scene.content_hash() for p in runs}) == LAB_RUNS[1]
+    lab = load_scene("paper-lab")
+    model = resolve_model("default")
+    for p in runs:
+        # one draw per run: every per-run nuisance fixed, the tracer radius still drawn per transit
+        assert p.scene.nuisance.noise_std.is_fixed and p.scene.nuisance.ellipticity.is_fixed
+        assert p.scene.nuisance.particle_radius == lab.nuisance.particle_radius
+        lo, hi = lab.nuisance.noise_std.envelope()
+        assert lo <= p.scene.nuisance.noise_std.sample(np.random.default_rng(0)) <= hi
+        assert model.check_scene(p.scene).inside, p.label
+    assert lab_runs_panel("paper-lab", 3, 1) != lab_runs_panel("paper-lab", 3, 2)
+    with pytest.raises(SceneError, match="no per-run nuisance"):
+        lab_runs_panel("paper", 3, 1)
+    for bad in (0, 2.5, True):
+        with pytest.raises(ParameterError, match=repr(bad)):
+            lab_runs_panel("paper-lab", bad, 1)
+
+
 @pytest.mark.parametrize(
     "text, match",
     [

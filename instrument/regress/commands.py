@@ -313,6 +313,7 @@ def add_subcommands(sub, float_type) -> None:
                         "printed beside the model's spread per bin)")
     e.add_argument("--panel", default=None,
                    help="evaluate on a panel of scenes that differ from the model's own: standard, beyond, "
+                        "lab-runs (12 runs, each one draw of paper-lab's per-run nuisances), "
                         "or a panel TOML file (instrument/regress/panel.py); --scene is then ignored")
     e.add_argument("--cache", default=None,
                    help="folder of cached held-out sets for --panel (default: OUT/heldout)")

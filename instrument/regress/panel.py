@@ -1,6 +1,7 @@
 """Evaluating models against mismatch: a panel of scenes that differ from a model's own.
 
-A panel (TOML; built-in ``standard`` and ``beyond`` in ``instrument/regress/panels/``) names a
+A panel (TOML; built-in ``standard``, ``beyond`` and ``lab-runs`` — :func:`lab_runs_panel` — in
+``instrument/regress/panels/``) names a
 base scene and, per ``[[scene]]``, the changes that make one panel scene: ``scale`` multiplies
 values and ``set`` assigns them, by dotted keys into the scene file's tables
 (``detector.noise_std``, ``nuisance.pedestal``, …); ``flank_cut = f`` keeps the scene and
@@ -42,7 +43,14 @@ from angvel.instrument.regress.runtime import OmegaModel
 from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict, scene_toml
 
-BUILTIN_PANELS = ("standard", "beyond")
+BUILTIN_PANELS = ("standard", "beyond", "lab-runs")
+
+#: How the built-in ``lab-runs`` panel was drawn (:func:`lab_runs_panel`): from this scene's
+#: nuisance distributions, this many runs, with this seed.
+LAB_RUNS = ("paper-lab", 12, 2026)
+
+#: The per-run keys a lab-runs panel fixes, in the order :class:`~angvel.instrument.sim.nuisance.ConditionDrawer` draws them.
+_RUN_KEYS = ("noise_std", "gain", "offset", "waist", "imbalance", "phase_error", "pedestal", "ellipticity", "pixel_snap")
 
 
 @dataclass(frozen=True)
@@ -72,6 +80,45 @@ def _apply(d: dict, key: str, value: Any, how: str, where: str) -> None:
         node[leaf] = old * value
     else:
         node[leaf] = value
+
+
+def lab_runs_panel(scene: str, n_runs: int, seed: int) -> str:
+    """The TOML text of a panel of ``n_runs`` lab runs of ``scene`` (a built-in name or a scene
+    file): each run is one draw of the scene's per-run nuisances (noise σ, gain, offset, waist,
+    imbalance, phase error, pedestal, ellipticity, pixel snapping) from its own distributions,
+    seeded by ``seed``, fixed for all of the run's transits, while the per-transit ones (the
+    tracer radius) and the drifts still vary as the scene says. A real run is one such draw,
+    where each transit of a training set draws them all anew; and each scene of the
+    ``standard`` panel keeps every nuisance but one at its ideal value, a corner of the
+    envelope. (The ellipticity's axis is drawn per transit.) Raises SceneError for a scene
+    without per-run nuisances and ParameterError for ``n_runs`` < 1."""
+    from angvel.instrument.errors import ParameterError
+    from angvel.instrument.sim.nuisance import ConditionDrawer, NominalValues
+
+    if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
+        raise ParameterError(f"n_runs must be an integer >= 1, got {n_runs!r}")
+    base = load_scene(scene)
+    nu = base.nuisance
+    if all(getattr(nu, k) is None for k in _RUN_KEYS):
+        raise SceneError(f"scene {base.name!r} has no per-run nuisance to draw runs from")
+    det = base.detector
+    drawer = ConditionDrawer(nu, NominalValues(base.particle.radius, det.noise_std, det.gain, det.offset,
+                                               base.pixel_snap))
+    rng = np.random.default_rng(seed)
+    lines = [f"# {n_runs} lab runs of the scene {base.name!r}: each fixes one draw (seed {seed}) of the scene's",
+             "# per-run nuisances for all its transits; written by",
+             f"# angvel.instrument.regress.panel.lab_runs_panel({scene!r}, {n_runs}, {seed}) — do not edit by hand.",
+             f"base = {json.dumps(scene)}", ""]
+    for i in range(n_runs):
+        run = drawer.draw_run(rng)
+        values = {
+            "noise_std": run["noise_std"], "gain": run["gain"] / det.gain, "offset": run["offset"] - det.offset,
+            "waist": run["waist"], "imbalance": run["imbalance"], "phase_error": run["phase_error"],
+            "pedestal": run["pedestal"], "ellipticity": run["ellipticity"], "pixel_snap": float(run["pixel_snap"]),
+        }
+        sets = ", ".join(f'"nuisance.{k}" = {float(values[k])!r}' for k in _RUN_KEYS if getattr(nu, k) is not None)
+        lines += ["[[scene]]", f'name = "run {i + 1:02d}"', f"set = {{ {sets} }}", ""]
+    return "\n".join(lines)
 
 
 def load_panel(name_or_path: str | Path) -> list[PanelScene]:
