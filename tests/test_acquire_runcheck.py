@@ -87,7 +87,8 @@ def test_expectation_from_the_bundled_cards(name, noise):
     card = json.loads((resources.files("angvel.models") / f"{name}.json").read_text())
     e = ModelExpectation.from_card(card)
     assert e.noise_std == pytest.approx(noise, rel=1e-4)
-    assert e.peak_snr == tuple(card["feature_ranges"]["peak_snr"])
+    # the run check's ranges: the training set's support where the card has it
+    assert e.peak_snr == tuple(card.get("feature_support", card["feature_ranges"])["peak_snr"])
     assert e.model == card["name"] == name
     assert e.uncertain_rate == pytest.approx(1 - card["trust_quantile"])
 
@@ -118,3 +119,72 @@ def test_the_uncertain_rate_comes_from_the_cards_trust_quantile():
     card = {"name": "m", "trust_quantile": 0.9, "feature_ranges": {}}
     assert ModelExpectation.from_card(card).uncertain_rate == pytest.approx(0.1)
     assert ModelExpectation.from_card({"name": "m", "feature_ranges": {}}).uncertain_rate is None
+
+
+def test_the_table_of_uncertain_rates_by_peak_snr_on_known_numbers():
+    from angvel.instrument.errors import ParameterError
+    from angvel.instrument.regress.runcheck import uncertain_rate_table
+
+    snr = np.exp(np.linspace(np.log(20.0), np.log(2000.0), 1000))
+    uncertain = snr < 100.0  # the dimmest bursts are the uncertain ones
+    t = uncertain_rate_table(snr, uncertain, 4)
+    assert t["n"] == [250, 250, 250, 250] and len(t["inner_edges"]) == 3
+    assert t["inner_edges"][1] == pytest.approx(np.log(200.0), rel=1e-3)  # ln SNR halfway, log-spaced
+    k0 = int(uncertain[:250].sum())
+    assert t["rate"][0] == pytest.approx((k0 + 0.5) / 251)
+    assert t["rate"][2] == t["rate"][3] == pytest.approx(0.5 / 251)  # none counted: small, not 0
+    with pytest.raises(ParameterError, match="too few"):
+        uncertain_rate_table(snr[:39], uncertain[:39], 4)
+    with pytest.raises(ParameterError, match="one length"):
+        uncertain_rate_table(snr, uncertain[:-1])
+    bad = snr.copy()
+    bad[5] = -1.0
+    with pytest.raises(ParameterError, match="positive and finite"):
+        uncertain_rate_table(bad, uncertain)
+
+
+def _by_snr_expectation():
+    """A model whose estimates are uncertain 40 % of the time below peak SNR 50 and 4 % above
+    (10 % over its validation bursts, which are mostly brighter)."""
+    from dataclasses import replace
+
+    return replace(EXPECT, uncertain_rate=0.1, uncertain_by_snr=((np.log(50.0),), (0.4, 0.04)))
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_a_dim_run_with_the_uncertain_rate_its_brightness_gives_is_not_warned_about(seed):
+    """A run inside the envelope but dim (peak SNR 20–45): 40 % of its estimates are uncertain,
+    four times the card's overall 10 % — what its own scene gives at that brightness, so no
+    warning; with the overall rate alone the same run was warned about."""
+    from dataclasses import replace
+
+    e = _by_snr_expectation()
+    assert run(RunCheck(e), bursts(2000, np.random.default_rng(seed), snr=(20, 45), uncertain=0.4)) == []
+    assert run(RunCheck(replace(e, uncertain_by_snr=None)),
+               bursts(2000, np.random.default_rng(seed), snr=(20, 45), uncertain=0.4)) != []
+
+
+def test_a_bright_run_with_many_uncertain_estimates_is_still_warned_about():
+    (w,) = run(RunCheck(_by_snr_expectation()), bursts(1000, np.random.default_rng(11), snr=(60, 400), uncertain=0.2))
+    assert "less certain than the model's trust limit (at this run's peak SNR its own scene gives 4 %)" in w
+
+
+def test_the_card_gives_the_table_and_the_support_and_a_stated_flow_its_own_rate():
+    card = {"name": "m", "trust_quantile": 0.9,
+            "feature_ranges": {"peak_snr": [24.0, 1260.0], "duration_10_90": [1e-4, 1e-2]},
+            "feature_support": {"peak_snr": [9.0, 4800.0]},
+            "uncertain_by_snr": {"inner_edges": [3.0, 5.0], "rate": [0.5, 0.1, 0.02], "n": [10, 10, 10]}}
+    e = ModelExpectation.from_card(card)
+    assert e.peak_snr == (9.0, 4800.0) and e.duration == (1e-4, 1e-2)  # support where given
+    assert [e.expected_uncertain(v) for v in (np.exp(2.0), np.exp(4.0), np.exp(6.0), 0.0)] == [0.5, 0.1, 0.02, 0.5]
+    flow = e.for_flow(0.36, 2000, "solid-body")
+    assert flow.uncertain_by_snr is None and flow.expected_uncertain(100.0) is None
+    assert flow.uncertain_rate == 0.36
+
+
+def test_the_window_forgets_the_expected_rates_of_the_bursts_it_drops():
+    check = RunCheck(_by_snr_expectation(), window=100)
+    run(check, bursts(300, np.random.default_rng(12), snr=(20, 45)))  # p = 0.4 each
+    run(check, bursts(100, np.random.default_rng(13), snr=(60, 400)))  # then p = 0.04 each
+    assert len(check._expected) == 100
+    assert check._p_sum == pytest.approx(100 * 0.04) and check._pq_sum == pytest.approx(100 * 0.04 * 0.96)

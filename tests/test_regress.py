@@ -114,7 +114,11 @@ def test_tiny_training_run_exports_and_matches_torch(small_set, tmp_path, arch):
         assert res.card["trainable_weights"] == 6210
     path = tmp_path / f"{arch}.onnx"
     onnx.save(res.onnx_model, path)
-    write_card(make_card(arch, ts, res.card, "test", str(small_set)), path)
+    card = make_card(arch, ts, res.card, "test", str(small_set))
+    write_card(card, path)
+    i_snr = card["feature_names"].index("peak_snr")
+    assert card["feature_support"]["peak_snr"] == [ts.features[:, i_snr].min(), ts.features[:, i_snr].max()]
+    assert "uncertain_by_snr" not in res.card  # ~10 validation bursts: too few for two bins of 10
     model = OmegaModel(path)
     om, sd, r = model.predict_rows(ts.features)
     t_om, t_sd, t_r = res.torch_predict(ts.features)
@@ -191,6 +195,27 @@ def test_the_cosine_schedule_ends_on_its_smallest_step_and_the_card_says_so(smal
     assert res.card["lr_schedule"] == "cosine"
     with pytest.raises(DatasetError, match="'linear'"):
         train_model(ts, "default", max_epochs=1, lr_schedule="linear")
+
+
+def test_training_writes_the_rate_of_uncertain_estimates_by_peak_snr(tmp_path):
+    """The run check's table (instrument/regress/runcheck.py): per bin of ln(peak SNR), equally
+    filled by the validation bursts, the rate above the trust limit; over all bins it is the
+    overall 1 − trust_quantile."""
+    pytest.importorskip("torch")
+    from dataclasses import replace as dc_replace
+
+    from angvel.instrument.regress.train import train_model
+
+    path = tmp_path / "v4.h5"
+    build_dataset(dc_replace(SPEC, n_bursts=240, chunk_size=60, n_reparam=1, schema_version=4), path, workers=1)
+    res = train_model(load_dataset(path), "default", seed=1, max_epochs=2, patience=2, members=1, hidden=16)
+    t = res.card["uncertain_by_snr"]
+    n = np.array(t["n"])
+    assert 2 <= n.size <= 10 and len(t["inner_edges"]) == n.size - 1 and n.min() >= 10
+    assert np.all(np.diff(t["inner_edges"]) > 0)
+    k = np.array(t["rate"]) * (n + 1) - 0.5  # back to counts
+    np.testing.assert_allclose(k, np.round(k), atol=1e-9)
+    assert k.sum() / n.sum() == pytest.approx(1 - res.card["trust_quantile"], abs=1.5 / n.sum())
 
 
 def test_training_refuses_an_empty_set(small_set):

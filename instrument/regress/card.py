@@ -37,6 +37,7 @@ def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, datase
     names = schema.names
     col = {n: ts.features[:, i] for i, n in enumerate(names)}
     q = lambda v: [float(np.quantile(v, 0.001)), float(np.quantile(v, 0.999))]  # noqa: E731
+    span = lambda v: [float(np.min(v)), float(np.max(v))]  # noqa: E731
     scene = ts.scene
     card = {
         "name": name,
@@ -51,6 +52,12 @@ def make_card(name: str, ts: TrainingSet, train_card: dict, command: str, datase
             "duration_10_90": q(col["duration_10_90"]),
             "peak_snr": q(col["peak_snr"]),
             "n_samples": q(ts.core_samples),
+        },
+        # the run check's ranges (instrument/regress/runcheck.py): all the training set spans
+        "feature_support": {
+            "duration_10_90": span(col["duration_10_90"]),
+            "peak_snr": span(col["peak_snr"]),
+            "n_samples": span(ts.core_samples),
         },
         "dataset": {
             "file": (Path(dataset_path).name if isinstance(dataset_path, (str, Path))

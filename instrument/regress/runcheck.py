@@ -11,16 +11,24 @@ the model was trained on:
   by :data:`NOISE_TOLERANCE` on each side for the detector's estimate of σ (on the paper
   scene's streams it reads 2.00 for σ = 2 and 6.01 for σ = 6; a one-point range, a model of one
   noise level, needs the allowance);
-- the fraction of bursts whose peak SNR, duration or sample count lies outside the card's
-  ``feature_ranges`` (the 0.1–99.9 % quantiles of the training set: 0.2 % of a run of the
-  model's own scene falls outside);
+- the fraction of bursts whose peak SNR, duration or sample count lies outside what the model
+  was trained on: the card's ``feature_support`` (the least and largest value over the training
+  set), or, on a card made before it existed, its ``feature_ranges`` (the 0.1–99.9 % quantiles,
+  which the per-estimate flags use). The support, because a run is one draw of the scene's
+  per-run nuisances where a training set draws them anew for every transit: a clean, bright run
+  inside the envelope (noise σ 1.5, gain × 2 on paper-lab) had 22 % of its bursts above the
+  99.9 % quantile of peak SNR, and no burst above the support;
 - the fraction flagged "features unlike the training set" (its threshold is a quantile of the
   validation split; 0.5 % of the model's own bursts exceed it);
 - the fraction of estimates less certain than the model's trust limit on σ_Ω/Ω: by its
-  definition 1 − ``trust_quantile`` (10 %) of the validation bursts are, so a run is unlike the
-  model's scene when its fraction exceeds that rate by :data:`BINOMIAL_Z` binomial standard
-  deviations for the bursts kept, rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 %
-  for 500). The check looks after every burst, so the bound must hold over millions of looks
+  definition 1 − ``trust_quantile`` (10 %) of the validation bursts are, but a noisy, dim run
+  inside the envelope has more of them (23 % in a paper-lab run at noise σ 6.8, gain × 0.56) and
+  a clean one fewer. So the expected rate is the run's own: the card's ``uncertain_by_snr``
+  holds the validation bursts' rate per bin of ln(peak SNR) (:func:`uncertain_rate_table`),
+  each kept burst expects the rate p_i of its bin, and a run is unlike the model's scene when
+  its fraction exceeds the mean p̄ by :data:`BINOMIAL_Z` standard deviations of the count,
+  p̄ + Z · √(Σ p_i (1 − p_i)) / n. A card without the table expects its single rate,
+  rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 % for 500). The check looks after every burst, so the bound must hold over millions of looks
   of an overnight run: at 6 standard deviations a run of the model's own scene crosses it
   about once in 10⁹ windows. A flow the model cannot resolve (tracers far from its size) mostly shows as
   estimates it is unsure of, not as features far from its training set. A flow about one axis
@@ -58,6 +66,37 @@ WINDOW = 500
 #: Standard deviations above the model's own rate of uncertain estimates that make a run unlike
 #: its scene (about 1e-9 per look: the check looks after every burst of runs lasting hours).
 BINOMIAL_Z = 6.0
+#: Bins of ln(peak SNR), equally filled by the validation bursts, of the card's ``uncertain_by_snr``.
+SNR_BINS = 10
+
+
+def uncertain_rate_table(peak_snr: np.ndarray, uncertain: np.ndarray, n_bins: int = SNR_BINS) -> dict:
+    """The card's ``uncertain_by_snr``: of validation bursts with peak SNR ``peak_snr`` and
+    ``uncertain`` (σ_Ω/Ω above the trust limit), the rate per bin of ln(peak SNR) — ``n_bins``
+    bins holding equally many bursts, given by their ``inner_edges`` (a burst below the first
+    edge is in the first bin, above the last in the last) — as (k + ½)/(n + 1) of k uncertain
+    among n (so that no bin's rate is 0 or 1 from counting alone), with ``n`` per bin. Raises
+    ParameterError for arrays of different lengths, fewer bursts than 10 per bin, or a peak SNR
+    that is not positive and finite."""
+    from angvel.instrument.errors import ParameterError
+
+    snr = np.asarray(peak_snr, dtype=np.float64)
+    unc = np.asarray(uncertain, dtype=bool)
+    if snr.shape != unc.shape or snr.ndim != 1:
+        raise ParameterError(f"peak SNR and uncertain flags must be 1-d of one length, got {snr.shape} and {unc.shape}")
+    if not isinstance(n_bins, int) or isinstance(n_bins, bool) or n_bins < 1:
+        raise ParameterError(f"n_bins must be an integer >= 1, got {n_bins!r}")
+    if snr.size < 10 * n_bins:
+        raise ParameterError(f"{snr.size} bursts are too few for {n_bins} bins of 10 or more")
+    if not np.all(np.isfinite(snr) & (snr > 0)):
+        raise ParameterError(f"peak SNR must be positive and finite, got {snr[~(np.isfinite(snr) & (snr > 0))][:3].tolist()}")
+    ln = np.log(snr)
+    inner = np.quantile(ln, np.arange(1, n_bins) / n_bins)
+    idx = np.searchsorted(inner, ln, side="right")
+    n = np.bincount(idx, minlength=n_bins)
+    k = np.bincount(idx, weights=unc.astype(np.float64), minlength=n_bins)
+    return {"inner_edges": [float(e) for e in inner], "rate": [float(v) for v in (k + 0.5) / (n + 1.0)],
+            "n": [int(v) for v in n]}
 
 
 @dataclass(frozen=True)
@@ -81,6 +120,16 @@ class ModelExpectation:
     uncertain_rate: float | None = None
     uncertain_n: int | None = None
     uncertain_source: str = "on its own scene"
+    uncertain_by_snr: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+
+    def expected_uncertain(self, peak_snr: float) -> float | None:
+        """The rate of uncertain estimates a burst of this ``peak_snr`` expects from the card's
+        table (:func:`uncertain_rate_table`), or None without a table."""
+        if self.uncertain_by_snr is None:
+            return None
+        edges, rates = self.uncertain_by_snr
+        ln = math.log(peak_snr) if peak_snr > 0 else -math.inf
+        return rates[bisect.bisect_right(edges, ln)]
 
     def for_flow(self, rate: float, n: int, kind: str) -> "ModelExpectation":
         """This expectation with the rate of uncertain estimates of a simulated ``kind`` flow
@@ -94,7 +143,7 @@ class ModelExpectation:
             raise ParameterError(f"a rate of uncertain estimates must lie in [0, 1], got {rate!r}")
         if not (isinstance(n, int) and n >= 1):
             raise ParameterError(f"the simulated estimates behind a rate must be >= 1, got {n!r}")
-        return replace(self, uncertain_rate=float(rate), uncertain_n=n,
+        return replace(self, uncertain_rate=float(rate), uncertain_n=n, uncertain_by_snr=None,
                        uncertain_source=f"for the stated {kind} flow, simulated")
 
     @classmethod
@@ -103,7 +152,10 @@ class ModelExpectation:
         noise σ as a one-point range)."""
         from angvel.instrument.regress.envelope import card_envelope
 
-        fr = card.get("feature_ranges", {})
+        # the run is judged against what the model was trained on: the training set's support
+        # where the card has it, else (older cards) the per-estimate flags' quantile ranges
+        fr = {**card.get("feature_ranges", {}), **card.get("feature_support", {})}
+        table = card.get("uncertain_by_snr")
 
         def pair(v: object) -> tuple[float, float] | None:
             if isinstance(v, (list, tuple)) and len(v) == 2:
@@ -121,6 +173,8 @@ class ModelExpectation:
             duration=pair(fr.get("duration_10_90")),
             n_samples=pair(fr.get("n_samples")),
             uncertain_rate=(1.0 - float(card["trust_quantile"])) if "trust_quantile" in card else None,
+            uncertain_by_snr=(None if not table else
+                              (tuple(float(e) for e in table["inner_edges"]), tuple(float(r) for r in table["rate"]))),
         )
 
 
@@ -166,6 +220,9 @@ class RunCheck:
         self._marks: deque[tuple[int, ...]] = deque()
         self._counts = [0] * 5  # outside peak SNR, duration, samples; unlike; uncertain
         self._noise: list[float] = []  # the window's noise σ, sorted
+        self._expected: deque[float] = deque()  # each kept burst's expected rate of uncertain estimates
+        self._p_sum = 0.0  # Σ p_i over the window
+        self._pq_sum = 0.0  # Σ p_i (1 − p_i)
         self.warning: str | None = None
         self.seen = 0  # bursts added over the run
 
@@ -185,7 +242,16 @@ class RunCheck:
             for k, m in enumerate(self._marks.popleft()):
                 self._counts[k] -= m
             del self._noise[bisect.bisect_left(self._noise, float(old.noise_sigma))]
+            if self._expected:
+                p = self._expected.popleft()
+                self._p_sum -= p
+                self._pq_sum -= p * (1.0 - p)
         self._bursts.append(burst)
+        p_new = self.expect.expected_uncertain(float(burst.peak_snr))
+        if p_new is not None:
+            self._expected.append(p_new)
+            self._p_sum += p_new
+            self._pq_sum += p_new * (1.0 - p_new)
         marks = self._mark(burst)
         self._marks.append(marks)
         for k, m in enumerate(marks):
@@ -234,7 +300,13 @@ class RunCheck:
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
         rate = e.uncertain_rate
-        if rate is not None and 0.0 < rate < 1.0:
+        if e.uncertain_by_snr is not None and len(self._expected) == n:
+            frac, mean = self._counts[4] / n, self._p_sum / n
+            bound = mean + BINOMIAL_Z * math.sqrt(max(self._pq_sum, 0.0)) / n
+            if frac > bound:
+                out.append(f"{100 * frac:.0f} % of estimates are less certain than the model's trust limit "
+                           f"(at this run's peak SNR its own scene gives {100 * mean:.0f} %)")
+        elif rate is not None and 0.0 < rate < 1.0:
             frac = self._counts[4] / n
             var = 1.0 / n + (1.0 / e.uncertain_n if e.uncertain_n else 0.0)
             bound = rate + BINOMIAL_Z * math.sqrt(rate * (1.0 - rate) * var)

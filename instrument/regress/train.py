@@ -30,6 +30,7 @@ from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
 from angvel.instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
+from angvel.instrument.regress.runcheck import SNR_BINS, uncertain_rate_table
 from angvel.instrument.signal.features import FeatureSchema
 
 ARCHS = ("paper", "default")
@@ -282,6 +283,13 @@ def train_model(
         # Trust limit on σ_Ω/Ω: the least certain tenth of validation bursts are the nearly
         # ambiguous ones (paper Fig. 6); their estimates are flagged rather than reported.
         trust_limit = float(np.quantile(calib * sd_b / np.maximum(om_b, 1e-12), TRUST_QUANTILE))
+        # the rate of uncertain estimates by peak SNR, which the run check expects of a run
+        # with that run's brightness and noise (instrument/regress/runcheck.py)
+        # (a split too small for two bins of 10 keeps the single rate)
+        snr_b = x[va][rows, schema.names.index("peak_snr")] if "peak_snr" in schema.names else None
+        n_bins = 0 if snr_b is None else min(SNR_BINS, snr_b.size // 10)
+        by_snr = (None if n_bins < 2 else
+                  uncertain_rate_table(snr_b, calib * sd_b / np.maximum(om_b, 1e-12) > trust_limit, n_bins))
 
         def torch_predict(feats: np.ndarray, nets=nets, transform=transform, calib=calib):
             with torch.no_grad():
@@ -304,6 +312,7 @@ def train_model(
             "std_calibration": calib,
             "trust_relative_sigma": trust_limit,
             "trust_quantile": TRUST_QUANTILE,
+            **({"uncertain_by_snr": by_snr} if by_snr is not None else {}),
             "reparam_average": True,
             "lr_schedule": lr_schedule,
         }
