@@ -234,8 +234,10 @@ def test_evaluate_prints_each_models_spread_beside_the_bound_on_the_same_transit
     assert sum(b["count"] for b in limit["bins"]) + sum(limit["unbounded"].values()) == limit["n_bursts"]
     with_bound = [b for b in report["bins"] if "bound_rms_relative" in b]
     assert with_bound and all(0 < b["bound_rms_relative"] < 1 for b in with_bound)
+    # the limit is compared with the error spread, not the Fig. 5 spread (which adds the bins' width)
     assert report["limit_ratio"] == pytest.approx(
-        report["average_relative_uncertainty_50_800"] / limit["average_relative_50_800"])
+        report["average_relative_error_spread_50_800"] / limit["average_relative_50_800"])
+    assert "× the limit (the Fig. 5 spread adds the bins' own width of true Ω" in printed
     assert angvel(["evaluate", "--model", "default", "--n-bursts", "30", "--seed", "9002", "--workers", "1",
                    "--out", str(out), "--no-limit"]) == 0
     assert "CRB" not in capsys.readouterr().out

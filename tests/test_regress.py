@@ -302,6 +302,25 @@ def test_evaluate_compares_models_on_the_same_heldout_transits(small_set, tmp_pa
     assert "is a seed model 'tiny-default' was trained on" in capsys.readouterr().err
 
 
+def test_the_fig5_spread_of_a_perfect_estimator_is_the_bins_own_width():
+    """Fig. 5's per-bin spread is the std of the predictions in a bin of true Ω: a perfect
+    estimator shows the spread of the true Ω across the 39.5 rad/s bin (39.5/√12 / centre), and
+    its error spread is 0; an estimator off by a constant 5 % per burst adds it in quadrature."""
+    from angvel.instrument.regress.evaluate import fig5_metrics
+
+    true = np.random.default_rng(3).uniform(50.0, 1037.5, 20000)
+    m = fig5_metrics(true, np.full_like(true, 10.0), true)
+    assert m["average_relative_error_spread_50_800"] == 0.0
+    centres = 50.0 + 39.5 * (np.arange(25) + 0.5)
+    width = np.mean(39.5 / np.sqrt(12) / centres[centres <= 800])
+    assert m["average_relative_bin_width_50_800"] == pytest.approx(width, rel=0.03)
+    assert m["average_relative_uncertainty_50_800"] == pytest.approx(m["average_relative_bin_width_50_800"])
+    noisy = true * (1 + 0.05 * np.random.default_rng(4).standard_normal(true.size))
+    n = fig5_metrics(noisy, np.full_like(true, 10.0), true)
+    assert n["average_relative_error_spread_50_800"] == pytest.approx(0.05, rel=0.05)
+    assert n["average_relative_uncertainty_50_800"] > n["average_relative_error_spread_50_800"]
+
+
 def test_no_limit_of_linearity_is_said_in_words_and_stays_null_in_json(tmp_path):
     from angvel.instrument.regress.evaluate import fig5_metrics, format_comparison, format_table, write_report
 

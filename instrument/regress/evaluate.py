@@ -68,6 +68,9 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, scale: floa
                 "lo": a, "hi": b, "centre": c, "count": int(sel.sum()),
                 "mean": float(pred[sel].mean()), "std": float(pred[sel].std(ddof=1)),
                 "rel_std": float(pred[sel].std(ddof=1) / c),
+                # the same spread without the bin's own width of true Ω (what the CRB compares to)
+                "error_rel_std": float((pred[sel] - true[sel]).std(ddof=1) / c),
+                "true_rel_std": float(true[sel].std(ddof=1) / c),
                 "mean_sigma": float(sd[sel].mean()),
                 "coverage": float(np.mean(np.abs(pred[sel] - true[sel]) <= sd[sel])),
             })
@@ -78,6 +81,8 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, scale: floa
     full = [b for b in bins if "mean" in b]
     in_range = [b for b in full if b["centre"] <= top]
     avg_rel = float(np.mean([b["rel_std"] for b in in_range])) if in_range else None
+    avg_err = float(np.mean([b["error_rel_std"] for b in in_range])) if in_range else None
+    avg_width = float(np.mean([b["true_rel_std"] for b in in_range])) if in_range else None
     avg_why = None if in_range else f"not determined: no bin with its centre at or below {top:g} rad/s holds 2 bursts or more"
     low = [b for b in full if b["centre"] < line_top]
     line = None
@@ -109,6 +114,8 @@ def fig5_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, scale: floa
         **({"fig5_scale": float(scale)} if scale != 1.0 else {}),
         "average_relative_uncertainty_50_800": avg_rel,
         "average_relative_uncertainty_reason": avg_why,
+        "average_relative_error_spread_50_800": avg_err,
+        "average_relative_bin_width_50_800": avg_width,
         "limit_of_linearity_rad_s": limit,
         "limit_of_linearity_reason": why,
         "linear_fit_below_500": line,
@@ -315,15 +322,17 @@ def heldout_limit(ts: TrainingSet, scene, nuisances: tuple[str, ...] | None = No
 def attach_limit(report: dict, limit: dict) -> dict:
     """``report`` with the information limit ``limit`` (:func:`heldout_limit`) under
     ``information_limit`` and each Fig. 5 bin's ``bound_rms_relative`` beside its ``rel_std``;
-    ``limit_ratio`` is the model's average relative uncertainty over the limit's (how far the
-    model is from what the bursts hold; None when either is undetermined)."""
+    ``limit_ratio`` is the model's average relative error spread (per bin the std of Ω̂ − Ω over
+    the centre: the Fig. 5 spread without the spread of the true Ω across the bin, which a
+    perfect estimator shows too) over the limit's — how far the model is from what the bursts
+    hold; None when either is undetermined."""
     by_lo = {b["lo"]: b for b in limit["bins"]}
     for b in report["bins"]:
         got = by_lo.get(b["lo"], {})
         if "rms_relative" in got:
             b["bound_rms_relative"] = got["rms_relative"]
     report["information_limit"] = limit
-    a, L = report.get("average_relative_uncertainty_50_800"), limit.get("average_relative_50_800")
+    a, L = report.get("average_relative_error_spread_50_800"), limit.get("average_relative_50_800")
     report["limit_ratio"] = (a / L) if (a is not None and L) else None
     return report
 
@@ -450,7 +459,10 @@ def format_table(report: dict) -> str:
             f"{', '.join(lim.get('nuisances', []))}): "
             + (f"{100 * avg:.2f} % on average over {metric_range(report)}" if avg is not None
                else str(lim.get("average_reason")))
-            + (f"; the model's spread is {ratio:.1f}× the limit" if ratio is not None else "")
+            + (f"; the model's error spread (std of Ω̂ − Ω per bin / centre) "
+               f"{100 * report['average_relative_error_spread_50_800']:.2f} % is {ratio:.1f}× the limit "
+               f"(the Fig. 5 spread adds the bins' own width of true Ω, "
+               f"{100 * report['average_relative_bin_width_50_800']:.2f} %)" if ratio is not None else "")
             + f"; bursts without a bound: {unb}"
         )
     one = report.get("single_parameterization")
