@@ -28,9 +28,9 @@ the model was trained on:
   each kept burst expects the rate p_i of its bin, and a run is unlike the model's scene when
   its fraction exceeds the mean p̄ by :data:`BINOMIAL_Z` standard deviations of the count,
   p̄ + Z · √(Σ p_i (1 − p_i)) / n. A card without the table expects its single rate,
-  rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 % for 500). The check looks after every burst, so the bound must hold over millions of looks
-  of an overnight run: at 6 standard deviations a run of the model's own scene crosses it
-  about once in 10⁹ windows. A flow the model cannot resolve (tracers far from its size) mostly shows as
+  rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 % for 500). The check looks after
+  every burst, so the bound must hold over millions of looks of an overnight run: at 6
+  standard deviations a run of the model's own scene crosses it about once in 10⁹ windows. A flow the model cannot resolve (tracers far from its size) mostly shows as
   estimates it is unsure of, not as features far from its training set. A flow about one axis
   sits at one geometry, where the model may be unsure of far more (or fewer) bursts than over
   its whole prior (36 % for the default model on the paper probe's solid-body flow at D = 500
