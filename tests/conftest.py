@@ -115,6 +115,17 @@ def pytest_addoption(parser: pytest.Parser) -> None:
     )
 
 
+#: Worker processes of the suite (pytest-xdist, ``-n auto`` in pyproject.toml): the CI machine
+#: has 2 cores, and most tests wait on pseudo-terminals, event loops and child processes.
+SUITE_WORKERS = 2
+
+
+def pytest_xdist_auto_num_workers(config: pytest.Config) -> int:
+    """``-n auto``: :data:`SUITE_WORKERS`, or none (one process) with ``--hardware`` — real
+    devices are opened once, not by two workers at a time."""
+    return 0 if config.getoption("--hardware", None) else SUITE_WORKERS
+
+
 @pytest.fixture(scope="session")
 def hardware_rig(request: pytest.FixtureRequest) -> Path:
     """The rig file given with ``--hardware RIG.toml`` (relative to where pytest was started);
