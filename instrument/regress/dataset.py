@@ -32,8 +32,7 @@ import json
 import math
 import os
 import time
-import dataclasses
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
@@ -430,7 +429,7 @@ def first_parameterizations(ts: TrainingSet, n: int) -> TrainingSet:
     for b in np.setdiff1d(ts.burst, ts.burst[keep]):
         status[int(b)] = "first parameterization rejected" if n == 1 else f"first {n} parameterizations rejected"
     spec = dict(ts.spec, n_reparam=n)
-    return dataclasses.replace(
+    return replace(
         ts, features=ts.features[keep], omega=ts.omega[keep], R=ts.R[keep], D=ts.D[keep], phi=ts.phi[keep],
         burst=ts.burst[keep], reparam=ts.reparam[keep], core_samples=ts.core_samples[keep], status=status,
         spec=spec, noise_sigma=None if ts.noise_sigma is None else ts.noise_sigma[keep])

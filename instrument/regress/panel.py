@@ -36,11 +36,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from angvel.instrument.errors import AngvelError, SceneError
+from angvel.instrument.errors import AngvelError, ParameterError, SceneError
 from angvel.instrument.regress.errors import ModelMismatchError
 from angvel.instrument.regress.evaluate import agg_pyplot, estimate_bursts, fig5_metrics
 from angvel.instrument.regress.runtime import OmegaModel
 from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.sim.nuisance import RUN_KEYS, ConditionDrawer, NominalValues
 from angvel.instrument.sim.scene import Scene, load_scene, scene_from_dict, scene_toml
 
 BUILTIN_PANELS = ("standard", "beyond", "lab-runs")
@@ -49,8 +50,6 @@ BUILTIN_PANELS = ("standard", "beyond", "lab-runs")
 #: nuisance distributions, this many runs, with this seed.
 LAB_RUNS = ("paper-lab", 12, 2026)
 
-#: The per-run keys a lab-runs panel fixes, in the order :class:`~angvel.instrument.sim.nuisance.ConditionDrawer` draws them.
-_RUN_KEYS = ("noise_std", "gain", "offset", "waist", "imbalance", "phase_error", "pedestal", "ellipticity", "pixel_snap")
 
 
 @dataclass(frozen=True)
@@ -92,18 +91,14 @@ def lab_runs_panel(scene: str, n_runs: int, seed: int) -> str:
     ``standard`` panel keeps every nuisance but one at its ideal value, a corner of the
     envelope. (The ellipticity's axis is drawn per transit.) Raises SceneError for a scene
     without per-run nuisances and ParameterError for ``n_runs`` < 1."""
-    from angvel.instrument.errors import ParameterError
-    from angvel.instrument.sim.nuisance import ConditionDrawer, NominalValues
-
     if isinstance(n_runs, bool) or not isinstance(n_runs, int) or n_runs < 1:
         raise ParameterError(f"n_runs must be an integer >= 1, got {n_runs!r}")
     base = load_scene(scene)
     nu = base.nuisance
-    if all(getattr(nu, k) is None for k in _RUN_KEYS):
+    if all(getattr(nu, k) is None for k in RUN_KEYS):
         raise SceneError(f"scene {base.name!r} has no per-run nuisance to draw runs from")
     det = base.detector
-    drawer = ConditionDrawer(nu, NominalValues(base.particle.radius, det.noise_std, det.gain, det.offset,
-                                               base.pixel_snap))
+    drawer = ConditionDrawer(nu, NominalValues.of_scene(base))
     rng = np.random.default_rng(seed)
     lines = [f"# {n_runs} lab runs of the scene {base.name!r}: each fixes one draw (seed {seed}) of the scene's",
              "# per-run nuisances for all its transits; written by",
@@ -116,7 +111,7 @@ def lab_runs_panel(scene: str, n_runs: int, seed: int) -> str:
             "waist": run["waist"], "imbalance": run["imbalance"], "phase_error": run["phase_error"],
             "pedestal": run["pedestal"], "ellipticity": run["ellipticity"], "pixel_snap": float(run["pixel_snap"]),
         }
-        sets = ", ".join(f'"nuisance.{k}" = {float(values[k])!r}' for k in _RUN_KEYS if getattr(nu, k) is not None)
+        sets = ", ".join(f'"nuisance.{k}" = {float(values[k])!r}' for k in RUN_KEYS if getattr(nu, k) is not None)
         lines += ["[[scene]]", f'name = "run {i + 1:02d}"', f"set = {{ {sets} }}", ""]
     return "\n".join(lines)
 

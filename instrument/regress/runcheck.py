@@ -300,7 +300,7 @@ class RunCheck:
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
         rate = e.uncertain_rate
-        if e.uncertain_by_snr is not None and len(self._expected) == n:
+        if e.uncertain_by_snr is not None:
             frac, mean = self._counts[4] / n, self._p_sum / n
             bound = mean + BINOMIAL_Z * math.sqrt(max(self._pq_sum, 0.0)) / n
             if frac > bound:

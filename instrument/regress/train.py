@@ -282,14 +282,14 @@ def train_model(
         model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib)
         # Trust limit on σ_Ω/Ω: the least certain tenth of validation bursts are the nearly
         # ambiguous ones (paper Fig. 6); their estimates are flagged rather than reported.
-        trust_limit = float(np.quantile(calib * sd_b / np.maximum(om_b, 1e-12), TRUST_QUANTILE))
+        rel_sigma_b = calib * sd_b / np.maximum(om_b, 1e-12)
+        trust_limit = float(np.quantile(rel_sigma_b, TRUST_QUANTILE))
         # the rate of uncertain estimates by peak SNR, which the run check expects of a run
         # with that run's brightness and noise (instrument/regress/runcheck.py)
         # (a split too small for two bins of 10 keeps the single rate)
-        snr_b = x[va][rows, schema.names.index("peak_snr")] if "peak_snr" in schema.names else None
+        snr_b = x[va, schema.names.index("peak_snr")][rows] if "peak_snr" in schema.names else None
         n_bins = 0 if snr_b is None else min(SNR_BINS, snr_b.size // 10)
-        by_snr = (None if n_bins < 2 else
-                  uncertain_rate_table(snr_b, calib * sd_b / np.maximum(om_b, 1e-12) > trust_limit, n_bins))
+        by_snr = None if n_bins < 2 else uncertain_rate_table(snr_b, rel_sigma_b > trust_limit, n_bins)
 
         def torch_predict(feats: np.ndarray, nets=nets, transform=transform, calib=calib):
             with torch.no_grad():

@@ -436,6 +436,13 @@ class NominalValues:
     offset: float
     pixel_snap: bool
 
+    @classmethod
+    def of_scene(cls, scene: Any) -> "NominalValues":
+        """The nominal values of a :class:`~angvel.instrument.sim.scene.Scene`."""
+        det = scene.detector
+        return cls(particle_radius=scene.particle.radius, noise_std=det.noise_std, gain=det.gain,
+                   offset=det.offset, pixel_snap=scene.pixel_snap)
+
 
 @dataclass(frozen=True)
 class ConditionDrawer:

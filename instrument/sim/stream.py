@@ -197,11 +197,7 @@ class FlowStream:
 
     def _setup_conditions(self, rng: np.random.Generator, per_transit_runs: bool) -> None:
         scene, det = self.scene, self.scene.detector
-        nominal = NominalValues(
-            particle_radius=scene.particle.radius, noise_std=det.noise_std, gain=det.gain,
-            offset=det.offset, pixel_snap=scene.pixel_snap,
-        )
-        self._drawer = ConditionDrawer(scene.nuisance, nominal)
+        self._drawer = ConditionDrawer(scene.nuisance, NominalValues.of_scene(scene))
         self._nuisance = not scene.nuisance.is_empty
         self._per_transit = bool(per_transit_runs) and self._nuisance
         self.run: dict = {
