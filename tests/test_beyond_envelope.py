@@ -17,22 +17,17 @@ from angvel.instrument.sim.scene import scene_toml
 
 BEYOND = {p.label: p.scene for p in load_panel("beyond")}
 
-#: Flows the paper-lab default does not recognise as beyond its envelope (issue 11, open): their
-#: bursts look like bursts of other orbits of its own scene — neither the feature distance nor
-#: the run check's criteria see them — so the run is not warned about and the panel's unflagged
-#: coverage is 41 % (radius −30 %) and 53 % (radius +30 %) with 14 % flagged (models/README.md).
-NOT_RECOGNISED = ("radius -30%", "radius +30%", "l = 3")
-
-
-def _case(label):
-    if label in NOT_RECOGNISED:
-        return pytest.param(label, marks=pytest.mark.xfail(strict=True, reason=(
-            "issue 11 open: the default model does not recognise this flow as beyond its envelope")))
-    return label
+#: How long each flow is measured (s, paced). The radius probe judges an l = 3 beam by the spread
+#: of its readings, 0.14 of ln r against at most 0.128 for the model's tracers at the run check's
+#: full window of 500 bursts — 30 s of this flow, so that the verdict does not rest on the first
+#: few hundred bursts. It is caught on this flow, whose orbits span the model's whole prior; on
+#: flows about one axis (solid body, free vortex) the spread is 0.09 and an l = 3 beam is not
+#: recognised (models/README.md).
+DURATION_S = {"l = 3": 30}
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("label", [_case(label) for label in BEYOND])
+@pytest.mark.parametrize("label", list(BEYOND))
 def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_path, label):
     scene_file = tmp_path / "flow.toml"
     scene_file.write_text(scene_toml(BEYOND[label].to_dict()))
@@ -45,7 +40,7 @@ def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_pat
     out = tmp_path / "summary.json"
     proc = subprocess.run(
         [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
-         "--duration", "8", "--json", str(out)],
+         "--duration", str(DURATION_S.get(label, 8)), "--json", str(out)],
         cwd=tmp_path, capture_output=True, text=True, timeout=300,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr

@@ -361,12 +361,18 @@ def test_rig_file_error_is_a_message_not_a_traceback(qtbot, tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_a_run_unlike_the_models_scene_is_warned_about_in_the_log(qtbot, open_window, tmp_path):
-    """σ = 12 on the DAQ (noise × 6, beyond the default model's paper-lab envelope), the
-    default model in the window: the run-level warning reaches the window's log, once, in words."""
+@pytest.mark.parametrize("line, changed, words", [
+    ("noise_std = 2.0", "noise_std = 12.0", "noise σ"),  # noise × 6
+    ("radius = 20.0", "radius = 26.0", "tracers of about"),  # tracers 30 % larger: the radius probe
+])
+def test_a_run_unlike_the_models_scene_is_warned_about_in_the_log(qtbot, open_window, tmp_path, line, changed, words):
+    """A DAQ beyond the default model's paper-lab envelope (noise × 6, or tracers 30 % larger)
+    while the window declares the paper scene: the run-level warning reaches the window's log,
+    once, in words."""
     text = PAPER_SCENE.read_text()
+    assert text.count(line) == 1
     noisy = tmp_path / "noisy.toml"
-    noisy.write_text(text.replace("noise_std = 2.0", "noise_std = 12.0"))
+    noisy.write_text(text.replace(line, changed))
     base = virtual_bench(seed=4)
     rig = replace(base, daq=replace(base.daq, options={**base.daq.options, "scene": str(noisy)}))
     win = open_window(rig)
@@ -375,4 +381,4 @@ def test_a_run_unlike_the_models_scene_is_warned_about_in_the_log(qtbot, open_wi
     qtbot.waitUntil(lambda: "does not look like the scene" in win.log_panel.contents(), timeout=60_000)
     log = win.log_panel.contents()
     assert log.count("does not look like the scene") == 1
-    assert "noise σ" in log and "train a model for this scene" in log
+    assert words in log and "train a model for this scene" in log

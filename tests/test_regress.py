@@ -57,6 +57,37 @@ def test_dataset_does_not_depend_on_worker_count(small_set, tmp_path):
     assert set(np.unique(ts.reparam)) <= {0, 1}
 
 
+def test_a_set_stores_each_transits_simulated_conditions(small_set, tmp_path):
+    """The truth table's conditions travel with a set (the radius probe is fitted on them) and
+    survive cutting and combining; a set made before they were stored loads without them."""
+    from angvel.instrument.regress.dataset import combine_training_sets, first_parameterizations
+    from angvel.instrument.sim.stream import CONDITION_COLUMNS
+
+    ts = load_dataset(small_set)
+    assert set(ts.conditions) == set(CONDITION_COLUMNS)
+    assert all(v.shape == (ts.features.shape[0],) for v in ts.conditions.values())
+    np.testing.assert_array_equal(ts.conditions["particle_radius"], 20.0)  # the paper scene varies nothing
+    np.testing.assert_array_equal(ts.conditions["noise_std"], 2.0)
+    cut = first_parameterizations(ts, 1)
+    assert cut.conditions["waist"].shape == (cut.features.shape[0],)
+    lab = tmp_path / "lab.h5"
+    build_dataset(DatasetSpec("paper-lab", 12, seed=7, chunk_size=12, preset="fast", n_reparam=1, schema_version=4), lab,
+                  workers=1)
+    lt = load_dataset(lab)
+    r = lt.conditions["particle_radius"]
+    assert np.unique(r).size == np.unique(lt.burst).size and np.all((r > 15.0) & (r < 25.0))  # one tracer each
+    old = tmp_path / "old.h5"
+    shutil.copy(small_set, old)
+    with h5py.File(old, "a") as h5:  # as a set made before the conditions were stored
+        for g in h5["chunks"].values():
+            del g["conditions"]
+    assert load_dataset(old).conditions is None
+    from dataclasses import replace
+
+    other = load_dataset(old)
+    assert combine_training_sets([ts, replace(other, spec={**other.spec, "seed": 99})]).conditions is None
+
+
 def test_dataset_resumes_after_an_interruption(small_set, tmp_path):
     part = tmp_path / "part.h5"
     shutil.copy(small_set, part)

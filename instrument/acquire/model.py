@@ -89,6 +89,7 @@ class ModelPredictor:
         self.model = model
         self.schema_id: str = str(model.card["schema"])
         self._scene_flags = 0  # bits every estimate carries (the run's scene outside the envelope)
+        self._scene: Scene | None = None  # the run's declared scene (None: the model's own)
         #: The run-level check of this run (:mod:`angvel.instrument.regress.runcheck`); the
         #: live worker feeds it every estimated burst and flags the rest of a run it warns about.
         self.run_check = RunCheck(ModelExpectation.from_card(model.card))
@@ -121,7 +122,8 @@ class ModelPredictor:
             self.model.check_compatible(self.schema_id, scene_hash, scene_name)
             return None
         verdict = self.model.check_scene(scene)
-        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card))  # a new run
+        self._scene = scene
+        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card, scene))  # a new run
         self._scene_flags = 0 if verdict.inside else flag_bits([FLAG_ENVELOPE])
         if not verdict.inside:
             log.warning("model %s: the run's scene %r is outside the model's envelope (%s): every estimate is flagged",
@@ -133,7 +135,7 @@ class ModelPredictor:
         limit — a simulated ``kind`` flow's (``n`` estimates; :meth:`ModelExpectation.for_flow`)
         — instead of the model's own scene's. Call after :meth:`check_scene` (which starts a
         new run). Raises ParameterError for a rate outside [0, 1] or n < 1."""
-        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card).for_flow(rate, n, kind))
+        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card, self._scene).for_flow(rate, n, kind))
 
     def predict(
         self,

@@ -585,7 +585,7 @@ class ProcessingWorker:
         if not r.accepted or r.omega is None or r.analysis.features is None:
             return r
         warning = check.add(burst_summary(r.analysis, self._feature_names, bool(r.flags & FLAG_BITS[FLAG_UNLIKE]),
-                                          bool(r.flags & FLAG_BITS[FLAG_AMBIGUOUS])))
+                                          bool(r.flags & FLAG_BITS[FLAG_AMBIGUOUS]), check.expect))
         if warning is not None:
             self.stats.run_warning = warning
             log.warning("%s", warning)

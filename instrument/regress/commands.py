@@ -19,7 +19,7 @@ def cmd_dataset(args: argparse.Namespace) -> int:
 
     scheduler = parse_scheduler(args.scheduler)  # a bad value fails before anything is simulated
     spec = DatasetSpec(args.scene, args.n_bursts, args.seed, args.chunk_size, args.preset, args.reparam,
-                       args.schema_version)
+                       args.schema_version, detector_scene=args.detector_scene)
     bar = tqdm(total=spec.n_bursts, unit="burst", desc="dataset", file=sys.stderr, disable=args.quiet)
     last = [0]
 
@@ -251,6 +251,60 @@ def cmd_model_timescale(args: argparse.Namespace) -> int:
     return 0
 
 
+def cmd_model_probe(args: argparse.Namespace) -> int:
+    """``angvel model probe``: fit the radius probe of a model's run check on a training set
+    whose particle radii span beyond the model's envelope, and store it in the model's card
+    (:mod:`angvel.instrument.regress.radiusprobe`; 'train' extra). Raises ModelMismatchError
+    for a set of another schema, preset or probe, and ParameterError for a set whose radii do
+    not reach beyond the model's envelope on both sides."""
+    import numpy as np
+
+    from angvel.instrument.regress.card import write_card
+    from angvel.instrument.regress.dataset import combine_training_sets, load_dataset
+    from angvel.instrument.regress.envelope import card_envelope, check_scene_against_card
+    from angvel.instrument.regress.errors import ModelMismatchError
+    from angvel.instrument.regress.radiusprobe import train_radius_probe
+    from angvel.instrument.regress.runtime import resolve_model
+    from angvel.instrument.sim.scene import load_scene, scene_from_dict
+
+    model = resolve_model(args.model)
+    if model is None:
+        raise ParameterError("--model none has no card to add a probe to: name a model")
+    ts = combine_training_sets([load_dataset(p) for p in args.dataset], args.dataset)
+    card = model.card
+    if ts.schema != card["schema"]:
+        raise ModelMismatchError(f"the set has feature schema {ts.schema!r}, model {model.name!r} {card['schema']!r}")
+    want = card.get("dataset", {}).get("spec", {}).get("preset")
+    if want is not None and ts.spec.get("preset") != want:
+        raise ModelMismatchError(f"the set was fitted with preset {ts.spec.get('preset')!r}, model {model.name!r} with {want!r}")
+    check_scene_against_card(card, scene_from_dict(ts.scene))  # the same probe, grid and rate
+    detector = load_scene(ts.spec["detector_scene"]) if ts.spec.get("detector_scene") else scene_from_dict(ts.scene)
+    if detector.content_hash() != card["scene"].get("hash"):
+        raise ModelMismatchError(
+            f"the set's bursts were detected with scene {detector.name!r}'s tuning, model {model.name!r} detects with "
+            f"{card['scene'].get('name')!r}'s: make the set with --detector-scene {card['scene'].get('name')}")
+    env = card_envelope(card)["ranges"].get("particle_radius")
+    if env is None:
+        raise ParameterError(f"model {model.name!r} has no envelope of particle radii to judge runs against")
+    r = ts.conditions["particle_radius"] if ts.conditions is not None else None
+    if r is None or not (np.nanmin(r) < 0.9 * env[0] and np.nanmax(r) > 1.1 * env[1]):
+        span = "none stored" if r is None else f"{np.nanmin(r):.3g}–{np.nanmax(r):.3g} px"
+        raise ParameterError(f"the set's particle radii ({span}) must reach 10 % beyond the model's envelope "
+                             f"{env[0]:.3g}–{env[1]:.3g} px on both sides (a scene like paper-lab-radius-probe)")
+    table, report = train_radius_probe(ts, np.random.default_rng(args.seed), log=None if args.quiet else print)
+    table["command"] = (f"angvel model probe --model {args.model} --seed {args.seed} "
+                        + " ".join(f"--dataset {Path(p).name}" for p in args.dataset))
+    card["radius_probe"] = table
+    card_path = write_card(card, model.path)
+    print(f"radius probe of {model.name}: {card_path}")
+    for case, told in (("known", "told the run's conditions"), ("unknown", "not told them")):
+        c = report[case]
+        print(f"  {told}: one burst reads r to {100 * c['radius_error_per_burst']:.1f} %, a run's median is off "
+              f"by at most {100 * c['bias_bound'] / c['mean_slope']:.1f} %")
+    print(f"  {report['n_validation_rows']} validation bursts, {report['epochs_run']} epochs")
+    return 0
+
+
 def cmd_model_list(args: argparse.Namespace) -> int:
     """``angvel model list``: the bundled and the user's models."""
     from angvel.instrument.regress.library import format_models, list_models
@@ -276,6 +330,9 @@ def add_subcommands(sub, float_type) -> None:
     d.add_argument("--schema-version", type=int, default=1, choices=[1, 2, 3, 4],
                    help="feature schema: 1 = the paper's 29 numbers, 2 = those plus the burst shape, "
                         "3 = inputs on the burst's own scale, fixed K = 2|l|, 4 = v3 without the Gaussian slots (docs/signal.md)")
+    d.add_argument("--detector-scene", default=None, metavar="SCENE",
+                   help="detect the bursts with this scene's detector tuning instead of --scene's: a set "
+                        "for a model's radius probe is detected as that model's live runs are")
     d.add_argument("--quiet", action="store_true")
     d.set_defaults(func=cmd_dataset)
 
@@ -347,6 +404,15 @@ def add_subcommands(sub, float_type) -> None:
                     help="output .onnx (default: NAME.onnx in the user model directory; angvel model list)")
     ts.add_argument("--name", default=None, help="the model's name (default: the output's stem, else the scene's name)")
     ts.set_defaults(func=cmd_model_timescale)
+    pr = msub.add_parser(
+        "probe", help="fit the run check's radius probe on a set whose tracer sizes span beyond the model's "
+                      "envelope and store it in the model's card ('train' extra; instrument/regress/radiusprobe.py)")
+    pr.add_argument("--model", required=True, help="a bundled name, a user model's name or FILE.onnx (its card is rewritten)")
+    pr.add_argument("--dataset", action="append", required=True,
+                    help="training set .h5 of the model's probe with wide tracer sizes (repeat for several seeds)")
+    pr.add_argument("--seed", type=int, default=0, help="seed of the validation split and the network's start")
+    pr.add_argument("--quiet", action="store_true")
+    pr.set_defaults(func=cmd_model_probe)
     ls = msub.add_parser("list", help="the bundled and the user's models: scenes, ranges, presets, hashes")
     ls.set_defaults(func=cmd_model_list)
 

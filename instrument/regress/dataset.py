@@ -47,7 +47,7 @@ from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.signal.presets import get_preset
 from angvel.instrument.sim.scene import Scene, load_scene
 from angvel.instrument.sim.simulator import Simulator
-from angvel.instrument.sim.stream import FlowStream
+from angvel.instrument.sim.stream import CONDITION_COLUMNS, FlowStream
 
 
 @dataclass(frozen=True)
@@ -107,6 +107,7 @@ class ChunkResult:
     core_samples: np.ndarray
     seconds: float = 0.0
     noise_sigma: np.ndarray | None = None
+    conditions: dict[str, np.ndarray] | None = None
 
 
 @functools.lru_cache(maxsize=2)
@@ -209,7 +210,15 @@ def _simulate_chunk(scene: Scene, settings: DetectorSettings, spec: DatasetSpec,
         core_samples=core,
         seconds=time.perf_counter() - t0,
         noise_sigma=noise,
+        conditions=_conditions(truth),
     )
+
+
+def _conditions(truth: list) -> dict[str, np.ndarray]:
+    """Each transit's simulated conditions (:data:`~angvel.instrument.sim.stream.CONDITION_COLUMNS`:
+    particle radius, noise σ, gain, waist, …) as float64 columns, NaN where a value is None."""
+    return {c: np.array([np.nan if getattr(t, c) is None else float(getattr(t, c)) for t in truth])
+            for c in CONDITION_COLUMNS}
 
 
 def _spec_json(spec: DatasetSpec, scene: Scene) -> str:
@@ -248,6 +257,8 @@ def _write_chunk(h5, res: ChunkResult) -> None:
     for name in ("features", "transit", "reparam", "omega", "R", "D", "phi", "core_samples", "noise_sigma"):
         if getattr(res, name) is not None:
             g.create_dataset(name, data=getattr(res, name))
+    for name, col in (res.conditions or {}).items():
+        g.create_dataset(f"conditions/{name}", data=col)
     g.create_dataset("status", data=np.array(res.status, dtype=object), dtype=h5py.string_dtype())
     g.attrs["complete"] = True
     h5.flush()
@@ -312,7 +323,11 @@ class TrainingSet:
     features (m, F); omega, R, D, phi: truth of the row's transit; burst: a global transit
     id (chunk · chunk_size + transit); reparam: parameterization number; core_samples:
     samples in the row's burst core; noise_sigma: the detector's noise σ of the row's burst (V;
-    None for a set made before it was stored); status: per
+    None for a set made before it was stored); conditions: the row's transit's simulated
+    conditions by name (particle_radius px, noise_std V, gain, offset V, waist, imbalance,
+    phase_error rad, ellipticity, ellipticity_angle rad, pedestal, pixel_snap as 0/1; the truth
+    table's columns, NaN where the scene does not set one), or None for a set made before they
+    were stored; status: per
     transit; schema: feature schema id; spec: the DatasetSpec as a dict; scene_hash.
     """
 
@@ -330,6 +345,7 @@ class TrainingSet:
     scene_hash: str = ""
     scene: dict = field(default_factory=dict)
     noise_sigma: np.ndarray | None = None
+    conditions: dict[str, np.ndarray] | None = None
 
     @property
     def n_transits(self) -> int:
@@ -366,6 +382,7 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
         }
         status: list[str] = []
         noise: list[np.ndarray] | None = []
+        conds: dict[str, list[np.ndarray]] | None = {c: [] for c in CONDITION_COLUMNS}
         missing = []
         for k in range(n_chunks):
             name = f"{k:05d}"
@@ -381,6 +398,12 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             cols["reparam"].append(g["reparam"][()])
             if noise is not None:
                 noise = noise + [g["noise_sigma"][()][t]] if "noise_sigma" in g else None
+            if conds is not None:
+                if "conditions" in g:
+                    for c in conds:
+                        conds[c].append(g["conditions"][c][()][t])
+                else:
+                    conds = None  # a set made before the conditions were stored
             status += [s.decode() if isinstance(s, bytes) else str(s) for s in g["status"][()]]
         if missing:
             raise DatasetError(
@@ -405,6 +428,7 @@ def load_dataset(path: str | os.PathLike) -> TrainingSet:
             scene_hash=str(h5.attrs["scene_hash"]),
             scene=json.loads(h5.attrs["scene"]),
             noise_sigma=np.concatenate(noise) if noise else None,
+            conditions={c: np.concatenate(v) for c, v in conds.items()} if conds else None,
         )
 
 
@@ -432,7 +456,8 @@ def first_parameterizations(ts: TrainingSet, n: int) -> TrainingSet:
     return replace(
         ts, features=ts.features[keep], omega=ts.omega[keep], R=ts.R[keep], D=ts.D[keep], phi=ts.phi[keep],
         burst=ts.burst[keep], reparam=ts.reparam[keep], core_samples=ts.core_samples[keep], status=status,
-        spec=spec, noise_sigma=None if ts.noise_sigma is None else ts.noise_sigma[keep])
+        spec=spec, noise_sigma=None if ts.noise_sigma is None else ts.noise_sigma[keep],
+        conditions=None if ts.conditions is None else {c: v[keep] for c, v in ts.conditions.items()})
 
 
 def combine_training_sets(sets: Sequence[TrainingSet], names: Sequence[str] | None = None) -> TrainingSet:
@@ -485,4 +510,6 @@ def combine_training_sets(sets: Sequence[TrainingSet], names: Sequence[str] | No
         scene_hash=first.scene_hash,
         scene=first.scene,
         noise_sigma=cat("noise_sigma") if all(s.noise_sigma is not None for s in sets) else None,
+        conditions=({c: np.concatenate([s.conditions[c] for s in sets]) for c in first.conditions}
+                    if all(s.conditions is not None for s in sets) else None),
     )

@@ -80,40 +80,17 @@ def build_onnx(
 
     f32 = np.float32
     n_feat = transform.mean.size
-    inits = []
-    nodes = []
+    inits: list = []
+    nodes: list = []
 
     def const(name: str, value) -> str:
         inits.append(numpy_helper.from_array(np.asarray(value, dtype=f32), name))
         return name
 
-    const("log_mask", transform.log_mask.astype(f32))
-    const("lin_mask", (~transform.log_mask).astype(f32))
-    const("eps", transform.eps)
-    const("mean", transform.mean)
-    const("inv_std", 1.0 / transform.std)
-    nodes += [
-        helper.make_node("Relu", ["features"], ["x_pos"]),
-        helper.make_node("Add", ["x_pos", "eps"], ["x_eps"]),
-        helper.make_node("Log", ["x_eps"], ["x_log"]),
-        helper.make_node("Mul", ["x_log", "log_mask"], ["x_log_m"]),
-        helper.make_node("Mul", ["features", "lin_mask"], ["x_lin_m"]),
-        helper.make_node("Add", ["x_log_m", "x_lin_m"], ["x_t"]),
-        helper.make_node("Sub", ["x_t", "mean"], ["x_c"]),
-        helper.make_node("Mul", ["x_c", "inv_std"], ["z"]),
-    ]
+    _transform_nodes(const, nodes, transform, "features", "z")
     outs = []
     for m, mw in enumerate(members):
-        h = "z"
-        for j, (W, b) in enumerate(mw.layers):
-            wn, bn = const(f"m{m}_W{j}", W), const(f"m{m}_b{j}", b)
-            mm, ad = f"m{m}_mm{j}", f"m{m}_h{j}"
-            nodes += [helper.make_node("MatMul", [h, wn], [mm]), helper.make_node("Add", [mm, bn], [ad])]
-            if j < len(mw.layers) - 1:
-                nodes.append(helper.make_node("Relu", [ad], [ad + "_r"]))
-                h = ad + "_r"
-            else:
-                h = ad
+        h = _mlp_nodes(const, nodes, mw, "z", f"m{m}_")
         nodes.append(helper.make_node("Unsqueeze", [h, const("ax0", np.array([0], dtype=np.int64)) if m == 0 else "ax0"], [f"m{m}_out"]))
         outs.append(f"m{m}_out")
     # int64 axes initializer must not be float32
@@ -180,5 +157,96 @@ def build_onnx(
     for k, v in (metadata or {}).items():
         entry = model.metadata_props.add()
         entry.key, entry.value = k, v
+    onnx.checker.check_model(model)
+    return model
+
+
+def _transform_nodes(const, nodes: list, transform: FeatureTransform, src: str, dst: str) -> None:
+    """Nodes of :class:`FeatureTransform` from tensor ``src`` to ``dst`` (const(name, value)
+    adds a float32 initializer and returns its name)."""
+    from onnx import helper
+
+    f32 = np.float32
+    const("log_mask", transform.log_mask.astype(f32))
+    const("lin_mask", (~transform.log_mask).astype(f32))
+    const("eps", transform.eps)
+    const("mean", transform.mean)
+    const("inv_std", 1.0 / transform.std)
+    nodes += [
+        helper.make_node("Relu", [src], ["x_pos"]),
+        helper.make_node("Add", ["x_pos", "eps"], ["x_eps"]),
+        helper.make_node("Log", ["x_eps"], ["x_log"]),
+        helper.make_node("Mul", ["x_log", "log_mask"], ["x_log_m"]),
+        helper.make_node("Mul", [src, "lin_mask"], ["x_lin_m"]),
+        helper.make_node("Add", ["x_log_m", "x_lin_m"], ["x_t"]),
+        helper.make_node("Sub", ["x_t", "mean"], ["x_c"]),
+        helper.make_node("Mul", ["x_c", "inv_std"], [dst]),
+    ]
+
+
+def _mlp_nodes(const, nodes: list, mw: MLPWeights, src: str, prefix: str) -> str:
+    """Nodes of one MLP (ReLU between its dense layers) from tensor ``src``; returns the name of
+    its output tensor."""
+    from onnx import helper
+
+    h = src
+    for j, (W, b) in enumerate(mw.layers):
+        wn, bn = const(f"{prefix}W{j}", W), const(f"{prefix}b{j}", b)
+        mm, ad = f"{prefix}mm{j}", f"{prefix}h{j}"
+        nodes += [helper.make_node("MatMul", [h, wn], [mm]), helper.make_node("Add", [mm, bn], [ad])]
+        if j < len(mw.layers) - 1:
+            nodes.append(helper.make_node("Relu", [ad], [ad + "_r"]))
+            h = ad + "_r"
+        else:
+            h = ad
+    return h
+
+
+def build_probe_onnx(transform: FeatureTransform, columns: list[int], n_features: int, member: MLPWeights,
+                     output: str, n_extra: int = 0):
+    """The ONNX ModelProto of a one-output probe of a burst (e.g. the particle radius,
+    :mod:`angvel.instrument.regress.radiusprobe`): input ``features`` (float32, [N,
+    ``n_features``], the regressor's whole row), of which ``columns`` are taken and transformed
+    by ``transform`` (fitted on those columns); with ``n_extra`` > 0 a second input ``extra``
+    (float32, [N, n_extra], already scaled) is appended to them; the result is fed to
+    ``member`` (one output); output ``output`` ([N]). Raises ParameterError for a column
+    outside the row or a member whose width does not match."""
+    import onnx
+    from onnx import TensorProto, helper, numpy_helper
+
+    from angvel.instrument.errors import ParameterError
+
+    cols = [int(c) for c in columns]
+    if not cols or min(cols) < 0 or max(cols) >= n_features:
+        raise ParameterError(f"probe columns {cols[:5]}… must lie in 0…{n_features - 1}")
+    width = len(cols) + int(n_extra)
+    if member.layers[0][0].shape[0] != width or member.layers[-1][0].shape[1] != 1:
+        raise ParameterError(f"a probe of {width} inputs needs an MLP of {width} inputs and one output, "
+                             f"got {member.layers[0][0].shape[0]} and {member.layers[-1][0].shape[1]}")
+    inits: list = []
+    nodes: list = []
+
+    def const(name: str, value) -> str:
+        inits.append(numpy_helper.from_array(np.asarray(value, dtype=np.float32), name))
+        return name
+
+    inits.append(numpy_helper.from_array(np.array(cols, dtype=np.int64), "columns"))
+    nodes.append(helper.make_node("Gather", ["features", "columns"], ["x_in"], axis=1))
+    _transform_nodes(const, nodes, transform, "x_in", "z")
+    inputs = [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_features])]
+    src = "z"
+    if n_extra:
+        inputs.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, ["N", int(n_extra)]))
+        nodes.append(helper.make_node("Concat", ["z", "extra"], ["z_all"], axis=1))
+        src = "z_all"
+    h = _mlp_nodes(const, nodes, member, src, "p_")
+    inits.append(numpy_helper.from_array(np.array([1], dtype=np.int64), "ax1"))
+    nodes.append(helper.make_node("Squeeze", [h, "ax1"], [output]))
+    graph = helper.make_graph(
+        nodes, "angvel_burst_probe", inputs,
+        [helper.make_tensor_value_info(output, TensorProto.FLOAT, ["N"])], initializer=inits,
+    )
+    model = helper.make_model(graph, opset_imports=[helper.make_opsetid("", 18)], producer_name="angvel")
+    model.ir_version = 9
     onnx.checker.check_model(model)
     return model

@@ -197,44 +197,53 @@ def panel_metrics(pred: np.ndarray, sd: np.ndarray, true: np.ndarray, flagged: n
     }
 
 
-def run_verdict(model: OmegaModel, ts, flags: tuple) -> str | None:
+def run_verdict(model: OmegaModel, ts, flags: tuple, scene: Any = None) -> tuple[str | None, float | None]:
     """The run-level check (:class:`~angvel.instrument.regress.runcheck.RunCheck`) over the
     bursts of a held-out set in the order they were simulated, as ``angvel analyze`` judges a
-    recorded run: the warning, or None. ``flags``: each burst's estimate flags. A set made
+    recorded run: the warning, or None, and the tracer radius (px) the card's radius probe reads
+    from the median of all the run's bursts (None without a probe). ``flags``: each burst's
+    estimate flags; ``scene``: the run's declared scene (None: the model's own). A set made
     before the detector's noise σ was stored is judged without the noise criterion."""
     from angvel.instrument.regress.runcheck import BurstSummary, ModelExpectation, RunCheck
     from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS, FLAG_UNLIKE
 
-    expect = ModelExpectation.from_card(model.card)
+    expect = ModelExpectation.from_card(model.card, scene)
     if ts.noise_sigma is None:
         expect = dataclasses.replace(expect, noise_std=None)
     names = FeatureSchema.from_id(ts.schema).names
     i_snr, i_dur = names.index("peak_snr"), names.index("duration_10_90")
     ids, first = np.unique(ts.burst, return_index=True)
+    readings = expect.read_radius(ts.features[first])
     check = RunCheck(expect)
     warning = None
-    for j, f in zip(first, flags):
+    for k, (j, f) in enumerate(zip(first, flags)):
         w = check.add(BurstSummary(
             noise_sigma=float(ts.noise_sigma[j]) if ts.noise_sigma is not None else 0.0,
             peak_snr=float(ts.features[j, i_snr]), duration=float(ts.features[j, i_dur]),
-            n_samples=int(ts.core_samples[j]), unlike=FLAG_UNLIKE in f, uncertain=FLAG_AMBIGUOUS in f))
+            n_samples=int(ts.core_samples[j]), unlike=FLAG_UNLIKE in f, uncertain=FLAG_AMBIGUOUS in f,
+            radius_reading=None if readings is None else float(readings[k])))
         warning = warning or w
-    return warning
+    radius = None if readings is None else expect.radius_probe.radius_of(float(np.median(readings)),
+                                                                          expect.radius_state is not None)
+    return warning, radius
 
 
-def evaluate_on_set(model: OmegaModel, ts) -> dict:
-    """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`,
-    with the run-level check as a run analysed offline gets it: when the run check warns
-    (``run_warning``), every estimate carries ``run unlike the model's scene``. The metrics
-    with the per-estimate flags alone are under ``per_estimate``."""
+def evaluate_on_set(model: OmegaModel, ts, scene: Any = None) -> dict:
+    """:func:`panel_metrics` of ``model`` on a held-out :class:`~angvel.instrument.regress.dataset.TrainingSet`
+    of a run declaring ``scene`` (None: the model's own), with the run-level check as a run
+    analysed offline gets it: when the run check warns (``run_warning``), every estimate carries
+    ``run unlike the model's scene``. The metrics with the per-estimate flags alone are under
+    ``per_estimate``; ``tracer_radius_read`` is the radius (px) the card's radius probe reads
+    from the run's bursts (None without a probe)."""
     from angvel.instrument.regress.runtime import FLAG_RUN
 
     b = estimate_bursts(model, ts)
     out = panel_metrics(b.pred, b.sd, b.true, b.flagged, ts.n_transits)
     out["flag_counts"] = dict(b.reasons)
     out["fit_acceptance"] = ts.acceptance
-    warning = run_verdict(model, ts, b.flags)
+    warning, radius = run_verdict(model, ts, b.flags, scene)
     out["run_warning"] = warning
+    out["tracer_radius_read"] = radius
     if warning is not None:
         per_estimate = {k: out[k] for k in ("all", "unflagged", "flagged_fraction", "unflagged_fraction_of_transits")}
         out.update(panel_metrics(b.pred, b.sd, b.true, np.ones(b.pred.size, dtype=bool), ts.n_transits))
@@ -287,7 +296,7 @@ def evaluate_panel(
                                flank_cut=ps.flank_cut)
             build_dataset(spec, data, workers=workers, scheduler=scheduler)
             try:
-                row.update(evaluate_on_set(model, load_dataset(data)))
+                row.update(evaluate_on_set(model, load_dataset(data), ps.scene))
             except AngvelError as exc:
                 row["refused"] = f"could not be evaluated: {exc}"
             row["heldout"] = data.name
@@ -308,6 +317,7 @@ def format_row(r: dict) -> str:
     return (f"{r['model']:>12s} {r['scene']:>22s} {_pct(a['avg_rel_sigma'])} {_pct(a['median_abs_rel_error'])} "
             f"{_pct(a['bias'])} {_pct(a['coverage'])} | {_pct(u['avg_rel_sigma'])} {_pct(u['median_abs_rel_error'])} "
             f"{_pct(u['bias'])} {_pct(u['coverage'])} | {_pct(r['flagged_fraction'])}"
+            + (f"  tracers {r['tracer_radius_read']:4.1f} px" if r.get("tracer_radius_read") is not None else "")
             + ("  run check" if r.get("run_warning") else ""))
 
 

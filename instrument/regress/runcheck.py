@@ -20,6 +20,18 @@ the model was trained on:
   99.9 % quantile of peak SNR, and no burst above the support;
 - the fraction flagged "features unlike the training set" (its threshold is a quantile of the
   validation split; 0.5 % of the model's own bursts exceed it);
+- the tracers' size, where the card holds a radius probe
+  (:mod:`angvel.instrument.regress.radiusprobe`): the median of the window's readings of the
+  particle radius from each burst's shape — told the run's per-run conditions when its declared
+  scene fixes them all — must lie within what tracers inside the card's radius envelope give,
+  widened by the probe's bias bound and six standard errors of the median; and the readings'
+  spread (interquartile, as an sd) must not exceed what the model's tracer sizes and the
+  probe's own scatter give (:meth:`~angvel.instrument.regress.radiusprobe.RadiusProbe.max_spread`).
+  Tracers 30 % smaller or larger than the model's make bursts that look like bursts of other
+  orbits of its own scene: no per-estimate flag sees them, and the model is confidently wrong
+  (unflagged coverage 44–47 %). Bursts of an l = 3 beam read as tracers of a size inside the
+  envelope but disagree among themselves (spread 0.14 against at most 0.128 over 500 bursts of
+  orbits spanning the model's prior — on a flow about one axis they do not: 0.09);
 - the fraction of estimates less certain than the model's trust limit on σ_Ω/Ω: by its
   definition 1 − ``trust_quantile`` (10 %) of the validation bursts are, but a noisy, dim run
   inside the envelope has more of them (23 % in a paper-lab run at noise σ 6.8, gain × 0.56) and
@@ -54,6 +66,8 @@ from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
+
+from angvel.instrument.regress.radiusprobe import IQR_PER_SD
 
 #: Bursts needed before a run is judged.
 MIN_BURSTS = 50
@@ -109,7 +123,11 @@ class ModelExpectation:
     σ_Ω/Ω (1 − the card's ``trust_quantile``), or None for a model without one — or of a
     simulated flow's estimates (:meth:`for_flow`); uncertain_n: the simulated estimates behind
     that rate (None: the card's, exact by definition); uncertain_source: where the rate comes
-    from (for the warning).
+    from (for the warning); radius: (low, high) px of the model's envelope of particle radii;
+    radius_probe: the card's :class:`~angvel.instrument.regress.radiusprobe.RadiusProbe`, or
+    None; radius_state: the per-run conditions the run's declared scene states
+    (:func:`~angvel.instrument.regress.radiusprobe.declared_state`; None: it draws some);
+    radius_spread: the sd of ln r of the model's scene's tracers (0 for one size).
     """
 
     model: str
@@ -121,6 +139,17 @@ class ModelExpectation:
     uncertain_n: int | None = None
     uncertain_source: str = "on its own scene"
     uncertain_by_snr: tuple[tuple[float, ...], tuple[float, ...]] | None = None
+    radius: tuple[float, float] | None = None
+    radius_probe: Any = None
+    radius_state: dict[str, float] | None = None
+    radius_spread: float = 0.0
+
+    def read_radius(self, features: np.ndarray) -> np.ndarray | None:
+        """The radius probe's readings of rows ``features`` (n, F), told the run's stated
+        conditions; None without a probe."""
+        if self.radius_probe is None:
+            return None
+        return self.radius_probe.read(features, self.radius_state)
 
     def expected_uncertain(self, peak_snr: float) -> float | None:
         """The rate of uncertain estimates a burst of this ``peak_snr`` expects from the card's
@@ -147,10 +176,15 @@ class ModelExpectation:
                        uncertain_source=f"for the stated {kind} flow, simulated")
 
     @classmethod
-    def from_card(cls, card: dict) -> "ModelExpectation":
+    def from_card(cls, card: dict, scene: Any = None) -> "ModelExpectation":
         """The expectation of a model card (an older card without an envelope: its scene's
-        noise σ as a one-point range)."""
+        noise σ as a one-point range) for a run of the declared ``scene`` (a
+        :class:`~angvel.instrument.sim.scene.Scene`; None: the card's own scene), which sets
+        the conditions the card's radius probe allows for. Raises ParameterError for a card
+        whose radius probe is malformed."""
         from angvel.instrument.regress.envelope import card_envelope
+        from angvel.instrument.regress.radiusprobe import RadiusProbe, declared_state, ln_radius_spread
+        from angvel.instrument.sim.scene import scene_from_dict
 
         # the run is judged against what the model was trained on: the training set's support
         # where the card has it, else (older cards) the per-estimate flags' quantile ranges
@@ -163,9 +197,18 @@ class ModelExpectation:
             return None
 
         try:
-            noise = pair(card_envelope(card)["ranges"].get("noise_std"))
-        except Exception:  # a card without a usable scene: the noise is not checked
-            noise = None
+            ranges = card_envelope(card)["ranges"]
+        except Exception:  # a card without a usable scene: the noise and radius are not checked
+            ranges = {}
+        noise = pair(ranges.get("noise_std"))
+        probe = radius = state = None
+        spread = 0.0
+        if "radius_probe" in card and pair(ranges.get("particle_radius")) is not None:
+            probe = RadiusProbe(card["radius_probe"])
+            radius = pair(ranges.get("particle_radius"))
+            own = scene_from_dict(card["scene"]["parameters"])
+            state = declared_state(scene if scene is not None else own)
+            spread = ln_radius_spread(own.nuisance.particle_radius)
         return cls(
             model=str(card.get("name", "model")),
             noise_std=noise,
@@ -175,14 +218,16 @@ class ModelExpectation:
             uncertain_rate=(1.0 - float(card["trust_quantile"])) if "trust_quantile" in card else None,
             uncertain_by_snr=(None if not table else
                               (tuple(float(e) for e in table["inner_edges"]), tuple(float(r) for r in table["rate"]))),
+            radius=radius, radius_probe=probe, radius_state=state, radius_spread=spread,
         )
 
 
 @dataclass(frozen=True)
 class BurstSummary:
     """What the run check needs of one accepted burst: noise σ (V), peak SNR, duration (s),
-    samples in the burst, whether its features were unlike the training set, and whether its
-    estimate was less certain than the model's trust limit."""
+    samples in the burst, whether its features were unlike the training set, whether its
+    estimate was less certain than the model's trust limit, and the radius probe's reading of
+    it (ln units; None without a probe)."""
 
     noise_sigma: float
     peak_snr: float
@@ -190,16 +235,21 @@ class BurstSummary:
     n_samples: int
     unlike: bool = False
     uncertain: bool = False
+    radius_reading: float | None = None
 
 
-def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain: bool = False) -> BurstSummary:
+def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain: bool = False,
+                  expect: ModelExpectation | None = None) -> BurstSummary:
     """The :class:`BurstSummary` of an accepted burst (a
-    :class:`~angvel.instrument.signal.analysis.BurstResult` with features)."""
+    :class:`~angvel.instrument.signal.analysis.BurstResult` with features), read by the radius
+    probe of ``expect`` when it has one."""
     b, f = result.burst, result.features
+    reading = None if expect is None else expect.read_radius(np.asarray(f)[None, :])
     return BurstSummary(
         noise_sigma=float(b.noise_sigma), peak_snr=float(f[feature_names.index("peak_snr")]),
         duration=float(f[feature_names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
         unlike=unlike, uncertain=uncertain,
+        radius_reading=None if reading is None else float(reading[0]),
     )
 
 
@@ -220,6 +270,7 @@ class RunCheck:
         self._marks: deque[tuple[int, ...]] = deque()
         self._counts = [0] * 5  # outside peak SNR, duration, samples; unlike; uncertain
         self._noise: list[float] = []  # the window's noise σ, sorted
+        self._readings: list[float] = []  # the window's radius readings, sorted
         self._expected: deque[float] = deque()  # each kept burst's expected rate of uncertain estimates
         self._p_sum = 0.0  # Σ p_i over the window
         self._pq_sum = 0.0  # Σ p_i (1 − p_i)
@@ -242,6 +293,8 @@ class RunCheck:
             for k, m in enumerate(self._marks.popleft()):
                 self._counts[k] -= m
             del self._noise[bisect.bisect_left(self._noise, float(old.noise_sigma))]
+            if old.radius_reading is not None:
+                del self._readings[bisect.bisect_left(self._readings, float(old.radius_reading))]
             if self._expected:
                 p = self._expected.popleft()
                 self._p_sum -= p
@@ -257,6 +310,8 @@ class RunCheck:
         for k, m in enumerate(marks):
             self._counts[k] += m
         bisect.insort(self._noise, float(burst.noise_sigma))
+        if burst.radius_reading is not None:
+            bisect.insort(self._readings, float(burst.radius_reading))
         self.seen += 1
         if self.warning is not None or len(self._bursts) < self.min_bursts:
             return None
@@ -296,6 +351,9 @@ class RunCheck:
             median = float(np.median([value(x) for x in self._bursts]))  # only for the message
             out.append(f"{100 * self._counts[k] / n:.0f} % of bursts have a {label} outside the model's training range "
                        f"{rng[0]:.3g}–{rng[1]:.3g} (median {median:.3g})")
+        radius = self._radius_problem()
+        if radius is not None:
+            out.append(radius)
         unlike = self._counts[3] / n
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
@@ -316,6 +374,29 @@ class RunCheck:
         return out
 
 
+    def _radius_problem(self) -> str | None:
+        """Why the window's tracers are unlike the model's (the median radius reading outside
+        :meth:`~angvel.instrument.regress.radiusprobe.RadiusProbe.expected_readings`), or None."""
+        e, rd = self.expect, self._readings
+        n = len(rd)
+        if e.radius_probe is None or e.radius is None or n < self.min_bursts:
+            return None
+        median = rd[n // 2] if n % 2 else 0.5 * (rd[n // 2 - 1] + rd[n // 2])
+        known = e.radius_state is not None
+        lo, hi = e.radius_probe.expected_readings(e.radius, known, n)
+        if not lo <= median <= hi:
+            size = e.radius_probe.radius_of(median, known)
+            return (f"the bursts' shapes read as tracers of about {size:.3g} px, "
+                    f"{'smaller' if median < lo else 'larger'} than the model's {e.radius[0]:.3g}–{e.radius[1]:.3g} px")
+        q1, q3 = rd[(n - 1) // 4], rd[(3 * (n - 1)) // 4]  # the window's quartiles (sorted)
+        spread = (q3 - q1) / IQR_PER_SD
+        most = e.radius_probe.max_spread(e.radius, e.radius_spread, known, n)
+        if spread > most:
+            return (f"the bursts' shapes vary more than tracers of the model's sizes make them (spread {spread:.3g} "
+                    f"of ln r against at most {most:.3g}): another beam or probe than the model's?")
+        return None
+
+
 class RunJudge:
     """The scene and run checks of one model over one run, applied to its estimates.
 
@@ -331,7 +412,7 @@ class RunJudge:
         from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS, FLAG_ENVELOPE, FLAG_RUN, FLAG_UNLIKE
 
         self.verdict = model.check_scene(scene)
-        self.check = RunCheck(ModelExpectation.from_card(model.card))
+        self.check = RunCheck(ModelExpectation.from_card(model.card, scene))
         self._scene_flags: tuple[str, ...] = () if self.verdict.inside else (FLAG_ENVELOPE,)
         self._run_flag = FLAG_RUN
         self._unlike = FLAG_UNLIKE
@@ -349,7 +430,7 @@ class RunJudge:
         from dataclasses import replace
 
         warning = self.check.add(burst_summary(result, self._names, self._unlike in estimate.flags,
-                                               self._uncertain in estimate.flags))
+                                               self._uncertain in estimate.flags, self.check.expect))
         extra = self._scene_flags + ((self._run_flag,) if self.warned else ())
         extra = tuple(f for f in extra if f not in estimate.flags)
         return (replace(estimate, flags=tuple(estimate.flags) + extra) if extra else estimate), warning
