@@ -49,6 +49,11 @@ def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_pat
     assert "train a model for this scene" in warned[0]
     summary = json.loads(out.read_text())
     assert summary["model"] == "default" and len(summary["model_sha256"]) == 64
+    tracers = summary["tracer_radius_px"]  # the bench's 20 px tracers scaled by the flow's change
+    if label == "radius -30%":
+        assert tracers < 17.6
+    elif label == "radius +30%":
+        assert tracers > 22.7
 
 
 @pytest.mark.slow

@@ -46,6 +46,8 @@ def test_the_virtual_bench_measures_a_solid_body_flow_by_default(tmp_path, share
     points = f["simulation"]["points"]
     assert len(points) >= 2 and points[0]["omega"] == 400.0 and all(p["n_transits"] == 300 for p in points)
     assert s["run_warning"] is None
+    # the bench's tracers are 20 px: the radius probe reads them inside the model's envelope
+    assert 17.6 < s["tracer_radius_px"] < 22.7 and "tracers read from the bursts' shapes" in text
     # which flags the flagged estimates carry, by name, in the JSON and on one printed line
     from angvel.instrument.acquire.results import FLAG_BITS
 

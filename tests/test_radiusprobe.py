@@ -240,3 +240,14 @@ def test_angvel_model_probe_refuses_a_set_it_cannot_fit_a_probe_on(tmp_path, cap
     assert main(["model", "probe", "--model", str(model), "--dataset", str(wide)]) == 2
     assert "make the set with --detector-scene paper-lab" in capsys.readouterr().err
     assert model.with_suffix(".json").read_text() == card_before  # nothing written
+
+
+def test_the_run_check_reports_the_tracer_radius_it_reads_once_it_has_enough_bursts():
+    rng = np.random.default_rng(9)
+    check = RunCheck(_expectation(), min_bursts=50)
+    _run(check, np.full(49, 21.0), rng)
+    assert check.tracer_radius() is None
+    _run(check, np.full(300, 21.0), rng)
+    assert check.tracer_radius() == pytest.approx(21.0, rel=0.02)
+    e = ModelExpectation(model="m", noise_std=None, peak_snr=None, duration=None, n_samples=None)
+    assert RunCheck(e).tracer_radius() is None

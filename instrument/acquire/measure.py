@@ -47,6 +47,7 @@ from angvel.instrument.acquire.session import LiveSession, recording_settings_fo
 from angvel.instrument.acquire.worker import MAX_REASONS, REASON_OTHER
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.aggregate import FlowAggregate, FlowOmega, ResponseCalibration
+from angvel.instrument.regress.runcheck import WINDOW
 from angvel.instrument.sim.stream import TransitTruth
 
 if TYPE_CHECKING:
@@ -437,6 +438,7 @@ class MeasureSummary:
     stopped_in_time: bool
     recent_true_omega: list[float | None] = field(default_factory=list)
     run_warning: str | None = None
+    tracer_radius_px: float | None = None
     model_identity: dict | None = None
     flow: FlowOmega | None = None
     flow_truth: dict | None = None
@@ -448,7 +450,9 @@ class MeasureSummary:
         latency, ``model`` and ``model_sha256`` (the model's card name and the SHA-256 of its
         .onnx file; null without a model), the Ω statistics over the unflagged estimates,
         ``flag_counts`` (how many flagged estimates carry each flag; one estimate may carry
-        several), the truth score on a simulated flow, the recording, errors and the exit status; ``flow``:
+        several), ``tracer_radius_px`` (the tracers' radius the model card's radius probe reads
+        from the run check's window; null without a probe), the truth score on a simulated flow,
+        the recording, errors and the exit status; ``flow``:
         the flow's Ω (:meth:`angvel.instrument.regress.aggregate.FlowOmega.to_json`: ``omega``,
         ``omega_mean``, ``omega_ci95``, ``n_estimates``, ``half_width_rel``, the weighted mean,
         χ², the estimates a ±1 % mean needs) with, on a simulated flow about one axis,
@@ -477,6 +481,7 @@ class MeasureSummary:
             "flagged": self.flagged, "flag_counts": dict(self.flag_counts), "truth": None, "recording": self.recording,
             "failure": self.failure, "recorder_error": self.recorder_error,
             "stopped_in_time": self.stopped_in_time, "run_warning": self.run_warning,
+            "tracer_radius_px": num(self.tracer_radius_px),
             "exit_status": self.exit_status,
             "flow": None if self.flow is None else {**self.flow.to_json(), **self.flow_checks(),
                                                     "include_flagged": self.include_flagged},
@@ -698,6 +703,7 @@ def summarize(
         stopped_in_time=stopped_in_time,
         recent_true_omega=[t for _, t in tally.recent] if score is not None else [],
         run_warning=p.get("run_warning"),
+        tracer_radius_px=p.get("tracer_radius_px"),
         model_identity=session.model_identity,
         flow=_flow_omega(session, tally, calibration, why, err),
         flow_truth=session.flow_truth,
@@ -880,6 +886,9 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
         lines.append(f"run FAILED: {s.failure}")
     if not s.stopped_in_time:
         lines.append("warning: the run did not stop within 2 s")
+    if s.tracer_radius_px is not None:
+        lines.append(f"tracers read from the bursts' shapes (the model's radius probe, last {WINDOW} bursts at most): "
+                     f"about {s.tracer_radius_px:.3g} px")
     if s.run_warning:
         lines.append(f"warning: {s.run_warning}")
     return "\n".join(lines)

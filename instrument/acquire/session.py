@@ -547,6 +547,7 @@ class LiveSession:
                 "lost_samples": st.lost_samples,
                 "predict_errors": st.predict_errors,
                 "run_warning": st.run_warning,
+                "tracer_radius_px": st.tracer_radius_px,
                 "latency_p50_s": lat[0] if lat else None,
                 "latency_p99_s": lat[1] if lat else None,
                 "latency_recent_p50_s": lat_recent[0] if lat_recent else None,

@@ -215,7 +215,9 @@ class ProcessingStats:
     lost_samples: the detector fell behind the ring; queued_fits: fits queued or running now;
     predict_errors: batches the predictor failed on; latency: result latencies
     (:class:`LatencyStats`); run_warning: the run-level check's warning (the run does not
-    look like the model's scene), or None.
+    look like the model's scene), or None; tracer_radius_px: the tracers' radius the model
+    card's radius probe reads from the run check's window (None without a probe or before
+    it has enough bursts).
     """
 
     samples: int = 0
@@ -232,6 +234,7 @@ class ProcessingStats:
     predict_errors: int = 0
     latency: LatencyStats = field(default_factory=LatencyStats)
     run_warning: str | None = None
+    tracer_radius_px: float | None = None
 
     def latency_percentiles(self, qs: tuple[float, ...] = (50.0, 99.0)) -> tuple[float, ...] | None:
         """Latency percentiles (s, ``qs`` in %) over every result of the run (±0.5 %), or None
@@ -589,6 +592,7 @@ class ProcessingWorker:
         if warning is not None:
             self.stats.run_warning = warning
             log.warning("%s", warning)
+        self.stats.tracer_radius_px = check.tracer_radius()
         if check.warning is not None and not r.flags & FLAG_BITS[FLAG_RUN]:
             return replace(r, flags=r.flags | FLAG_BITS[FLAG_RUN])
         return r

@@ -374,6 +374,16 @@ class RunCheck:
         return out
 
 
+    def tracer_radius(self) -> float | None:
+        """The tracers' radius (px) the radius probe reads from the window's median, once
+        :attr:`min_bursts` are read; None without a probe."""
+        e, rd = self.expect, self._readings
+        n = len(rd)
+        if e.radius_probe is None or n < self.min_bursts:
+            return None
+        median = rd[n // 2] if n % 2 else 0.5 * (rd[n // 2 - 1] + rd[n // 2])
+        return e.radius_probe.radius_of(median, e.radius_state is not None)
+
     def _radius_problem(self) -> str | None:
         """Why the window's tracers are unlike the model's (the median radius reading outside
         :meth:`~angvel.instrument.regress.radiusprobe.RadiusProbe.expected_readings`), or None."""
