@@ -95,3 +95,34 @@ def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path, shared_
     assert first["omega"] == 400.0 and first["n_transits"] == 300
     assert (first["n_estimates"], first["mean_estimate"], first["uncertain_fraction"]) == (
         own.n_estimates, pytest.approx(own.mean, rel=1e-12), pytest.approx(own.uncertain_fraction))
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason=(
+    "issue 11 open: an l = 3 beam on a flow about one axis is not recognised — its bursts read as "
+    "tracers of 16.9 px with a spread of 0.09 of ln r, inside the radius probe's bounds, and the flow's "
+    "Ω comes out 459 rad/s for 400 (models/README.md)"))
+def test_an_l3_beam_on_a_flow_about_one_axis_is_warned_about(tmp_path, shared_flow_cache_home):
+    """The l = 3 beam of the beyond panel under a solid-body flow at 400 rad/s, the rig declaring
+    the paper scene: the run check should warn; today it does not (the xfail's reason)."""
+    import os
+
+    scene_file = tmp_path / "flow.toml"
+    scene_file.write_text(scene_toml(BEYOND["l = 3"].to_dict()))
+    rig = tmp_path / "rig.toml"
+    rig.write_text(
+        '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
+        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
+        '[daq.options.flow]\nkind = "solid-body"\nomega = 400.0\n'
+        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
+    )
+    out = tmp_path / "summary.json"
+    proc = subprocess.run(
+        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
+         "--duration", "8", "--flow-calibration-transits", "300", "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+        env={**os.environ, "XDG_CACHE_HOME": str(shared_flow_cache_home)},  # its first point: test_measure_flow's
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
+    assert len(warned) == 1, proc.stderr[-3000:]
