@@ -26,28 +26,41 @@ BEYOND = {p.label: p.scene for p in load_panel("beyond")}
 DURATION_S = {"l = 3": 30}
 
 
-@pytest.mark.slow
-@pytest.mark.parametrize("label", list(BEYOND))
-def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_path, label):
+def measure_changed_bench(tmp_path, label: str, duration_s: float, stated_flow: bool = False,
+                          cache_home=None) -> tuple[list[str], dict]:
+    """``angvel measure`` of the simulated DAQ showing the beyond panel's ``label`` scene (under a
+    solid-body flow at 400 rad/s, stated, with ``stated_flow``) while the rig declares the
+    paper scene and the default model: the run-check warning lines and the JSON summary."""
+    import os
+
     scene_file = tmp_path / "flow.toml"
     scene_file.write_text(scene_toml(BEYOND[label].to_dict()))
     rig = tmp_path / "rig.toml"
+    flow = '[daq.options.flow]\nkind = "solid-body"\nomega = 400.0\n' if stated_flow else ""
     rig.write_text(
         '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
-        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
+        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n{flow}'
         '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
     )
     out = tmp_path / "summary.json"
+    args = ["--flow-calibration-transits", "300"] if stated_flow else []
+    env = None if cache_home is None else {**os.environ, "XDG_CACHE_HOME": str(cache_home)}
     proc = subprocess.run(
         [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
-         "--duration", str(DURATION_S.get(label, 8)), "--json", str(out)],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
+         "--duration", str(duration_s), *args, "--json", str(out)],
+        cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env,
     )
     assert proc.returncode == 0, proc.stdout + proc.stderr
     warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
     assert len(warned) == 1, f"{label}: {proc.stderr[-3000:]}"
+    return warned, json.loads(out.read_text())
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("label", list(BEYOND))
+def test_measure_warns_once_on_a_flow_beyond_the_default_models_envelope(tmp_path, label):
+    warned, summary = measure_changed_bench(tmp_path, label, DURATION_S.get(label, 8))
     assert "train a model for this scene" in warned[0]
-    summary = json.loads(out.read_text())
     assert summary["model"] == "default" and len(summary["model_sha256"]) == 64
     tracers = summary["tracer_radius_px"]  # the bench's 20 px tracers scaled by the flow's change
     if label == "radius -30%":
@@ -61,29 +74,10 @@ def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path, shared_
     """A solid-body flow measured with noise × 6 while the rig declares the paper scene: the
     stated flow is simulated as declared (the analysis scene with the flow's axis and Ω, not
     the simulated DAQ's noise), so the run check expects the declared flow's share of uncertain
-    estimates — and still warns about this run."""
-    import os
-
-    scene_file = tmp_path / "flow.toml"
-    scene_file.write_text(scene_toml(BEYOND["noise x6"].to_dict()))
-    rig = tmp_path / "rig.toml"
-    rig.write_text(
-        '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
-        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
-        '[daq.options.flow]\nkind = "solid-body"\nomega = 400.0\n'
-        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
-    )
-    out = tmp_path / "summary.json"
-    proc = subprocess.run(
-        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
-         "--duration", "8", "--flow-calibration-transits", "300", "--json", str(out)],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "XDG_CACHE_HOME": str(shared_flow_cache_home)},  # its first point: test_measure_flow's
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
-    assert len(warned) == 1, proc.stderr[-3000:]
-    first = json.loads(out.read_text())["flow"]["simulation"]["points"][0]
+    estimates — and still warns about this run. (The flow's first point is test_measure_flow's,
+    from the shared cache.)"""
+    _, summary = measure_changed_bench(tmp_path, "noise x6", 8, stated_flow=True, cache_home=shared_flow_cache_home)
+    first = summary["flow"]["simulation"]["points"][0]
     # the point is the declared scene's (paper noise): the same as simulating it here
     from angvel.instrument.regress.flowcal import FlowSimulation
     from angvel.instrument.regress.runtime import resolve_model
@@ -105,24 +99,4 @@ def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path, shared_
 def test_an_l3_beam_on_a_flow_about_one_axis_is_warned_about(tmp_path, shared_flow_cache_home):
     """The l = 3 beam of the beyond panel under a solid-body flow at 400 rad/s, the rig declaring
     the paper scene: the run check should warn; today it does not (the xfail's reason)."""
-    import os
-
-    scene_file = tmp_path / "flow.toml"
-    scene_file.write_text(scene_toml(BEYOND["l = 3"].to_dict()))
-    rig = tmp_path / "rig.toml"
-    rig.write_text(
-        '[rig]\nname = "changed bench"\n[daq]\ndriver = "sim-serial"\nrate_hz = 100000.0\n'
-        f'[daq.options]\nscene = "{scene_file}"\nseed = 11\npaced = true\n'
-        '[daq.options.flow]\nkind = "solid-body"\nomega = 400.0\n'
-        '[analysis]\nscene = "paper"\npreset = "fast"\nmodel = "default"\n'
-    )
-    out = tmp_path / "summary.json"
-    proc = subprocess.run(
-        [sys.executable, "-m", "angvel.instrument.acquire.commands", "measure", "--rig", str(rig),
-         "--duration", "8", "--flow-calibration-transits", "300", "--json", str(out)],
-        cwd=tmp_path, capture_output=True, text=True, timeout=300,
-        env={**os.environ, "XDG_CACHE_HOME": str(shared_flow_cache_home)},  # its first point: test_measure_flow's
-    )
-    assert proc.returncode == 0, proc.stdout + proc.stderr
-    warned = [ln for ln in proc.stderr.splitlines() if "does not look like the scene" in ln]
-    assert len(warned) == 1, proc.stderr[-3000:]
+    measure_changed_bench(tmp_path, "l = 3", 8, stated_flow=True, cache_home=shared_flow_cache_home)
