@@ -2,21 +2,21 @@
 
 A particle of radius r blurs the petal pattern it crosses (the collected power is the field
 integrated over the disc, paper Eq. 1), so a burst's shape on its own time scale — the
-regressor's ``shape_*`` inputs and its durations — carries r. One burst reads r poorly (about
-12 % in r on the paper probe): the blur of a 20 px disc is a small change of a pattern 94 px
-wide, and the orbit's geometry and the beam's imperfections move the shape as much. A run reads
-it well: its median over hundreds of bursts averages the per-burst scatter away, and what
-remains is the probe's bias for the run's geometry and beam. That tells tracers 30 % off the
-model's size from tracers inside its envelope, which no per-estimate flag can: such bursts look
-like bursts of other orbits of the model's own scene (issue 11).
+regressor's ``shape_*`` inputs and its durations — carries r. One burst reads r poorly (to 10 %
+on the paper probe, 9.6 % told the run's conditions): the blur of a 20 px disc is a small change
+of a pattern 94 px wide, and the orbit's geometry and the beam's imperfections move the shape as
+much. A run reads it well: its median over hundreds of bursts averages the per-burst scatter
+away, and what remains is the probe's bias for the run's geometry and beam. That tells tracers
+30 % off the model's size from tracers inside its envelope, which no per-estimate flag can: such
+bursts look like bursts of other orbits of the model's own scene (issue 11).
 
 **The probe** (:func:`train_radius_probe`, the ``train`` extra) is a small network — the
 regressor's input transform on :data:`DURATION_INPUTS` and the ``shape_*`` inputs, then two
 hidden ReLU layers of :data:`HIDDEN` and one output — fitted by least squares to ln r on a
 training set whose radii span much more than any envelope (the ``paper-lab-radius-probe``
 scene: log-uniform 13–31 px, every other nuisance as ``paper-lab``), so that its response at an
-envelope's edges and beyond is measured, not extrapolated (a linear fit read one burst to
-36 %, the network to 12 %). The beam's imperfections move a burst's shape as a radius does (a
+envelope's edges and beyond is measured, not extrapolated (a ridge regression on the inputs
+and their products read one burst to 36 %, the network to 10 %). The beam's imperfections move a burst's shape as a radius does (a
 pedestal fills the gaps between petals as a larger disc would; a wider waist is a smaller disc
 relative to the beam), so the probe is also told the run's per-run conditions
 (:data:`STATE_COLUMNS`) where the run's declared scene fixes them: each condition enters as
