@@ -119,21 +119,16 @@ def declared_state(scene: Any) -> dict[str, float] | None:
     :class:`~angvel.instrument.sim.scene.Scene`) states: name → value when the scene fixes
     every one of them (no per-run nuisance drawn; pixel snap 0 or 1), else None (the probe is
     then told none)."""
-    from angvel.instrument.sim.nuisance import RUN_KEYS, NominalValues
+    from angvel.instrument.sim.nuisance import RUN_KEYS, ConditionDrawer, NominalValues
 
     n = scene.nuisance
     drawn = [k for k in RUN_KEYS if getattr(n, k) is not None and not getattr(n, k).is_fixed]
     snap = n.pixel_snap.envelope()[0] if n.pixel_snap is not None else None
     if drawn or (snap is not None and 0.0 < snap < 1.0):  # a snap probability: each run is drawn
         return None
-    nom = NominalValues.of_scene(scene)
-    out = {"noise_std": nom.noise_std, "gain": nom.gain, "offset": nom.offset, "waist": 1.0, "imbalance": 1.0,
-           "phase_error": 0.0, "ellipticity": 1.0, "pedestal": 0.0, "pixel_snap": float(nom.pixel_snap)}
-    for k in RUN_KEYS:
-        d = getattr(n, k)
-        if d is not None:  # a fixed distribution: its one value
-            v = float(d.envelope()[0])
-            out[k] = v * nom.gain if k == "gain" else v
+    # every per-run distribution is a single value: the run the simulator draws is that one
+    # (the generator only picks an ellipse's angle, which the probe is not told)
+    out = ConditionDrawer(n, NominalValues.of_scene(scene)).draw_run(np.random.default_rng(0))
     if out["noise_std"] <= 0:
         return None  # a noiseless scene has no ln σ: the probe is told nothing
     return {k: float(out[k]) for k in STATE_NAMES}
@@ -286,7 +281,7 @@ class RadiusProbe:
         return self.response(lo, known) - margin, self.response(hi, known) + margin
 
 
-def _tertile_cells(c: np.ndarray, n_bins: int) -> np.ndarray:
+def _quantile_cells(c: np.ndarray, n_bins: int) -> np.ndarray:
     edges = np.quantile(c, np.arange(1, n_bins) / n_bins)
     return np.searchsorted(edges, c, side="right")
 
@@ -295,13 +290,13 @@ def bias_cells(D: np.ndarray, R: np.ndarray, omega: np.ndarray, state: np.ndarra
     """The cells of the bias bound (module docstring) as boolean masks: the 27 of the D, R and
     |Ω| tertiles, and the deciles of each varying column of ``state`` (n, K) (the two values of
     a 0/1 column)."""
-    geo = (_tertile_cells(D, CELL_BINS) * CELL_BINS + _tertile_cells(R, CELL_BINS)) * CELL_BINS \
-        + _tertile_cells(np.abs(omega), CELL_BINS)
+    geo = (_quantile_cells(D, CELL_BINS) * CELL_BINS + _quantile_cells(R, CELL_BINS)) * CELL_BINS \
+        + _quantile_cells(np.abs(omega), CELL_BINS)
     cells = [geo == g for g in np.unique(geo)]
     for k in range(state.shape[1]):
         col = state[:, k]
         if np.ptp(col) > 0:
-            t = _tertile_cells(col, CONDITION_BINS) if np.unique(col).size > 2 else (col > col.min()).astype(int)
+            t = _quantile_cells(col, CONDITION_BINS) if np.unique(col).size > 2 else (col > col.min()).astype(int)
             cells += [t == g for g in np.unique(t)]
     return cells
 

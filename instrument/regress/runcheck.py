@@ -84,6 +84,13 @@ BINOMIAL_Z = 6.0
 SNR_BINS = 10
 
 
+def _sorted_median(values: list[float]) -> float:
+    """The median of a non-empty list kept sorted."""
+    n = len(values)
+    mid = n // 2
+    return values[mid] if n % 2 else 0.5 * (values[mid - 1] + values[mid])
+
+
 def uncertain_rate_table(peak_snr: np.ndarray, uncertain: np.ndarray, n_bins: int = SNR_BINS) -> dict:
     """The card's ``uncertain_by_snr``: of validation bursts with peak SNR ``peak_snr`` and
     ``uncertain`` (σ_Ω/Ω above the trust limit), the rate per bin of ln(peak SNR) — ``n_bins``
@@ -333,8 +340,7 @@ class RunCheck:
         out = []
         e = self.expect
         if e.noise_std is not None:
-            mid = n // 2
-            sigma = self._noise[mid] if n % 2 else 0.5 * (self._noise[mid - 1] + self._noise[mid])
+            sigma = _sorted_median(self._noise)
             lo, hi = e.noise_std
             if sigma > hi * (1 + NOISE_TOLERANCE):
                 out.append(f"noise σ {sigma:.3g} V is {sigma / hi:.1f} × the top of the model's range {lo:.3g}–{hi:.3g} V")
@@ -381,7 +387,7 @@ class RunCheck:
         n = len(rd)
         if e.radius_probe is None or n < self.min_bursts:
             return None
-        median = rd[n // 2] if n % 2 else 0.5 * (rd[n // 2 - 1] + rd[n // 2])
+        median = _sorted_median(rd)
         return e.radius_probe.radius_of(median, e.radius_state is not None)
 
     def _radius_problem(self) -> str | None:
@@ -391,7 +397,7 @@ class RunCheck:
         n = len(rd)
         if e.radius_probe is None or e.radius is None or n < self.min_bursts:
             return None
-        median = rd[n // 2] if n % 2 else 0.5 * (rd[n // 2 - 1] + rd[n // 2])
+        median = _sorted_median(rd)
         known = e.radius_state is not None
         lo, hi = e.radius_probe.expected_readings(e.radius, known, n)
         if not lo <= median <= hi:
