@@ -300,8 +300,12 @@ def _analyze_signal_file(args: argparse.Namespace, name: str, out: Path, pool, d
     version = FeatureSchema.from_id(model.card["schema"]).version if model is not None else 1
     schema = FeatureSchema(slots=scene.fit_slots, version=version)
     judge = None
+    stated = None  # the run conditions --scene states, for a model told them
     if model is not None:
+        from angvel.instrument.regress.conditions import declared_conditions
         from angvel.instrument.regress.runcheck import RunJudge
+
+        stated = declared_conditions(scene) if model.conditions is not None else None
 
         judge = RunJudge(model, scene.with_fs(fs), schema.names)  # fixed parts (probe, rate) must match
         if model.card["schema"] != schema.id:
@@ -332,7 +336,7 @@ def _analyze_signal_file(args: argparse.Namespace, name: str, out: Path, pool, d
         if model is not None and accepted:
             sets = [np.vstack([r.features, *r.reparam_features]) for r in accepted]
             n = [r.burst.core_stop - r.burst.core_start for r in accepted]
-            estimates = dict(zip(map(id, accepted), model.estimate(sets, n)))
+            estimates = dict(zip(map(id, accepted), model.estimate(sets, n, state=stated)))
         for r in batch:
             rec = r.to_json(fs)
             rec["schema"] = schema.id

@@ -20,6 +20,7 @@ from angvel.instrument.acquire.results import flag_bits
 from angvel.instrument.regress.runcheck import ModelExpectation, RunCheck
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.envelope import EnvelopeVerdict
+from angvel.instrument.regress.conditions import declared_conditions
 from angvel.instrument.regress.library import named_model_path, user_model_dir
 from angvel.instrument.regress.runtime import FLAG_ENVELOPE, BUNDLED, OmegaModel, resolve_model
 from angvel.instrument.sim.scene import Scene
@@ -90,6 +91,7 @@ class ModelPredictor:
         self.schema_id: str = str(model.card["schema"])
         self._scene_flags = 0  # bits every estimate carries (the run's scene outside the envelope)
         self._scene: Scene | None = None  # the run's declared scene (None: the model's own)
+        self._state: dict[str, float] | None = None  # the conditions it states (model told them)
         #: The run-level check of this run (:mod:`angvel.instrument.regress.runcheck`); the
         #: live worker feeds it every estimated burst and flags the rest of a run it warns about.
         self.run_check = RunCheck(ModelExpectation.from_card(model.card))
@@ -115,7 +117,9 @@ class ModelPredictor:
         With the ``scene`` itself (at the DAQ's sample rate) the envelope rule applies
         (:mod:`angvel.instrument.regress.envelope`): ModelMismatchError when its fixed parts
         (probe, grid, rate) differ; when it leaves the model's envelope, every later estimate
-        is flagged ``scene outside the model's envelope`` and the verdict says why. With only
+        is flagged ``scene outside the model's envelope`` and the verdict says why; a model told
+        a run's conditions is told from then on what the scene fixes
+        (:func:`~angvel.instrument.regress.conditions.declared_conditions`). With only
         its content hash (an older recording), the hash must be the model's scene's.
         """
         if scene is None:
@@ -123,6 +127,7 @@ class ModelPredictor:
             return None
         verdict = self.model.check_scene(scene)
         self._scene = scene
+        self._state = declared_conditions(scene) if self.model.conditions is not None else None
         self.run_check = RunCheck(ModelExpectation.from_card(self.model.card, scene))  # a new run
         self._scene_flags = 0 if verdict.inside else flag_bits([FLAG_ENVELOPE])
         if not verdict.inside:
@@ -149,7 +154,7 @@ class ModelPredictor:
         extra = reparam if reparam is not None else [()] * x.shape[0]
         sets = [np.vstack([row, *more]) if len(more) else row[None, :] for row, more in zip(x, extra)]
         counts = None if n_samples is None else [int(n) for n in n_samples]
-        est = self.model.estimate(sets, counts)
+        est = self.model.estimate(sets, counts, state=self._state)
         return {
             "omega": np.array([e.omega for e in est], dtype=np.float64),
             "omega_std": np.array([e.omega_std for e in est], dtype=np.float64),

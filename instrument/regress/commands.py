@@ -54,7 +54,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     ts = combine_training_sets(sets, args.dataset)
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
                       members=args.members, hidden=args.hidden, batch=args.batch,
-                      lr_schedule=args.lr_schedule,
+                      lr_schedule=args.lr_schedule, conditions=args.conditions,
                       log=None if args.quiet else lambda s: print(s, file=sys.stderr))
     out = Path(args.out)
     command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -71,6 +71,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
     ``fig5.png`` in ``--out``; several: one folder per model plus ``comparison.json`` and
     ``fig5-comparison.png``. Raises ModelMismatchError for a model that cannot be evaluated
     here (another scene, a training seed, a training range that does not cover the scene's)."""
+    from angvel.instrument.regress.conditions import declared_conditions
     from angvel.instrument.regress.card import write_card
     from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
     from angvel.instrument.regress.errors import ModelMismatchError
@@ -122,7 +123,7 @@ def cmd_evaluate(args: argparse.Namespace) -> int:
         build_dataset(DatasetSpec(args.scene, args.n_bursts, args.seed, 250, train["preset"], train["n_reparam"],
                                   schema.version), data, workers=args.workers, scheduler=scheduler)
         heldout = load_dataset(data)
-        report = evaluate_model(model, heldout)
+        report = evaluate_model(model, heldout, declared_conditions(scene))
         if not args.no_limit:
             attach_limit(report, heldout_limit(heldout, scene))
         report["heldout"] = {"file": data.name, "seed": args.seed, "n_bursts": args.n_bursts}
@@ -352,6 +353,10 @@ def add_subcommands(sub, float_type) -> None:
     t.add_argument("--parameterizations", type=int, default=None, metavar="N",
                    help="train on the first N parameterizations of each burst only (sets made with more "
                         "are cut to N, so sets of --reparam 3 and 1 combine; default: all)")
+    t.add_argument("--conditions", action="store_true",
+                   help="default arch: tell the network each transit's per-run conditions (noise, gain, offset, "
+                        "beam imperfections, pixel snap; the sets must store them), so that a run's scene that "
+                        "fixes them gives estimates for that run rather than for the mixture of all runs")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train, command_line="angvel train …")

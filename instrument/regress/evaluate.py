@@ -144,11 +144,13 @@ class BurstEstimates:
     flags: tuple = ()
 
 
-def estimate_bursts(model: OmegaModel, ts: TrainingSet) -> BurstEstimates:
-    """Every burst of ``ts`` estimated by ``model`` from all its parameterizations."""
+def estimate_bursts(model: OmegaModel, ts: TrainingSet, state: dict[str, float] | None = None) -> BurstEstimates:
+    """Every burst of ``ts`` estimated by ``model`` from all its parameterizations, told the
+    run's stated conditions ``state`` (:func:`~angvel.instrument.regress.conditions.declared_conditions`
+    of the run's scene; None: nothing)."""
     ids, first = np.unique(ts.burst, return_index=True)
     sets = [ts.features[ts.burst == i] for i in ids]
-    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first])
+    est = model.estimate(sets, n_samples=[int(ts.core_samples[j]) for j in first], state=state)
     reasons: dict[str, int] = {}
     for e in est:
         for f in e.flags:
@@ -254,14 +256,15 @@ def heldout_scale(ts: TrainingSet) -> float:
     return fig5_scale(fs) if fs else 1.0
 
 
-def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
+def evaluate_model(model: OmegaModel, ts: TrainingSet, state: dict[str, float] | None = None) -> dict:
     """The Fig. 5 report of ``model`` on the held-out set ``ts`` (a plain dict): the metrics
     over every estimated burst, and under ``trusted`` the same over the estimates without a
     flag (what the instrument reports as trustworthy), with the fraction of transits they are
     and how their mean error moves with the geometry (:func:`geometry_response`);
     under ``single_parameterization`` both again from each burst's first parameterization
-    alone (what a live run with one fit per burst gets)."""
-    b = estimate_bursts(model, ts)
+    alone (what a live run with one fit per burst gets). ``state``: the run's stated conditions
+    (:func:`estimate_bursts`)."""
+    b = estimate_bursts(model, ts, state)
     ids, first, sets, pred, sd, flagged, true, reasons = (
         b.ids, b.first, b.sets, b.pred, b.sd, b.flagged, b.true, b.reasons)
     k = heldout_scale(ts)
@@ -270,7 +273,7 @@ def evaluate_model(model: OmegaModel, ts: TrainingSet) -> dict:
     trusted["fraction_of_transits"] = float(ok.sum() / max(ts.n_transits, 1))
     trusted["geometry"] = geometry_response(pred[ok], true[ok], ts.D[first][ok], ts.phi[first][ok])
     # One parameterization per burst, as the live path fits with a preset of n_reparam = 1.
-    one = model.estimate([f[:1] for f in sets], n_samples=[int(ts.core_samples[j]) for j in first])
+    one = model.estimate([f[:1] for f in sets], n_samples=[int(ts.core_samples[j]) for j in first], state=state)
     p1 = np.array([e.omega for e in one])
     s1 = np.array([e.omega_std for e in one])
     ok1 = np.array([not e.flags for e in one], dtype=bool)

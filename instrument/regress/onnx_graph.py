@@ -69,11 +69,15 @@ def build_onnx(
     r_scale: float,
     std_calibration: float = 1.0,
     metadata: dict[str, str] | None = None,
+    n_extra: int = 0,
 ):
     """The ONNX ModelProto of the regressor (see the module docstring).
 
     omega_scale, r_scale: the "mse" head predicts Ω/omega_scale and R/r_scale; the "gaussian"
-    head predicts R/r_scale in its third output.
+    head predicts R/r_scale in its third output. With ``n_extra`` > 0 the graph has a second
+    input ``extra`` (float32, [N, n_extra], already scaled: the run's stated conditions,
+    :mod:`angvel.instrument.regress.conditions`) appended to the transformed features before
+    the members.
     """
     import onnx
     from onnx import TensorProto, helper, numpy_helper
@@ -88,9 +92,15 @@ def build_onnx(
         return name
 
     _transform_nodes(const, nodes, transform, "features", "z")
+    inputs = [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_feat])]
+    src = "z"
+    if n_extra:
+        inputs.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, ["N", int(n_extra)]))
+        nodes.append(helper.make_node("Concat", ["z", "extra"], ["z_all"], axis=1))
+        src = "z_all"
     outs = []
     for m, mw in enumerate(members):
-        h = _mlp_nodes(const, nodes, mw, "z", f"m{m}_")
+        h = _mlp_nodes(const, nodes, mw, src, f"m{m}_")
         nodes.append(helper.make_node("Unsqueeze", [h, const("ax0", np.array([0], dtype=np.int64)) if m == 0 else "ax0"], [f"m{m}_out"]))
         outs.append(f"m{m}_out")
     # int64 axes initializer must not be float32
@@ -148,7 +158,7 @@ def build_onnx(
     graph = helper.make_graph(
         nodes,
         "angvel_omega_regressor",
-        [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_feat])],
+        inputs,
         [helper.make_tensor_value_info(n, TensorProto.FLOAT, ["N"]) for n in ("omega", "omega_std", "R")],
         initializer=inits,
     )

@@ -38,6 +38,7 @@ import numpy as np
 
 from angvel.instrument.errors import AngvelError, ParameterError, SceneError
 from angvel.instrument.regress.errors import ModelMismatchError
+from angvel.instrument.regress.conditions import declared_conditions
 from angvel.instrument.regress.evaluate import agg_pyplot, estimate_bursts, fig5_metrics
 from angvel.instrument.regress.runtime import OmegaModel
 from angvel.instrument.signal.features import FeatureSchema
@@ -233,11 +234,13 @@ def evaluate_on_set(model: OmegaModel, ts, scene: Any = None) -> dict:
     of a run declaring ``scene`` (None: the model's own), with the run-level check as a run
     analysed offline gets it: when the run check warns (``run_warning``), every estimate carries
     ``run unlike the model's scene``. The metrics with the per-estimate flags alone are under
-    ``per_estimate``; ``tracer_radius_read`` is the radius (px) the card's radius probe reads
+    ``per_estimate``; a model told a run's conditions is told what ``scene`` fixes
+    (:func:`~angvel.instrument.regress.conditions.declared_conditions`); ``tracer_radius_read`` is the radius (px) the card's radius probe reads
     from the run's bursts (None without a probe)."""
     from angvel.instrument.regress.runtime import FLAG_RUN
 
-    b = estimate_bursts(model, ts)
+    state = None if scene is None else declared_conditions(scene)
+    b = estimate_bursts(model, ts, state)
     out = panel_metrics(b.pred, b.sd, b.true, b.flagged, ts.n_transits)
     out["flag_counts"] = dict(b.reasons)
     out["fit_acceptance"] = ts.acceptance

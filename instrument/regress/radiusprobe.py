@@ -64,6 +64,12 @@ from typing import Any
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.conditions import (
+    CONDITION_NAMES,
+    CONDITIONS,
+    ConditionInputs,
+    declared_conditions,
+)
 
 #: The regressor inputs the probe reads besides the ``shape_*`` ones. Not the peak SNR (it
 #: moves with gain and noise as much as with r²) nor the fit's quality inputs (they move with
@@ -88,11 +94,9 @@ IQR_PER_SD = 1.349
 #: Standard error of the interquartile sd of n normal draws, relative, times √n.
 IQR_SD_RELATIVE_SE = 1.166
 #: Per-run conditions of the truth table the probe may be told, and the transform of each
-#: (ln for the factors, the value for the rest).
-STATE_COLUMNS = (("noise_std", "ln"), ("gain", "ln"), ("offset", "value"), ("waist", "value"),
-                 ("imbalance", "ln"), ("phase_error", "value"), ("ellipticity", "value"),
-                 ("pedestal", "value"), ("pixel_snap", "value"))
-STATE_NAMES = tuple(n for n, _ in STATE_COLUMNS)
+#: (:data:`~angvel.instrument.regress.conditions.CONDITIONS`, shared with the Ω model).
+STATE_COLUMNS = CONDITIONS
+STATE_NAMES = CONDITION_NAMES
 
 
 def probe_columns(feature_names: list[str] | tuple[str, ...]) -> list[int]:
@@ -105,33 +109,13 @@ def probe_columns(feature_names: list[str] | tuple[str, ...]) -> list[int]:
     return idx
 
 
-def _transformed(values: np.ndarray) -> np.ndarray:
-    """(n, K) condition values → their transforms (:data:`STATE_COLUMNS`)."""
-    v = np.array(values, dtype=np.float64, copy=True)
-    for k, (_, how) in enumerate(STATE_COLUMNS):
-        if how == "ln":
-            v[:, k] = np.log(v[:, k])
-    return v
-
-
 def declared_state(scene: Any) -> dict[str, float] | None:
     """The per-run conditions (:data:`STATE_NAMES`) a run of ``scene`` (a
     :class:`~angvel.instrument.sim.scene.Scene`) states: name → value when the scene fixes
-    every one of them (no per-run nuisance drawn; pixel snap 0 or 1), else None (the probe is
-    then told none)."""
-    from angvel.instrument.sim.nuisance import RUN_KEYS, ConditionDrawer, NominalValues
-
-    n = scene.nuisance
-    drawn = [k for k in RUN_KEYS if getattr(n, k) is not None and not getattr(n, k).is_fixed]
-    snap = n.pixel_snap.envelope()[0] if n.pixel_snap is not None else None
-    if drawn or (snap is not None and 0.0 < snap < 1.0):  # a snap probability: each run is drawn
-        return None
-    # every per-run distribution is a single value: the run the simulator draws is that one
-    # (the generator only picks an ellipse's angle, which the probe is not told)
-    out = ConditionDrawer(n, NominalValues.of_scene(scene)).draw_run(np.random.default_rng(0))
-    if out["noise_std"] <= 0:
-        return None  # a noiseless scene has no ln σ: the probe is told nothing
-    return {k: float(out[k]) for k in STATE_NAMES}
+    every one of them (:func:`~angvel.instrument.regress.conditions.declared_conditions`), else
+    None (the probe is then told none: its bounds are measured for those two cases)."""
+    state = declared_conditions(scene)
+    return state if len(state) == len(STATE_NAMES) else None
 
 
 def ln_radius_spread(dist: Any) -> float:
@@ -183,6 +167,7 @@ class RadiusProbe:
         k = len(STATE_COLUMNS)
         if self.state_mean.shape != (k,) or self.state_std.shape != (k,) or not np.all(self.state_std > 0):
             raise ParameterError(f"the card's radius probe needs {k} positive condition scales")
+        self._inputs = ConditionInputs(self.state_mean, self.state_std)
         for c, v in self.cases.items():
             at, curve = v["at"], v["curve"]
             if (at.ndim != 1 or at.shape != curve.shape or at.size < 2 or np.any(np.diff(at) <= 0)
@@ -204,18 +189,11 @@ class RadiusProbe:
         """The (n, 2K) condition inputs: (standardized value × known, known) per condition of
         ``state`` (name → value; None: none known). Raises ParameterError for a state that
         lacks a condition or holds a value whose transform is not finite."""
-        k = len(STATE_COLUMNS)
-        if state is None:
-            return np.zeros((n, 2 * k))
-        missing = [c for c in STATE_NAMES if c not in state]
-        if missing:
-            raise ParameterError(f"a stated run needs every condition, {missing} missing")
-        with np.errstate(divide="ignore", invalid="ignore"):
-            v = _transformed(np.array([[state[c] for c in STATE_NAMES]]))[0]
-        if not np.all(np.isfinite(v)):
-            raise ParameterError(f"conditions {state} have no finite transform (a factor of 0?)")
-        row = np.concatenate([(v - self.state_mean) / self.state_std, np.ones(k)])
-        return np.repeat(row[None, :], n, axis=0)
+        if state is not None:
+            missing = [c for c in STATE_NAMES if c not in state]
+            if missing:
+                raise ParameterError(f"a stated run needs every condition, {missing} missing")
+        return self._inputs.rows(state, n)
 
     def read(self, features: np.ndarray, state: dict[str, float] | None = None) -> np.ndarray:
         """The probe's reading (ln units, on the response line of its case) of each row of
@@ -349,14 +327,12 @@ def train_radius_probe(ts: Any, rng: np.random.Generator, max_epochs: int = 200,
     transform = FeatureTransform.fit(x[train], mask[cols], eps[cols])
     z = transform.apply(x)
     raw_state = np.stack([ts.conditions[c] for c in STATE_NAMES], axis=1)
-    state = _transformed(raw_state)
-    s_mean, s_std = state[train].mean(axis=0), state[train].std(axis=0)
-    s_std = np.where(s_std > 1e-12, s_std, 1.0)  # a condition the set does not vary
-    s_z = (state - s_mean) / s_std
+    inputs = ConditionInputs.fit(raw_state[train])
+    s_mean, s_std = inputs.mean, inputs.std
     k = len(STATE_COLUMNS)
 
     def with_mask(rows: np.ndarray, known: np.ndarray) -> np.ndarray:
-        return np.hstack([z[rows], s_z[rows] * known, known])
+        return np.hstack([z[rows], inputs.masked(raw_state[rows], known)])
 
     def tripled(rows: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         m = int(rows.sum())

@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.conditions import ConditionInputs
 from angvel.instrument.regress.envelope import EnvelopeVerdict, FeatureDensity, check_scene_against_card
 from angvel.instrument.regress.errors import ModelError, ModelMismatchError
 from angvel.instrument.regress.onnx_graph import FeatureTransform
@@ -96,9 +97,23 @@ class OmegaModel:
         except Exception as exc:  # onnxruntime raises its own exception types for bad files
             raise ModelError(f"model file {str(self.path)!r} is corrupt or truncated: {exc}") from exc
         outs = [o.name for o in self._session.get_outputs()]
-        if outs != ["omega", "omega_std", "R"] or [i.name for i in self._session.get_inputs()] != ["features"]:
-            raise ModelError(f"model file {str(self.path)!r} has inputs/outputs {outs}, not an angvel Ω model")
+        ins = [i.name for i in self._session.get_inputs()]
+        if outs != ["omega", "omega_std", "R"] or ins not in (["features"], ["features", "extra"]):
+            raise ModelError(f"model file {str(self.path)!r} has inputs {ins} and outputs {outs}, not an angvel Ω model")
         self.n_features = int(self._session.get_inputs()[0].shape[1])
+        #: How the model is told a run's stated conditions (None: a model that is not).
+        self.conditions: ConditionInputs | None = None
+        if ins == ["features", "extra"]:
+            try:
+                self.conditions = ConditionInputs.from_card(self.card["conditions"])
+            except (KeyError, ParameterError) as exc:
+                raise ModelError(f"model file {str(self.path)!r} is told a run's conditions, but its card's "
+                                 f"'conditions' table is missing or malformed: {exc}") from exc
+            width = self._session.get_inputs()[1].shape[1]
+            if width != self.conditions.width:
+                raise ModelError(f"model file {str(self.path)!r} takes {width} condition inputs, its card "
+                                 f"describes {self.conditions.width}")
+        self._extra_rows: dict = {}
         self.density: FeatureDensity | None = None
         self._density_transform: FeatureTransform | None = None
         if "feature_density" in self.card:
@@ -151,9 +166,27 @@ class OmegaModel:
                 f"(hash {str(want)[:12]}…), the data is from scene {scene_name!r} (hash {scene_hash[:12]}…)"
             )
 
-    def predict_rows(self, features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(Ω, σ_Ω, R) for each row of ``features`` (n, F); raises ParameterError for NaN rows
-        or a wrong width."""
+    def condition_row(self, state: dict[str, float] | None) -> np.ndarray | None:
+        """The (1, 2K) float32 ``extra`` input of a run that states ``state`` (name → value of
+        :data:`~angvel.instrument.regress.conditions.CONDITION_NAMES`, any subset; None: none),
+        or None for a model that is not told conditions. Made once per state. Raises
+        ParameterError for an unknown condition or a value with no finite transform."""
+        if self.conditions is None:
+            return None
+        key = tuple(sorted((state or {}).items()))
+        row = self._extra_rows.get(key)
+        if row is None:
+            row = self.conditions.rows(state, 1).astype(np.float32)
+            if len(self._extra_rows) < 64:
+                self._extra_rows[key] = row
+        return row
+
+    def predict_rows(self, features: np.ndarray, state: dict[str, float] | None = None
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(Ω, σ_Ω, R) for each row of ``features`` (n, F) of a run that states ``state`` (its
+        per-run conditions, :func:`~angvel.instrument.regress.conditions.declared_conditions`;
+        None: nothing; a model not told conditions ignores it). Raises ParameterError for NaN
+        rows, a wrong width or a state :meth:`condition_row` refuses."""
         x = np.asarray(features, dtype=np.float64)
         if x.ndim != 2 or x.shape[1] != self.n_features:
             raise ParameterError(f"features must have shape (n, {self.n_features}), got {x.shape}")
@@ -162,7 +195,11 @@ class OmegaModel:
             raise ParameterError(f"features with NaN or inf in rows {np.nonzero(bad)[0][:10].tolist()}")
         if x.shape[0] == 0:
             return np.empty(0), np.empty(0), np.empty(0)
-        om, sd, r = self._session.run(None, {"features": x.astype(np.float32)})
+        feeds = {"features": x.astype(np.float32)}
+        row = self.condition_row(state)
+        if row is not None:
+            feeds["extra"] = np.repeat(row, x.shape[0], axis=0)
+        om, sd, r = self._session.run(None, feeds)
         om = om.astype(np.float64)
         sd = sd.astype(np.float64)
         if self.card["head"] == "mse":
@@ -170,14 +207,16 @@ class OmegaModel:
             sd = np.interp(om, table["omega_pred"], table["omega_std"])
         return om, sd, r.astype(np.float64)
 
-    def estimate(self, feature_sets: list[np.ndarray], n_samples: list[int] | None = None) -> list[Estimate]:
+    def estimate(self, feature_sets: list[np.ndarray], n_samples: list[int] | None = None,
+                 state: dict[str, float] | None = None) -> list[Estimate]:
         """One estimate per burst from its parameterizations (rows of each array in
-        ``feature_sets``): averaged over them if the card says so, else the first. Batched."""
+        ``feature_sets``): averaged over them if the card says so, else the first. Batched.
+        ``state``: the run's stated conditions (:meth:`predict_rows`)."""
         rows = [np.atleast_2d(f) for f in feature_sets]
         if not rows:
             return []
         use = rows if self.card.get("reparam_average", False) else [r[:1] for r in rows]
-        om, sd, rr = self.predict_rows(np.concatenate(use))
+        om, sd, rr = self.predict_rows(np.concatenate(use), state)
         out = []
         pos = 0
         names = self.card["feature_names"]

@@ -26,6 +26,7 @@ from typing import Callable
 
 import numpy as np
 
+from angvel.instrument.regress.conditions import CONDITION_NAMES, MASK_MIXTURE, ConditionInputs, training_masks
 from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
@@ -109,7 +110,7 @@ def _weights(seq) -> MLPWeights:
 
 
 def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch, rng, log, tag,
-         after_epoch=None, clip=None):
+         after_epoch=None, clip=None, augment=None):
     best, best_state, bad = math.inf, None, 0
     n = xt.shape[0]
     history = []
@@ -121,7 +122,8 @@ def _fit(torch, model, loss_fn, opt, xt, yt, xv, yv, max_epochs, patience, batch
         for a in range(0, n, batch):
             idx = perm[a : a + batch]
             opt.zero_grad()
-            loss = loss_fn(model(xt[idx]), yt[idx])
+            xb = xt[idx] if augment is None else augment(xt[idx], g)
+            loss = loss_fn(model(xb), yt[idx])
             loss.backward()
             if clip is not None:  # the Gaussian NLL has rare huge gradients (tiny σ, large miss)
                 torch.nn.utils.clip_grad_norm_(model.parameters(), clip)
@@ -175,17 +177,29 @@ def train_model(
     batch: int | None = None,
     log: Callable[[str], None] | None = None,
     lr_schedule: str = "plateau",
+    conditions: bool = False,
 ) -> TrainResult:
     """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
     ``lr_schedule`` (one of :data:`LR_SCHEDULES`) sets how the ``default`` network's step size
-    falls; the ``paper`` network keeps RMSprop's fixed step.
+    falls; the ``paper`` network keeps RMSprop's fixed step. With ``conditions`` the ``default``
+    network is also told each transit's per-run conditions
+    (:mod:`angvel.instrument.regress.conditions`): two inputs per condition, the mask of which
+    are told drawn afresh for every mini-batch (all, none, or each with probability ½), so
+    that a run may state all, none or some of them (the ONNX graph's second input ``extra``).
 
-    Raises DatasetError for an unknown architecture or schedule, an empty set or missing torch.
+    Raises DatasetError for an unknown architecture or schedule, an empty set, ``conditions``
+    with the paper network or with a set that does not store its transits' conditions, or
+    missing torch.
     """
     if arch not in ARCHS:
         raise DatasetError(f"unknown --arch {arch!r}; choose one of {ARCHS}")
     if lr_schedule not in LR_SCHEDULES:
         raise DatasetError(f"unknown --lr-schedule {lr_schedule!r}; choose one of {LR_SCHEDULES}")
+    if conditions and arch != "default":
+        raise DatasetError("the paper network cannot be told a run's conditions (only --arch default)")
+    if conditions and ts.conditions is None:
+        raise DatasetError("the training set does not store its transits' conditions (made before they were); "
+                           "make it again with angvel dataset to train a model told them")
     torch = _torch()
     torch.manual_seed(seed)
     torch.set_num_threads(max(1, torch.get_num_threads()))
@@ -245,8 +259,35 @@ def train_model(
         transform = FeatureTransform.fit(x[tr], mask, eps)
         z = transform.apply(x)
         y = np.stack([np.log(target_om), ts.R / r_max], axis=1)
-        xt, yt = torch.tensor(z[tr], dtype=torch.float32), torch.tensor(y[tr], dtype=torch.float32)
-        xv, yv = torch.tensor(z[va], dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
+        cond = None
+        augment = None
+        n_extra = 0
+        if conditions:
+            raw_state = np.stack([ts.conditions[c] for c in CONDITION_NAMES], axis=1)
+            cond = ConditionInputs.fit(raw_state[tr])
+            n_extra = cond.width
+            k = n_extra // 2
+            # the training rows carry every condition's standardized value and a mask slot;
+            # each mini-batch is told a fresh mask (MASK_MIXTURE); validation one fixed draw
+            zt = np.hstack([z[tr], cond.standardized(raw_state[tr]), np.zeros((int(tr.sum()), k))])
+            zv = np.hstack([z[va], cond.masked(raw_state[va], training_masks(int(va.sum()), rng))])
+            n_feat = z.shape[1]
+            p_all, p_none = MASK_MIXTURE[0], MASK_MIXTURE[1]
+
+            def augment(xb, gen, n_feat=n_feat, k=k, p_all=p_all, p_none=p_none):
+                m = xb.shape[0]
+                u = torch.rand(m, 1, generator=gen, dtype=xb.dtype)
+                half = (torch.rand(m, k, generator=gen, dtype=xb.dtype) < 0.5).to(xb.dtype)
+                known = torch.where(u < p_all, torch.ones_like(half),
+                                    torch.where(u < p_all + p_none, torch.zeros_like(half), half))
+                xb = xb.clone()
+                xb[:, n_feat:n_feat + k] *= known
+                xb[:, n_feat + k:] = known
+                return xb
+        else:
+            zt, zv = z[tr], z[va]
+        xt, yt = torch.tensor(zt, dtype=torch.float32), torch.tensor(y[tr], dtype=torch.float32)
+        xv, yv = torch.tensor(zv, dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
 
         def nll(out, target):
             # ln σ² = 6 tanh(raw / 6): bounded like a clamp, but the gradient never dies.
@@ -258,7 +299,7 @@ def train_model(
         nets = []
         for m in range(members):
             torch.manual_seed(seed * 1000 + m)
-            net = _mlp(torch, [x.shape[1], hidden, hidden, hidden, 3])
+            net = _mlp(torch, [x.shape[1] + n_extra, hidden, hidden, hidden, 3])
             opt = torch.optim.AdamW(net.parameters(), lr=LR_START, weight_decay=1e-4)
             if lr_schedule == "plateau":
                 # halve the step when validation stalls: the early-stopping patience then spans
@@ -270,16 +311,34 @@ def train_model(
                 cosine = torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=max(1, max_epochs - 1), eta_min=LR_END)
                 after_epoch = lambda _v, c=cosine: c.step()  # noqa: E731 - falls whatever validation does
             history += _fit(torch, net, nll, opt, xt, yt, xv, yv, max_epochs, patience, batch or 512, rng, log,
-                            f"member{m}", after_epoch=after_epoch, clip=5.0)
+                            f"member{m}", after_epoch=after_epoch, clip=5.0, augment=augment)
             mw.append(_weights(net))
             nets.append(net)
-        raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0)
-        om_v, sd_v, _ = run_onnx(raw, x[va])
-        ids, om_b, sd_b, rows = aggregate_by_burst(ts.burst[va], om_v, sd_v, average=True)
+        raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0, n_extra=n_extra)
+        vb = ts.burst[va]
+        if cond is None:
+            om_v, sd_v, _ = run_onnx(raw, x[va])
+        else:  # σ_Ω is calibrated over the validation rows as told in training (zv's masks)
+            om_v, sd_v, _ = run_onnx(raw, x[va], zv[:, z.shape[1]:])
+        ids, om_b, sd_b, rows = aggregate_by_burst(vb, om_v, sd_v, average=True)
         true_b = target_om[va][rows]
         ratio = np.abs(om_b - true_b) / np.maximum(sd_b, 1e-12)
         calib = float(np.quantile(ratio, 0.6827))  # so that ±σ covers 68.3 % of validation bursts
-        model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib)
+        model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib, n_extra=n_extra)
+        told: dict = {}
+        if cond is not None:
+            # what the calibrated model gives told everything and told nothing; the trust limit
+            # and the run check's rates are a run's that states nothing (the least certain case:
+            # a run that states its conditions has fewer uncertain estimates, never more)
+            nv, k = int(va.sum()), n_extra // 2
+            for case, known in (("all", np.ones((nv, k))), ("none", np.zeros((nv, k)))):
+                o, sd, _ = run_onnx(model, x[va], cond.masked(raw_state[va], known))
+                _, o_b, s_b, _ = aggregate_by_burst(vb, o, sd, average=True)
+                told[case] = {"coverage": float(np.mean(np.abs(o_b - true_b) <= s_b)),
+                              "median_relative_sigma": float(np.median(s_b / np.maximum(o_b, 1e-12))),
+                              "median_abs_relative_error": float(np.median(np.abs(o_b - true_b) / true_b))}
+                if case == "none":
+                    om_b, sd_b = o_b, s_b / calib
         # Trust limit on σ_Ω/Ω: the least certain tenth of validation bursts are the nearly
         # ambiguous ones (paper Fig. 6); their estimates are flagged rather than reported.
         rel_sigma_b = calib * sd_b / np.maximum(om_b, 1e-12)
@@ -291,9 +350,13 @@ def train_model(
         n_bins = 0 if snr_b is None else min(SNR_BINS, snr_b.size // 10)
         by_snr = None if n_bins < 2 else uncertain_rate_table(snr_b, rel_sigma_b > trust_limit, n_bins)
 
-        def torch_predict(feats: np.ndarray, nets=nets, transform=transform, calib=calib):
+        def torch_predict(feats: np.ndarray, extra: np.ndarray | None = None, nets=nets, transform=transform,
+                          calib=calib, n_extra=n_extra):
+            z_n = transform.apply(feats)
+            if n_extra:
+                z_n = np.hstack([z_n, np.zeros((len(z_n), n_extra)) if extra is None else extra])
             with torch.no_grad():
-                z_t = torch.tensor(transform.apply(feats), dtype=torch.float32)
+                z_t = torch.tensor(z_n, dtype=torch.float32)
                 outs = torch.stack([n(z_t) for n in nets])  # [M, N, 3]
                 mu_bar = outs[:, :, 0].mean(0)
                 logvar = 6.0 * torch.tanh(outs[:, :, 1] / 6.0)
@@ -315,6 +378,7 @@ def train_model(
             **({"uncertain_by_snr": by_snr} if by_snr is not None else {}),
             "reparam_average": True,
             "lr_schedule": lr_schedule,
+            **({"conditions": {**cond.to_card(), "validation": told}} if cond is not None else {}),
         }
     # Where the training features lie (in the network's input transform), so that a burst unlike
     # them is flagged; the threshold is a quantile of the validation split's distances.
@@ -337,10 +401,14 @@ def train_model(
     return TrainResult(model, card, history, torch_predict)
 
 
-def run_onnx(model, features: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Run an ONNX proto in onnxruntime: (Ω, σ_Ω, R) as float64 arrays."""
+def run_onnx(model, features: np.ndarray, extra: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Run an ONNX proto in onnxruntime: (Ω, σ_Ω, R) as float64 arrays; ``extra`` is the
+    second input of a model told the run's conditions."""
     import onnxruntime as ort
 
     sess = ort.InferenceSession(model.SerializeToString(), providers=["CPUExecutionProvider"])
-    om, sd, r = sess.run(None, {"features": np.asarray(features, dtype=np.float32)})
+    feeds = {"features": np.asarray(features, dtype=np.float32)}
+    if extra is not None:
+        feeds["extra"] = np.asarray(extra, dtype=np.float32)
+    om, sd, r = sess.run(None, feeds)
     return om.astype(np.float64), sd.astype(np.float64), r.astype(np.float64)

@@ -1,0 +1,207 @@
+"""A run's stated conditions as network inputs (instrument/regress/conditions.py) and the Ω
+model told them (train.py ``conditions=True``, the runtime's ``extra`` input)."""
+
+from __future__ import annotations
+
+import copy
+import json
+import math
+
+import numpy as np
+import pytest
+
+from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.conditions import (
+    CONDITION_NAMES,
+    ConditionInputs,
+    declared_conditions,
+    training_masks,
+)
+from angvel.instrument.regress.dataset import TrainingSet
+from angvel.instrument.regress.errors import DatasetError, ModelError
+from angvel.instrument.signal.features import FeatureSchema
+from angvel.instrument.sim.scene import load_scene, scene_from_dict
+
+SCHEMA = FeatureSchema(8, 4)
+NAMES = SCHEMA.names
+
+
+def test_the_paper_scene_states_every_condition_at_its_nominal_value():
+    state = declared_conditions(load_scene("paper"))
+    assert set(state) == set(CONDITION_NAMES)
+    assert state == {"noise_std": 2.0, "gain": 1.0, "offset": 0.0, "waist": 1.0, "imbalance": 1.0,
+                     "phase_error": 0.0, "ellipticity": 1.0, "pedestal": 0.0, "pixel_snap": 0.0}
+
+
+def test_paper_lab_states_nothing_and_a_partly_fixed_scene_states_what_it_fixes():
+    assert declared_conditions(load_scene("paper-lab")) == {}  # every per-run condition is drawn
+    d = copy.deepcopy(load_scene("paper-lab").to_dict())
+    d["nuisance"]["waist"] = {"dist": "fixed", "value": 1.03}
+    d["nuisance"]["gain"] = {"dist": "fixed", "value": 2.0}
+    d["nuisance"]["pixel_snap"] = 1.0
+    state = declared_conditions(scene_from_dict(d))
+    # a fixed gain is the scene's nominal gain times it, as the simulator runs it
+    assert state == {"waist": 1.03, "gain": 2.0 * d["detector"]["gain"], "pixel_snap": 1.0}
+
+
+def test_a_noiseless_scene_states_no_noise():
+    d = copy.deepcopy(load_scene("paper").to_dict())
+    d["detector"]["noise_std"] = 0.0
+    state = declared_conditions(scene_from_dict(d))
+    assert "noise_std" not in state and state["waist"] == 1.0
+
+
+def _inputs() -> ConditionInputs:
+    k = len(CONDITION_NAMES)
+    return ConditionInputs(np.zeros(k), np.ones(k))
+
+
+def test_rows_say_which_conditions_are_told():
+    inp = _inputs()
+    k = len(CONDITION_NAMES)
+    none = inp.rows(None, 3)
+    assert none.shape == (3, 2 * k) and not none.any()
+    part = inp.rows({"noise_std": math.e, "offset": -4.0}, 2)
+    i_n, i_o = CONDITION_NAMES.index("noise_std"), CONDITION_NAMES.index("offset")
+    assert part[0, i_n] == pytest.approx(1.0) and part[0, i_o] == -4.0  # ln for σ, the value for the offset
+    assert part[0, k:].sum() == 2 and part[0, k + i_n] == 1 and part[0, k + i_o] == 1
+    assert np.array_equal(part[0], part[1])
+
+
+@pytest.mark.parametrize("state, word", [({"gain": 0.0}, "gain"), ({"noise": 2.0}, "noise"),
+                                         ({"imbalance": -1.0}, "imbalance")])
+def test_a_state_with_an_unknown_or_impossible_condition_is_refused_by_name(state, word):
+    with pytest.raises(ParameterError, match=word):
+        _inputs().rows(state, 1)
+
+
+def test_condition_inputs_refuse_bad_scales_and_foreign_tables():
+    k = len(CONDITION_NAMES)
+    with pytest.raises(ParameterError, match="positive"):
+        ConditionInputs(np.zeros(k), np.zeros(k))
+    table = _inputs().to_card()
+    assert ConditionInputs.from_card(json.loads(json.dumps(table))).width == 2 * k
+    table["names"] = table["names"][::-1]
+    with pytest.raises(ParameterError, match="not this version"):
+        ConditionInputs.from_card(table)
+
+
+def test_training_masks_mix_all_none_and_half():
+    m = training_masks(30_000, np.random.default_rng(4))
+    told = m.sum(axis=1)
+    k = len(CONDITION_NAMES)
+    # all told: a third, plus the partial rows that happen to tell all (2^-k of a third)
+    assert np.mean(told == k) == pytest.approx(1 / 3 + 1 / 3 * 0.5**k, abs=0.01)
+    assert np.mean(told == 0) == pytest.approx(1 / 3 + 1 / 3 * 0.5**k, abs=0.01)
+    assert np.mean(m) == pytest.approx(0.5, abs=0.01)
+    assert np.array_equal(m, training_masks(30_000, np.random.default_rng(4)))
+
+
+def waist_set(n: int, rng: np.random.Generator) -> TrainingSet:
+    """Transits whose burst lasts ∝ waist¹⁰ / Ω (the waist U(0.96, 1.04), 10 % of noise): a
+    network told the waist reads Ω to 10 %, one not told it to 25 % (the waist's spread, 2.3 %,
+    times 10, and the noise). (The network's σ of ln Ω cannot fall below 5 %: ln σ² = 6 tanh(·/6).)"""
+    omega = np.exp(rng.uniform(math.log(50.0), math.log(1040.0), n))
+    cond = {
+        "particle_radius": np.full(n, 20.0), "noise_std": np.exp(rng.uniform(0.0, math.log(8.0), n)),
+        "gain": np.exp(rng.uniform(math.log(0.4), math.log(2.5), n)), "offset": rng.uniform(-20, 20, n),
+        "waist": rng.uniform(0.96, 1.04, n), "imbalance": np.exp(rng.uniform(-0.1, 0.1, n)),
+        "phase_error": rng.uniform(-0.1, 0.1, n), "ellipticity": rng.uniform(1.0, 1.06, n),
+        "ellipticity_angle": rng.uniform(0, math.pi, n), "pedestal": rng.uniform(0.0, 0.05, n),
+        "pixel_snap": (rng.random(n) < 0.25).astype(float),
+    }
+    x = rng.normal(0.0, 1.0, (n, len(NAMES)))
+    duration = 0.5 * cond["waist"] ** 10 / omega * np.exp(rng.normal(0, 0.1, n))
+    for name in ("rect_time", "duration_10_90"):
+        x[:, NAMES.index(name)] = duration
+    x[:, NAMES.index("peak_snr")] = 100.0
+    return TrainingSet(
+        features=x, omega=omega, R=rng.uniform(100, 920, n), D=rng.uniform(300, 700, n),
+        phi=rng.uniform(0.4, 1.2, n), burst=np.arange(n), reparam=np.zeros(n, dtype=np.int64),
+        core_samples=np.full(n, 500), status=[""] * n, schema=SCHEMA.id, spec={"seed": 3, "omega_max": 1040.0},
+        scene_hash=load_scene("paper-lab").content_hash(), scene=load_scene("paper-lab").to_dict(), conditions=cond,
+    )
+
+
+def told_model(ts: TrainingSet, directory, epochs: int, hidden: int):
+    """A default network told the conditions, trained on ``ts`` and written with its card."""
+    pytest.importorskip("torch")
+    import onnx
+
+    from angvel.instrument.regress.card import make_card, write_card
+    from angvel.instrument.regress.train import train_model
+
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # a 32-unit network: one thread is faster than two
+    try:
+        res = train_model(ts, "default", seed=1, max_epochs=epochs, patience=epochs, members=1, hidden=hidden,
+                          batch=64, lr_schedule="cosine", conditions=True)
+    finally:
+        torch.set_num_threads(threads)
+    path = directory / "told.onnx"
+    onnx.save(res.onnx_model, path)
+    write_card(make_card("told", ts, res.card, "test", "synthetic"), path)
+    return res, path
+
+
+@pytest.mark.slow
+def test_a_model_told_the_waist_reads_omega_better_matches_torch_and_its_card_says_by_how_much(tmp_path):
+    from angvel.instrument.regress.runtime import OmegaModel
+
+    ts = waist_set(4000, np.random.default_rng(5))
+    res, path = told_model(ts, tmp_path, 40, 32)  # 2000 steps: σ's dependence on the mask is learnt slowly
+    v = res.card["conditions"]["validation"]
+    # told everything it reads Ω far better than told nothing, and says so; both calibrated
+    assert v["all"]["median_relative_sigma"] < 0.7 * v["none"]["median_relative_sigma"]
+    assert v["all"]["median_abs_relative_error"] < 0.6 * v["none"]["median_abs_relative_error"]
+    for case in ("all", "none"):
+        assert 0.55 < v[case]["coverage"] < 0.8
+    assert res.card["conditions"]["names"] == list(CONDITION_NAMES)
+    # the exported graph is the torch network, told everything, nothing and part
+    model = OmegaModel(path)
+    assert model.conditions is not None
+    x = ts.features[:200]
+    state = {c: float(ts.conditions[c][0]) for c in CONDITION_NAMES}
+    for st in (None, state, {"waist": 1.02}):
+        extra = model.conditions.rows(st, x.shape[0])
+        om, sd, r = model.predict_rows(x, st)
+        t_om, t_sd, t_r = res.torch_predict(x, extra)
+        np.testing.assert_allclose(om, t_om, rtol=1e-5)
+        np.testing.assert_allclose(sd, t_sd, rtol=5e-4)  # float32 graph against float32 torch
+    # told the first transit's own waist, its estimate is closer than told nothing
+    told = model.estimate([x[:1]], state=state)[0]
+    blind = model.estimate([x[:1]])[0]
+    assert told.omega_std < blind.omega_std
+    assert abs(told.omega / ts.omega[0] - 1) < 3 * told.omega_std / told.omega
+    with pytest.raises(ParameterError, match="waist"):
+        model.predict_rows(x, {"waist": float("nan")})
+
+
+def test_a_told_model_whose_card_lacks_its_conditions_is_refused(tmp_path):
+    import shutil
+
+    from angvel.instrument.regress.runtime import OmegaModel
+
+    _, path = told_model(waist_set(300, np.random.default_rng(7)), tmp_path, 1, 8)
+    assert OmegaModel(path).conditions is not None
+    dst = tmp_path / "broken.onnx"
+    shutil.copy(path, dst)
+    card = json.loads(path.with_suffix(".json").read_text())
+    del card["conditions"]
+    dst.with_suffix(".json").write_text(json.dumps(card))
+    with pytest.raises(ModelError, match="conditions"):
+        OmegaModel(dst)
+
+
+def test_training_told_conditions_needs_a_set_that_stores_them():
+    pytest.importorskip("torch")
+    from angvel.instrument.regress.train import train_model
+
+    ts = waist_set(200, np.random.default_rng(6))
+    with pytest.raises(DatasetError, match="paper network"):
+        train_model(ts, "paper", conditions=True)
+    old = TrainingSet(**{**ts.__dict__, "conditions": None})
+    with pytest.raises(DatasetError, match="conditions"):
+        train_model(old, "default", conditions=True)
