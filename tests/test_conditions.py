@@ -205,3 +205,24 @@ def test_training_told_conditions_needs_a_set_that_stores_them():
     old = TrainingSet(**{**ts.__dict__, "conditions": None})
     with pytest.raises(DatasetError, match="conditions"):
         train_model(old, "default", conditions=True)
+
+
+def test_the_live_predictor_tells_the_model_what_the_runs_scene_fixes(tmp_path):
+    from angvel.instrument.acquire.model import ModelPredictor
+    from angvel.instrument.regress.runtime import OmegaModel, resolve_model
+
+    ts = waist_set(300, np.random.default_rng(8))
+    _, path = told_model(ts, tmp_path, 1, 8)
+    pred = ModelPredictor(OmegaModel(path))
+    assert pred.stated_conditions == {}  # before a scene is declared: nothing
+    blind = pred.predict(ts.features[:4])
+    paper = load_scene("paper")
+    pred.check_scene(paper.content_hash(), paper.name, paper)
+    assert pred.stated_conditions == declared_conditions(paper)
+    told = pred.predict(ts.features[:4])
+    assert not np.allclose(told["omega"], blind["omega"])  # the extra inputs reach the network
+    pred.check_scene("", "paper-lab", load_scene("paper-lab"))
+    assert pred.stated_conditions == {}
+    np.testing.assert_allclose(pred.predict(ts.features[:4])["omega"], blind["omega"])
+    plain = ModelPredictor(resolve_model("paper-ideal"))
+    assert plain.stated_conditions is None  # a model not told conditions

@@ -440,6 +440,7 @@ class MeasureSummary:
     run_warning: str | None = None
     tracer_radius_px: float | None = None
     model_identity: dict | None = None
+    stated_conditions: dict | None = None
     flow: FlowOmega | None = None
     flow_truth: dict | None = None
     include_flagged: bool = False
@@ -448,7 +449,8 @@ class MeasureSummary:
     def to_json(self) -> dict:
         """The summary as a JSON-ready dict (``angvel measure --json``): the counts, rates and
         latency, ``model`` and ``model_sha256`` (the model's card name and the SHA-256 of its
-        .onnx file; null without a model), the Ω statistics over the unflagged estimates,
+        .onnx file; null without a model), ``stated_conditions`` (the run conditions the model is
+        told, name → value, what the run's scene fixes; null for a model not told them), the Ω statistics over the unflagged estimates,
         ``flag_counts`` (how many flagged estimates carry each flag; one estimate may carry
         several), ``tracer_radius_px`` (the tracers' radius the model card's radius probe reads
         from the run check's window; null without a probe), the truth score on a simulated flow,
@@ -474,6 +476,7 @@ class MeasureSummary:
             "overruns": self.overruns, "lost_samples": self.lost_samples,
             "latency_p50_s": num(self.latency_p50_s), "latency_p99_s": num(self.latency_p99_s),
             "model": ident.get("name"), "model_sha256": ident.get("sha256"),
+            "stated_conditions": self.stated_conditions,
             "omega": None if o is None else {
                 "n": o.n, "mean": num(o.mean), "std": num(o.std), "ci_low": num(o.low),
                 "ci_high": num(o.high), "confidence": o.confidence,
@@ -705,6 +708,7 @@ def summarize(
         run_warning=p.get("run_warning"),
         tracer_radius_px=p.get("tracer_radius_px"),
         model_identity=session.model_identity,
+        stated_conditions=session.stated_conditions,
         flow=_flow_omega(session, tally, calibration, why, err),
         flow_truth=session.flow_truth,
         include_flagged=tally.include_flagged,
@@ -849,6 +853,9 @@ def format_summary(s: MeasureSummary, rig: RigConfig, session: LiveSession | Non
     lines.append(f"not accepted: {rej}")
     if s.model_identity:
         lines.append(f"model {s.model_identity['name']} (sha256 {s.model_identity['sha256']})")
+    if s.stated_conditions is not None:
+        told = ", ".join(f"{k} {v:.4g}" for k, v in s.stated_conditions.items()) or "none (the scene draws them)"
+        lines.append(f"run conditions the model is told (the scene fixes them): {told}")
     if s.latency_p50_s is not None:
         lines.append(
             f"latency, burst end to result: p50 {1e3 * s.latency_p50_s:.0f} ms, p99 {1e3 * (s.latency_p99_s or 0):.0f} ms"

@@ -107,6 +107,14 @@ class ModelPredictor:
         return self.model.identity
 
     @property
+    def stated_conditions(self) -> dict[str, float] | None:
+        """The run conditions (name → value) the model is told — what the run's declared scene
+        fixes (:meth:`check_scene`) — or None for a model that is not told conditions."""
+        if self.model.conditions is None:
+            return None
+        return dict(self._state) if self._state is not None else {}
+
+    @property
     def trained_preset(self) -> str | None:
         """The fitter preset of the model's training set (None if the card does not say)."""
         return card_trained_preset(self.model.card)

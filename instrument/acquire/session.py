@@ -357,6 +357,13 @@ class LiveSession:
         return dict(ident) if isinstance(ident, dict) else None
 
     @property
+    def stated_conditions(self) -> dict | None:
+        """The run conditions the Ω model is told (:attr:`ModelPredictor.stated_conditions`:
+        what the run's scene fixes); None without a model or for a model not told them."""
+        told = getattr(self._predictor, "stated_conditions", None)
+        return dict(told) if isinstance(told, dict) else None
+
+    @property
     def sim_device(self) -> Any:
         """The simulated DAQ device behind a ``sim-serial`` driver (its fault log, sessions and
         flows), or None for real hardware."""
@@ -511,6 +518,7 @@ class LiveSession:
             "rig": self.rig.name,
             "model": ident.get("name"),
             "model_sha256": ident.get("sha256"),
+            "stated_conditions": self.stated_conditions,
             "daq": {
                 "driver": self.rig.daq.driver,
                 "identity": src.identity if src else "",
