@@ -12,7 +12,8 @@ import pytest
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.conditions import (
-    CONDITION_NAMES,
+    OMEGA_CONDITION_NAMES,
+    RUN_CONDITION_NAMES,
     ConditionInputs,
     declared_conditions,
     training_masks,
@@ -28,13 +29,14 @@ NAMES = SCHEMA.names
 
 def test_the_paper_scene_states_every_condition_at_its_nominal_value():
     state = declared_conditions(load_scene("paper"))
-    assert set(state) == set(CONDITION_NAMES)
+    assert set(state) == set(OMEGA_CONDITION_NAMES)
     assert state == {"noise_std": 2.0, "gain": 1.0, "offset": 0.0, "waist": 1.0, "imbalance": 1.0,
-                     "phase_error": 0.0, "ellipticity": 1.0, "pedestal": 0.0, "pixel_snap": 0.0}
+                     "phase_error": 0.0, "ellipticity": 1.0, "pedestal": 0.0, "pixel_snap": 0.0,
+                     "particle_radius": 20.0}  # its tracers are all of one size
 
 
 def test_paper_lab_states_nothing_and_a_partly_fixed_scene_states_what_it_fixes():
-    assert declared_conditions(load_scene("paper-lab")) == {}  # every per-run condition is drawn
+    assert declared_conditions(load_scene("paper-lab")) == {}  # every condition is drawn
     d = copy.deepcopy(load_scene("paper-lab").to_dict())
     d["nuisance"]["waist"] = {"dist": "fixed", "value": 1.03}
     d["nuisance"]["gain"] = {"dist": "fixed", "value": 2.0}
@@ -42,6 +44,10 @@ def test_paper_lab_states_nothing_and_a_partly_fixed_scene_states_what_it_fixes(
     state = declared_conditions(scene_from_dict(d))
     # a fixed gain is the scene's nominal gain times it, as the simulator runs it
     assert state == {"waist": 1.03, "gain": 2.0 * d["detector"]["gain"], "pixel_snap": 1.0}
+    del d["nuisance"]["particle_radius"]  # tracers of the scene's one radius
+    assert declared_conditions(scene_from_dict(d))["particle_radius"] == d["particle"]["radius"]
+    d["nuisance"]["particle_radius"] = {"dist": "fixed", "value": 17.5}
+    assert declared_conditions(scene_from_dict(d))["particle_radius"] == 17.5
 
 
 def test_a_noiseless_scene_states_no_noise():
@@ -51,50 +57,56 @@ def test_a_noiseless_scene_states_no_noise():
     assert "noise_std" not in state and state["waist"] == 1.0
 
 
-def _inputs() -> ConditionInputs:
-    k = len(CONDITION_NAMES)
-    return ConditionInputs(np.zeros(k), np.ones(k))
+def _inputs(names=OMEGA_CONDITION_NAMES) -> ConditionInputs:
+    k = len(names)
+    return ConditionInputs(names, np.zeros(k), np.ones(k))
 
 
 def test_rows_say_which_conditions_are_told():
     inp = _inputs()
-    k = len(CONDITION_NAMES)
+    k = len(OMEGA_CONDITION_NAMES)
     none = inp.rows(None, 3)
     assert none.shape == (3, 2 * k) and not none.any()
     part = inp.rows({"noise_std": math.e, "offset": -4.0}, 2)
-    i_n, i_o = CONDITION_NAMES.index("noise_std"), CONDITION_NAMES.index("offset")
+    i_n, i_o = OMEGA_CONDITION_NAMES.index("noise_std"), OMEGA_CONDITION_NAMES.index("offset")
     assert part[0, i_n] == pytest.approx(1.0) and part[0, i_o] == -4.0  # ln for σ, the value for the offset
     assert part[0, k:].sum() == 2 and part[0, k + i_n] == 1 and part[0, k + i_o] == 1
     assert np.array_equal(part[0], part[1])
+    # a network not told the radius (the radius probe) leaves a stated radius out
+    probe = _inputs(RUN_CONDITION_NAMES)
+    assert np.array_equal(probe.rows({"particle_radius": 20.0, "offset": -4.0}, 1),
+                          probe.rows({"offset": -4.0}, 1))
 
 
 @pytest.mark.parametrize("state, word", [({"gain": 0.0}, "gain"), ({"noise": 2.0}, "noise"),
-                                         ({"imbalance": -1.0}, "imbalance")])
+                                         ({"imbalance": -1.0}, "imbalance"), ({"particle_radius": 0.0}, "radius")])
 def test_a_state_with_an_unknown_or_impossible_condition_is_refused_by_name(state, word):
     with pytest.raises(ParameterError, match=word):
         _inputs().rows(state, 1)
 
 
 def test_condition_inputs_refuse_bad_scales_and_foreign_tables():
-    k = len(CONDITION_NAMES)
+    k = len(OMEGA_CONDITION_NAMES)
     with pytest.raises(ParameterError, match="positive"):
-        ConditionInputs(np.zeros(k), np.zeros(k))
+        ConditionInputs(OMEGA_CONDITION_NAMES, np.zeros(k), np.zeros(k))
+    with pytest.raises(ParameterError, match="wobble"):
+        ConditionInputs(("wobble",), np.zeros(1), np.ones(1))
     table = _inputs().to_card()
     assert ConditionInputs.from_card(json.loads(json.dumps(table))).width == 2 * k
-    table["names"] = table["names"][::-1]
+    table["transforms"] = table["transforms"][::-1]
     with pytest.raises(ParameterError, match="not this version"):
         ConditionInputs.from_card(table)
 
 
 def test_training_masks_mix_all_none_and_half():
-    m = training_masks(30_000, np.random.default_rng(4))
+    k = len(OMEGA_CONDITION_NAMES)
+    m = training_masks(30_000, k, np.random.default_rng(4))
     told = m.sum(axis=1)
-    k = len(CONDITION_NAMES)
     # all told: a third, plus the partial rows that happen to tell all (2^-k of a third)
     assert np.mean(told == k) == pytest.approx(1 / 3 + 1 / 3 * 0.5**k, abs=0.01)
     assert np.mean(told == 0) == pytest.approx(1 / 3 + 1 / 3 * 0.5**k, abs=0.01)
     assert np.mean(m) == pytest.approx(0.5, abs=0.01)
-    assert np.array_equal(m, training_masks(30_000, np.random.default_rng(4)))
+    assert np.array_equal(m, training_masks(30_000, k, np.random.default_rng(4)))
 
 
 def waist_set(n: int, rng: np.random.Generator) -> TrainingSet:
@@ -158,12 +170,12 @@ def test_a_model_told_the_waist_reads_omega_better_matches_torch_and_its_card_sa
     assert v["all"]["median_abs_relative_error"] < 0.6 * v["none"]["median_abs_relative_error"]
     for case in ("all", "none"):
         assert 0.55 < v[case]["coverage"] < 0.8
-    assert res.card["conditions"]["names"] == list(CONDITION_NAMES)
+    assert res.card["conditions"]["names"] == list(OMEGA_CONDITION_NAMES)
     # the exported graph is the torch network, told everything, nothing and part
     model = OmegaModel(path)
     assert model.conditions is not None
     x = ts.features[:200]
-    state = {c: float(ts.conditions[c][0]) for c in CONDITION_NAMES}
+    state = {c: float(ts.conditions[c][0]) for c in OMEGA_CONDITION_NAMES}
     for st in (None, state, {"waist": 1.02}):
         extra = model.conditions.rows(st, x.shape[0])
         om, sd, r = model.predict_rows(x, st)

@@ -65,8 +65,8 @@ import numpy as np
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.conditions import (
-    CONDITION_NAMES,
-    CONDITIONS,
+    RUN_CONDITION_NAMES,
+    TRANSFORMS,
     ConditionInputs,
     declared_conditions,
 )
@@ -94,9 +94,10 @@ IQR_PER_SD = 1.349
 #: Standard error of the interquartile sd of n normal draws, relative, times √n.
 IQR_SD_RELATIVE_SE = 1.166
 #: Per-run conditions of the truth table the probe may be told, and the transform of each
-#: (:data:`~angvel.instrument.regress.conditions.CONDITIONS`, shared with the Ω model).
-STATE_COLUMNS = CONDITIONS
-STATE_NAMES = CONDITION_NAMES
+#: (:mod:`angvel.instrument.regress.conditions`, shared with the Ω model; never the tracer
+#: radius, which is what it reads).
+STATE_NAMES = RUN_CONDITION_NAMES
+STATE_COLUMNS = tuple((c, TRANSFORMS[c]) for c in STATE_NAMES)
 
 
 def probe_columns(feature_names: list[str] | tuple[str, ...]) -> list[int]:
@@ -115,7 +116,9 @@ def declared_state(scene: Any) -> dict[str, float] | None:
     every one of them (:func:`~angvel.instrument.regress.conditions.declared_conditions`), else
     None (the probe is then told none: its bounds are measured for those two cases)."""
     state = declared_conditions(scene)
-    return state if len(state) == len(STATE_NAMES) else None
+    if not all(c in state for c in STATE_NAMES):
+        return None
+    return {c: state[c] for c in STATE_NAMES}
 
 
 def ln_radius_spread(dist: Any) -> float:
@@ -167,7 +170,7 @@ class RadiusProbe:
         k = len(STATE_COLUMNS)
         if self.state_mean.shape != (k,) or self.state_std.shape != (k,) or not np.all(self.state_std > 0):
             raise ParameterError(f"the card's radius probe needs {k} positive condition scales")
-        self._inputs = ConditionInputs(self.state_mean, self.state_std)
+        self._inputs = ConditionInputs(STATE_NAMES, self.state_mean, self.state_std)
         for c, v in self.cases.items():
             at, curve = v["at"], v["curve"]
             if (at.ndim != 1 or at.shape != curve.shape or at.size < 2 or np.any(np.diff(at) <= 0)
@@ -327,7 +330,7 @@ def train_radius_probe(ts: Any, rng: np.random.Generator, max_epochs: int = 200,
     transform = FeatureTransform.fit(x[train], mask[cols], eps[cols])
     z = transform.apply(x)
     raw_state = np.stack([ts.conditions[c] for c in STATE_NAMES], axis=1)
-    inputs = ConditionInputs.fit(raw_state[train])
+    inputs = ConditionInputs.fit(STATE_NAMES, raw_state[train])
     s_mean, s_std = inputs.mean, inputs.std
     k = len(STATE_COLUMNS)
 

@@ -168,7 +168,7 @@ class OmegaModel:
 
     def condition_row(self, state: dict[str, float] | None) -> np.ndarray | None:
         """The (1, 2K) float32 ``extra`` input of a run that states ``state`` (name → value of
-        :data:`~angvel.instrument.regress.conditions.CONDITION_NAMES`, any subset; None: none),
+        :data:`~angvel.instrument.regress.conditions.TRANSFORMS`, any subset; None: none),
         or None for a model that is not told conditions. Made once per state. Raises
         ParameterError for an unknown condition or a value with no finite transform."""
         if self.conditions is None:

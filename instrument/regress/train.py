@@ -26,7 +26,12 @@ from typing import Callable
 
 import numpy as np
 
-from angvel.instrument.regress.conditions import CONDITION_NAMES, MASK_MIXTURE, ConditionInputs, training_masks
+from angvel.instrument.regress.conditions import (
+    MASK_MIXTURE,
+    OMEGA_CONDITION_NAMES,
+    ConditionInputs,
+    training_masks,
+)
 from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
@@ -182,7 +187,7 @@ def train_model(
     """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
     ``lr_schedule`` (one of :data:`LR_SCHEDULES`) sets how the ``default`` network's step size
     falls; the ``paper`` network keeps RMSprop's fixed step. With ``conditions`` the ``default``
-    network is also told each transit's per-run conditions
+    network is also told each transit's per-run conditions and tracer radius
     (:mod:`angvel.instrument.regress.conditions`): two inputs per condition, the mask of which
     are told drawn afresh for every mini-batch (all, none, or each with probability ½), so
     that a run may state all, none or some of them (the ONNX graph's second input ``extra``).
@@ -263,14 +268,14 @@ def train_model(
         augment = None
         n_extra = 0
         if conditions:
-            raw_state = np.stack([ts.conditions[c] for c in CONDITION_NAMES], axis=1)
-            cond = ConditionInputs.fit(raw_state[tr])
+            raw_state = np.stack([ts.conditions[c] for c in OMEGA_CONDITION_NAMES], axis=1)
+            cond = ConditionInputs.fit(OMEGA_CONDITION_NAMES, raw_state[tr])
             n_extra = cond.width
             k = n_extra // 2
             # the training rows carry every condition's standardized value and a mask slot;
             # each mini-batch is told a fresh mask (MASK_MIXTURE); validation one fixed draw
             zt = np.hstack([z[tr], cond.standardized(raw_state[tr]), np.zeros((int(tr.sum()), k))])
-            zv = np.hstack([z[va], cond.masked(raw_state[va], training_masks(int(va.sum()), rng))])
+            zv = np.hstack([z[va], cond.masked(raw_state[va], training_masks(int(va.sum()), k, rng))])
             n_feat = z.shape[1]
             p_all, p_none = MASK_MIXTURE[0], MASK_MIXTURE[1]
 
