@@ -9,6 +9,7 @@ import math
 
 import numpy as np
 import pytest
+from condition_helpers import paper_lab_conditions
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.conditions import (
@@ -114,14 +115,7 @@ def waist_set(n: int, rng: np.random.Generator) -> TrainingSet:
     network told the waist reads Ω to 10 %, one not told it to 25 % (the waist's spread, 2.3 %,
     times 10, and the noise). (The network's σ of ln Ω cannot fall below 5 %: ln σ² = 6 tanh(·/6).)"""
     omega = np.exp(rng.uniform(math.log(50.0), math.log(1040.0), n))
-    cond = {
-        "particle_radius": np.full(n, 20.0), "noise_std": np.exp(rng.uniform(0.0, math.log(8.0), n)),
-        "gain": np.exp(rng.uniform(math.log(0.4), math.log(2.5), n)), "offset": rng.uniform(-20, 20, n),
-        "waist": rng.uniform(0.96, 1.04, n), "imbalance": np.exp(rng.uniform(-0.1, 0.1, n)),
-        "phase_error": rng.uniform(-0.1, 0.1, n), "ellipticity": rng.uniform(1.0, 1.06, n),
-        "ellipticity_angle": rng.uniform(0, math.pi, n), "pedestal": rng.uniform(0.0, 0.05, n),
-        "pixel_snap": (rng.random(n) < 0.25).astype(float),
-    }
+    cond = paper_lab_conditions(np.full(n, 20.0), rng)
     x = rng.normal(0.0, 1.0, (n, len(NAMES)))
     duration = 0.5 * cond["waist"] ** 10 / omega * np.exp(rng.normal(0, 0.1, n))
     for name in ("rect_time", "duration_10_90"):

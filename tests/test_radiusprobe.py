@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from condition_helpers import paper_lab_conditions
 
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.dataset import TrainingSet
@@ -34,14 +35,7 @@ def synthetic_set(n: int, rng: np.random.Generator) -> TrainingSet:
     """Transits whose ``shape_1`` input is ln r plus a pedestal's shift plus noise: the probe
     must find r, and does better when told the pedestal."""
     r = np.exp(rng.uniform(math.log(13.0), math.log(31.0), n))
-    cond = {
-        "particle_radius": r, "noise_std": np.exp(rng.uniform(0.0, math.log(8.0), n)),
-        "gain": np.exp(rng.uniform(math.log(0.4), math.log(2.5), n)), "offset": rng.uniform(-20, 20, n),
-        "waist": rng.uniform(0.96, 1.04, n), "imbalance": np.exp(rng.uniform(-0.1, 0.1, n)),
-        "phase_error": rng.uniform(-0.1, 0.1, n), "ellipticity": rng.uniform(1.0, 1.06, n),
-        "ellipticity_angle": rng.uniform(0, math.pi, n), "pedestal": rng.uniform(0.0, 0.05, n),
-        "pixel_snap": (rng.random(n) < 0.25).astype(float),
-    }
+    cond = paper_lab_conditions(r, rng)
     x = rng.normal(0.0, 1.0, (n, len(NAMES)))
     for name in ("rect_time", "duration_10_90"):
         x[:, NAMES.index(name)] = 1e-3 * np.exp(rng.normal(0, 0.1, n))

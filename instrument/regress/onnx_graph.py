@@ -92,12 +92,7 @@ def build_onnx(
         return name
 
     _transform_nodes(const, nodes, transform, "features", "z")
-    inputs = [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_feat])]
-    src = "z"
-    if n_extra:
-        inputs.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, ["N", int(n_extra)]))
-        nodes.append(helper.make_node("Concat", ["z", "extra"], ["z_all"], axis=1))
-        src = "z_all"
+    inputs, src = _inputs_and_extra(nodes, n_feat, n_extra, "z")
     outs = []
     for m, mw in enumerate(members):
         h = _mlp_nodes(const, nodes, mw, src, f"m{m}_")
@@ -194,6 +189,20 @@ def _transform_nodes(const, nodes: list, transform: FeatureTransform, src: str, 
     ]
 
 
+def _inputs_and_extra(nodes: list, n_features: int, n_extra: int, z: str) -> tuple[list, str]:
+    """The graph's inputs — ``features`` [N, n_features] and, with ``n_extra`` > 0, ``extra``
+    [N, n_extra] — and the tensor the members read: the transformed features ``z``, with the
+    extra inputs appended to them when there are any."""
+    from onnx import TensorProto, helper
+
+    inputs = [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_features])]
+    if not n_extra:
+        return inputs, z
+    inputs.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, ["N", int(n_extra)]))
+    nodes.append(helper.make_node("Concat", [z, "extra"], [z + "_all"], axis=1))
+    return inputs, z + "_all"
+
+
 def _mlp_nodes(const, nodes: list, mw: MLPWeights, src: str, prefix: str) -> str:
     """Nodes of one MLP (ReLU between its dense layers) from tensor ``src``; returns the name of
     its output tensor."""
@@ -243,12 +252,7 @@ def build_probe_onnx(transform: FeatureTransform, columns: list[int], n_features
     inits.append(numpy_helper.from_array(np.array(cols, dtype=np.int64), "columns"))
     nodes.append(helper.make_node("Gather", ["features", "columns"], ["x_in"], axis=1))
     _transform_nodes(const, nodes, transform, "x_in", "z")
-    inputs = [helper.make_tensor_value_info("features", TensorProto.FLOAT, ["N", n_features])]
-    src = "z"
-    if n_extra:
-        inputs.append(helper.make_tensor_value_info("extra", TensorProto.FLOAT, ["N", int(n_extra)]))
-        nodes.append(helper.make_node("Concat", ["z", "extra"], ["z_all"], axis=1))
-        src = "z_all"
+    inputs, src = _inputs_and_extra(nodes, n_features, n_extra, "z")
     h = _mlp_nodes(const, nodes, member, src, "p_")
     inits.append(numpy_helper.from_array(np.array([1], dtype=np.int64), "ax1"))
     nodes.append(helper.make_node("Squeeze", [h, "ax1"], [output]))
