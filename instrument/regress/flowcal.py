@@ -269,6 +269,7 @@ class FlowSimulation:
         return point
 
     def _simulate(self, scene: Scene, omega: float, where: Path, key: str) -> FlowPoint:
+        from angvel.instrument.regress.conditions import declared_conditions
         from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, load_dataset
         from angvel.instrument.regress.runtime import FLAG_AMBIGUOUS
         from angvel.instrument.signal.features import FeatureSchema
@@ -285,8 +286,10 @@ class FlowSimulation:
         data = build_dataset(spec, where / f"flow-{key}.h5", workers=self.workers)
         ts = load_dataset(data)
         ids, first = np.unique(ts.burst, return_index=True)
+        # told what the flow's scene fixes, as the live run's model is (conditions.declared_conditions)
         est = self.model.estimate([ts.features[ts.burst == i] for i in ids],  # type: ignore[attr-defined]
-                                  n_samples=[int(ts.core_samples[j]) for j in first])
+                                  n_samples=[int(ts.core_samples[j]) for j in first],
+                                  state=declared_conditions(scene))
         q = self.carry(np.array([e.omega for e in est], dtype=np.float64),
                        np.array([e.R for e in est], dtype=np.float64))
         ok = np.isfinite(q)

@@ -47,6 +47,7 @@ from angvel.instrument.signal.analysis import analyze_burst
 from angvel.instrument.signal.detector import Burst, DetectorSettings, detect_bursts
 from angvel.instrument.signal.features import FeatureSchema
 from angvel.instrument.signal.presets import PRESETS, FitPreset, get_preset
+from angvel.instrument.regress.conditions import declared_conditions
 from angvel.instrument.sim.scene import load_scene
 from angvel.instrument.sim.simulator import Simulator
 from angvel.instrument.sim.stream import FlowStream
@@ -309,16 +310,18 @@ def time_fitter(bursts: Sequence[Burst], fs: float, schema: FeatureSchema, prese
     return best / len(bursts)
 
 
-def time_inference(model: OmegaModel, ts: TrainingSet, repeats: int = 2) -> float:
+def time_inference(model: OmegaModel, ts: TrainingSet, repeats: int = 2,
+                   state: dict[str, float] | None = None) -> float:
     """Seconds per burst of ``model.estimate`` on every burst of ``ts`` in one batch (as the
-    evaluation calls it; onnxruntime on one thread), the fastest of ``repeats`` passes."""
+    evaluation calls it, told the run conditions ``state``; onnxruntime on one thread), the
+    fastest of ``repeats`` passes."""
     ids, first = np.unique(ts.burst, return_index=True)
     sets = [ts.features[ts.burst == i] for i in ids]
     n_samples = [int(ts.core_samples[j]) for j in first]
     best = math.inf
     for _ in range(repeats):
         t0 = time.perf_counter()
-        model.estimate(sets, n_samples=n_samples)
+        model.estimate(sets, n_samples=n_samples, state=state)
         best = min(best, time.perf_counter() - t0)
     return best / max(len(sets), 1)
 
@@ -360,8 +363,8 @@ def _check_model_for_scene(model: OmegaModel, scene_name: str, notes: list[str])
 
 
 def _row(pair: _Pair, model: OmegaModel, ts: TrainingSet, n_reparam: int, members: int, fit_s: float,
-         inference_s: float, digest: tuple[int, str]) -> TradeoffRow:
-    report = evaluate_model(model, ts)
+         inference_s: float, digest: tuple[int, str], state: dict[str, float] | None = None) -> TradeoffRow:
+    report = evaluate_model(model, ts, state)
     return TradeoffRow(
         preset=pair.preset, model=pair.model.name, n_reparam=n_reparam, members=members,
         fits_per_s_per_core=1.0 / (fit_s + inference_s),
@@ -439,6 +442,7 @@ def run_tradeoff(plan: TradeoffPlan, out_dir: str | Path, scheduler: Any = None,
     tail_seed = DetectorSettings.for_scene(load_scene(plan.scene)).tail_seed
     fit_times: dict[tuple[int, str, int], float] = {}
     rows: list[TradeoffRow] = []
+    stated = declared_conditions(load_scene(plan.scene))  # what a run of the scene tells a model
     with tempfile.TemporaryDirectory(prefix="angvel-tradeoff-") as tmp:
         for pair in pairs:
             ts_full, _ = sets[(pair.schema_version, pair.preset)]
@@ -461,8 +465,8 @@ def run_tradeoff(plan: TradeoffPlan, out_dir: str | Path, scheduler: Any = None,
                             notes.append(f"{pair.model.name}: no {members}-member row, cutting members out of "
                                          "the ONNX graph needs the onnx package (the train extra)")
                             continue
-                    t_inf = time_inference(variant, ts, plan.repeats)
-                    rows.append(_row(pair, variant, ts, n_rep, members, fit_times[tkey], t_inf, digest))
+                    t_inf = time_inference(variant, ts, plan.repeats, stated)
+                    rows.append(_row(pair, variant, ts, n_rep, members, fit_times[tkey], t_inf, digest, stated))
                     say(f"{pair.model.name}/{pair.preset} n_reparam {n_rep} members {members} done")
     if plan.live:
         assert live_sweep is not None  # checked on entry
