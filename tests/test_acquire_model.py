@@ -194,3 +194,29 @@ def test_a_model_chooses_the_preset_it_was_trained_on_unless_one_is_given(tmp_pa
     assert trained_preset_of(str(copy)) == "fast"
     copy.with_suffix(".json").write_text("{not json")
     assert trained_preset_of(str(copy)) is None
+
+
+def test_the_range_flags_follow_what_the_model_was_trained_on(tmp_path):
+    """A card's ``feature_support`` (least and largest training value) sets the per-estimate
+    range flags; without it the 0.1–99.9 % quantiles do, as on cards made before it."""
+    import shutil
+
+    src = bundled_model_path("default")
+    dst = tmp_path / "m.onnx"
+    shutil.copy(src, dst)
+    card = json.loads(src.with_suffix(".json").read_text())
+    names = card["feature_names"]
+    i_snr = names.index("peak_snr")
+    q_hi, s_hi = card["feature_ranges"]["peak_snr"][1], card["feature_support"]["peak_snr"][1]
+    assert s_hi > q_hi
+    x = np.tile(np.array(card["transform"]["mean"]), (3, 1))  # a row like any other but its SNR
+    mask = np.array(card["transform"]["log_mask"])
+    x[:, mask] = np.exp(x[:, mask])
+    x[:, names.index("duration_10_90")] = np.mean(card["feature_ranges"]["duration_10_90"])
+    x[:, i_snr] = [0.5 * (q_hi + s_hi), 1.01 * s_hi, 0.99 * card["feature_support"]["peak_snr"][0]]
+    est = OmegaModel(src).estimate([r[None, :] for r in x])
+    assert [FLAG_SNR in e.flags for e in est] == [False, True, True]
+    del card["feature_support"]
+    dst.with_suffix(".json").write_text(json.dumps(card))
+    est = OmegaModel(dst).estimate([r[None, :] for r in x])
+    assert FLAG_SNR in est[0].flags  # above the 99.9 % quantile

@@ -232,3 +232,38 @@ def test_the_live_predictor_tells_the_model_what_the_runs_scene_fixes(tmp_path):
     np.testing.assert_allclose(pred.predict(ts.features[:4])["omega"], blind["omega"])
     plain = ModelPredictor(resolve_model("paper-ideal"))
     assert plain.stated_conditions is None  # a model not told conditions
+
+
+def test_the_run_check_expects_a_told_noisy_runs_share_of_uncertain_estimates():
+    from angvel.instrument.regress.runcheck import ModelExpectation, uncertain_by_noise_table, uncertain_rate_table
+
+    rng = np.random.default_rng(9)
+    n = 20_000
+    snr = np.exp(rng.uniform(np.log(10.0), np.log(1000.0), n))
+    noise = np.exp(rng.uniform(0.0, np.log(8.0), n))
+    # at one peak SNR the noisier detector's bursts are the uncertain ones
+    uncertain = rng.random(n) < np.where(noise > 4.0, 0.3, 0.02)
+    blind = uncertain_rate_table(snr, rng.random(n) < 0.1)
+    told = uncertain_by_noise_table(snr, noise, uncertain, blind["inner_edges"])
+    assert len(told["rate_by_noise"]) == 5 and len(told["noise_inner_edges"]) == 4
+    assert min(told["rate_by_noise"][-1]) > 0.25 and max(told["rate_by_noise"][0]) < 0.05
+    sparse = uncertain_by_noise_table(snr[:60], noise[:60], uncertain[:60], blind["inner_edges"])
+    assert None in sparse["rate_by_noise"][0]  # a cell of fewer than 10 bursts has no rate
+
+    card = json.loads(bundled_card_text())
+    card["uncertain_by_snr"] = blind
+    card.setdefault("conditions", {"names": list(OMEGA_CONDITION_NAMES)})["uncertain_by_snr_told"] = told
+    d = copy.deepcopy(load_scene("paper").to_dict())
+    d["detector"]["noise_std"] = 6.0
+    noisy = ModelExpectation.from_card(card, scene_from_dict(d))
+    clean = ModelExpectation.from_card(card, load_scene("paper"))
+    unstated = ModelExpectation.from_card(card, load_scene("paper-lab"))
+    assert noisy.expected_uncertain(100.0) > 0.25  # the told rate of its noise, above the blind 10 %
+    assert clean.expected_uncertain(100.0) == pytest.approx(unstated.expected_uncertain(100.0))  # the larger: blind
+    assert unstated.expected_uncertain(100.0) == pytest.approx(0.1, abs=0.03)
+
+
+def bundled_card_text() -> str:
+    from angvel.instrument.regress.runtime import bundled_model_path
+
+    return bundled_model_path("default").with_suffix(".json").read_text()

@@ -206,8 +206,9 @@ def replace_carry(sim):
 @pytest.mark.slow
 def test_a_simulated_point_of_the_solid_body_flow_and_its_cache(tmp_path):
     """200 transits of the bench's solid-body flow through the default model: its estimates
-    near 400 rad/s, a third or so less certain than the trust limit; the second call comes
-    from the cache with the same numbers."""
+    near 400 rad/s, some less certain than the trust limit (told what the paper scene states,
+    about 9 %; the previous default, told nothing, a third); the second call comes from the
+    cache with the same numbers."""
     from angvel.instrument.regress.runtime import resolve_model
 
     paper = load_scene("paper")
@@ -216,7 +217,7 @@ def test_a_simulated_point_of_the_solid_body_flow_and_its_cache(tmp_path):
     p = sim.point(400.0)
     assert p.n_estimates >= 190 and 100 <= p.n <= p.n_estimates
     assert p.mean == pytest.approx(400.0, rel=0.05) and p.ratio_sem_rel < 0.02
-    assert 0.15 < p.uncertain_fraction < 0.6  # the geometry's share, far above the prior's 10 %
+    assert 0.03 < p.uncertain_fraction < 0.3 and p.uncertain_fraction == p.uncertain / p.n_estimates
     again = sim.point(400.0)
     assert again.seconds == 0.0 and p.seconds > 0.0
     assert (again.n, again.mean, again.std, again.uncertain) == (p.n, p.mean, p.std, p.uncertain)

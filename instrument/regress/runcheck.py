@@ -91,14 +91,16 @@ def _sorted_median(values: list[float]) -> float:
     return values[mid] if n % 2 else 0.5 * (values[mid - 1] + values[mid])
 
 
-def uncertain_rate_table(peak_snr: np.ndarray, uncertain: np.ndarray, n_bins: int = SNR_BINS) -> dict:
+def uncertain_rate_table(peak_snr: np.ndarray, uncertain: np.ndarray, n_bins: int = SNR_BINS,
+                         inner_edges: list[float] | None = None) -> dict:
     """The card's ``uncertain_by_snr``: of validation bursts with peak SNR ``peak_snr`` and
     ``uncertain`` (σ_Ω/Ω above the trust limit), the rate per bin of ln(peak SNR) — ``n_bins``
     bins holding equally many bursts, given by their ``inner_edges`` (a burst below the first
     edge is in the first bin, above the last in the last) — as (k + ½)/(n + 1) of k uncertain
     among n (so that no bin's rate is 0 or 1 from counting alone), with ``n`` per bin. Raises
     ParameterError for arrays of different lengths, fewer bursts than 10 per bin, or a peak SNR
-    that is not positive and finite."""
+    that is not positive and finite. With ``inner_edges`` (another table's) the bins are those,
+    and a bin of fewer than 10 bursts has no rate (None)."""
     from angvel.instrument.errors import ParameterError
 
     snr = np.asarray(peak_snr, dtype=np.float64)
@@ -107,17 +109,70 @@ def uncertain_rate_table(peak_snr: np.ndarray, uncertain: np.ndarray, n_bins: in
         raise ParameterError(f"peak SNR and uncertain flags must be 1-d of one length, got {snr.shape} and {unc.shape}")
     if not isinstance(n_bins, int) or isinstance(n_bins, bool) or n_bins < 1:
         raise ParameterError(f"n_bins must be an integer >= 1, got {n_bins!r}")
-    if snr.size < 10 * n_bins:
+    if snr.size < 10 * n_bins and inner_edges is None:
         raise ParameterError(f"{snr.size} bursts are too few for {n_bins} bins of 10 or more")
     if not np.all(np.isfinite(snr) & (snr > 0)):
         raise ParameterError(f"peak SNR must be positive and finite, got {snr[~(np.isfinite(snr) & (snr > 0))][:3].tolist()}")
     ln = np.log(snr)
-    inner = np.quantile(ln, np.arange(1, n_bins) / n_bins)
+    inner = np.quantile(ln, np.arange(1, n_bins) / n_bins) if inner_edges is None else np.asarray(inner_edges)
+    n_bins = inner.size + 1
     idx = np.searchsorted(inner, ln, side="right")
     n = np.bincount(idx, minlength=n_bins)
     k = np.bincount(idx, weights=unc.astype(np.float64), minlength=n_bins)
-    return {"inner_edges": [float(e) for e in inner], "rate": [float(v) for v in (k + 0.5) / (n + 1.0)],
+    rate = (k + 0.5) / (n + 1.0)
+    return {"inner_edges": [float(e) for e in inner],
+            "rate": [float(v) if c >= 10 or inner_edges is None else None for v, c in zip(rate, n)],
             "n": [int(v) for v in n]}
+
+
+#: Bins of ln(noise σ), equally filled by the validation bursts, of the told model's tables.
+NOISE_BINS = 5
+
+
+def uncertain_by_noise_table(peak_snr: np.ndarray, noise_std: np.ndarray, uncertain: np.ndarray,
+                             inner_snr_edges: list[float], n_noise: int = NOISE_BINS) -> dict:
+    """A told model's ``conditions.uncertain_by_snr_told``: the rates of
+    :func:`uncertain_rate_table` on the bins ``inner_snr_edges`` of ln(peak SNR), one table per
+    bin of ln(noise σ) (``noise_inner_edges``, ``n_noise`` bins equally filled) — at one peak
+    SNR a model told a noisy detector is less sure of its bursts than of a clean dim one's.
+    Raises ParameterError as :func:`uncertain_rate_table` or for a noise σ that is not positive."""
+    from angvel.instrument.errors import ParameterError
+
+    noise = np.asarray(noise_std, dtype=np.float64)
+    if noise.shape != np.shape(peak_snr) or not np.all(np.isfinite(noise) & (noise > 0)):
+        raise ParameterError("the noise σ of every burst must be positive and finite, one per burst")
+    ln = np.log(noise)
+    inner = np.quantile(ln, np.arange(1, n_noise) / n_noise)
+    idx = np.searchsorted(inner, ln, side="right")
+    unc = np.asarray(uncertain, dtype=bool)
+    snr = np.asarray(peak_snr, dtype=np.float64)
+    tables = [uncertain_rate_table(snr[idx == j], unc[idx == j], inner_edges=inner_snr_edges)["rate"]
+              for j in range(n_noise)]
+    return {"noise_inner_edges": [float(e) for e in inner], "inner_edges": [float(e) for e in inner_snr_edges],
+            "rate_by_noise": tables}
+
+
+def _uncertain_table(card: dict, scene: Any) -> dict | None:
+    """The card's rates of uncertain estimates by peak SNR for a run of ``scene`` (None: the
+    card's own). A model told a run's conditions (:mod:`angvel.instrument.regress.conditions`)
+    has, besides the rates told nothing (``uncertain_by_snr``), the rates told everything by
+    bins of the noise σ (``conditions.uncertain_by_snr_told``, :func:`uncertain_by_noise_table`):
+    told a noisy detector it is less sure of more bursts than at the same peak SNR told
+    nothing. A run that states its noise σ expects, per bin of peak SNR, the larger of the
+    told-nothing rate and the told rate of its noise σ's bin (a run that states only part of
+    its conditions lies between the two); one that does not, the told-nothing rates."""
+    table = card.get("uncertain_by_snr")
+    told = card.get("conditions", {}).get("uncertain_by_snr_told")
+    if not table or not told or scene is None:
+        return table
+    from angvel.instrument.regress.conditions import declared_conditions
+
+    noise = declared_conditions(scene).get("noise_std")
+    if noise is None:
+        return table
+    j = int(np.searchsorted(np.asarray(told["noise_inner_edges"]), math.log(noise), side="right"))
+    rates = [a if b is None else max(a, b) for a, b in zip(table["rate"], told["rate_by_noise"][j])]
+    return {**table, "rate": rates}
 
 
 @dataclass(frozen=True)
@@ -196,7 +251,7 @@ class ModelExpectation:
         # the run is judged against what the model was trained on: the training set's support
         # where the card has it, else (older cards) the per-estimate flags' quantile ranges
         fr = {**card.get("feature_ranges", {}), **card.get("feature_support", {})}
-        table = card.get("uncertain_by_snr")
+        table = _uncertain_table(card, scene)
 
         def pair(v: object) -> tuple[float, float] | None:
             if isinstance(v, (list, tuple)) and len(v) == 2:

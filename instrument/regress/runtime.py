@@ -6,7 +6,9 @@ its training ranges, how its σ_Ω is obtained, its evaluation metrics and the s
 made it. The runtime refuses a model whose schema or scene does not match the data.
 
 Trust (paper Sec. 6.1): an estimate whose predicted R exceeds the scene's critical radius R_c,
-whose burst lies outside the training ranges (duration, peak SNR, samples in the burst), or
+whose burst lies outside the training ranges (duration, peak SNR, samples in the burst: the
+least and largest value of the training set, the card's ``feature_support``; a card made before
+it existed has the 0.1–99.9 % quantiles, ``feature_ranges``), or
 whose relative uncertainty σ_Ω/Ω exceeds the model's trust limit (a nearly ambiguous burst,
 paper Fig. 6; the limit is in the model card) is flagged, not silently reported. So is an
 estimate whose burst's features lie farther from the training features than the card's
@@ -221,7 +223,9 @@ class OmegaModel:
         pos = 0
         names = self.card["feature_names"]
         i_dur, i_snr = names.index("duration_10_90"), names.index("peak_snr")
-        fr = self.card["feature_ranges"]
+        # what the network was trained on, where the card says (a quantile range would flag a
+        # clean bright run's bursts above the 99.9 % quantile of peak SNR though inside it)
+        fr = {**self.card["feature_ranges"], **self.card.get("feature_support", {})}
         tr = self.card["training_ranges"]
         rc = float(self.card.get("critical_radius", np.inf))
         trust = float(self.card.get("trust_relative_sigma", np.inf))

@@ -36,7 +36,7 @@ from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
 from angvel.instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
-from angvel.instrument.regress.runcheck import SNR_BINS, uncertain_rate_table
+from angvel.instrument.regress.runcheck import SNR_BINS, uncertain_by_noise_table, uncertain_rate_table
 from angvel.instrument.signal.features import FeatureSchema
 
 ARCHS = ("paper", "default")
@@ -333,9 +333,10 @@ def train_model(
         told: dict = {}
         if cond is not None:
             # what the calibrated model gives told everything and told nothing; the trust limit
-            # and the run check's rates are a run's that states nothing (the least certain case:
-            # a run that states its conditions has fewer uncertain estimates, never more)
+            # is a run's that states nothing, and the run check's rates by peak SNR are kept for
+            # both (told a noisy beam, the model is less sure of more bursts than told nothing)
             nv, k = int(va.sum()), n_extra // 2
+            rel_told = None
             for case, known in (("all", np.ones((nv, k))), ("none", np.zeros((nv, k)))):
                 o, sd, _ = run_onnx(model, x[va], cond.masked(raw_state[va], known))
                 _, o_b, s_b, _ = aggregate_by_burst(vb, o, sd, average=True)
@@ -344,6 +345,8 @@ def train_model(
                               "median_abs_relative_error": float(np.median(np.abs(o_b - true_b) / true_b))}
                 if case == "none":
                     om_b, sd_b = o_b, s_b / calib
+                else:
+                    rel_told = s_b / np.maximum(o_b, 1e-12)
         # Trust limit on σ_Ω/Ω: the least certain tenth of validation bursts are the nearly
         # ambiguous ones (paper Fig. 6); their estimates are flagged rather than reported.
         rel_sigma_b = calib * sd_b / np.maximum(om_b, 1e-12)
@@ -354,6 +357,10 @@ def train_model(
         snr_b = x[va, schema.names.index("peak_snr")][rows] if "peak_snr" in schema.names else None
         n_bins = 0 if snr_b is None else min(SNR_BINS, snr_b.size // 10)
         by_snr = None if n_bins < 2 else uncertain_rate_table(snr_b, rel_sigma_b > trust_limit, n_bins)
+        if cond is not None and by_snr is not None:
+            noise_b = ts.conditions["noise_std"][va][rows]
+            told["uncertain_by_snr_told"] = uncertain_by_noise_table(snr_b, noise_b, rel_told > trust_limit,
+                                                                     by_snr["inner_edges"])
 
         def torch_predict(feats: np.ndarray, extra: np.ndarray | None = None, nets=nets, transform=transform,
                           calib=calib, n_extra=n_extra):
@@ -383,7 +390,10 @@ def train_model(
             **({"uncertain_by_snr": by_snr} if by_snr is not None else {}),
             "reparam_average": True,
             "lr_schedule": lr_schedule,
-            **({"conditions": {**cond.to_card(), "validation": told}} if cond is not None else {}),
+            **({"conditions": {**cond.to_card(), "validation": {c: told[c] for c in ("all", "none")},
+                               **({"uncertain_by_snr_told": told["uncertain_by_snr_told"]}
+                                  if "uncertain_by_snr_told" in told else {})}}
+               if cond is not None else {}),
         }
     # Where the training features lie (in the network's input transform), so that a burst unlike
     # them is flagged; the threshold is a quantile of the validation split's distances.
