@@ -37,7 +37,10 @@ the model was trained on:
   inside the envelope has more of them (23 % in a paper-lab run at noise σ 6.8, gain × 0.56) and
   a clean one fewer. So the expected rate is the run's own: the card's ``uncertain_by_snr``
   holds the validation bursts' rate per bin of ln(peak SNR) (:func:`uncertain_rate_table`),
-  each kept burst expects the rate p_i of its bin, and a run is unlike the model's scene when
+  each kept burst expects the rate p_i of its bin (for a model told the run's conditions whose
+  run states its noise σ, the larger of that rate and the told rate of the noise σ's bin,
+  :func:`uncertain_by_noise_table`: told a noisy detector the model is unsure of 26–28 % of a
+  lab run's bursts where told nothing it expects 14 %), and a run is unlike the model's scene when
   its fraction exceeds the mean p̄ by :data:`BINOMIAL_Z` standard deviations of the count,
   p̄ + Z · √(Σ p_i (1 − p_i)) / n. A card without the table expects its single rate,
   rate + Z · √(rate (1 − rate) / n) (35 % for 50 bursts, 18 % for 500). The check looks after
