@@ -21,7 +21,7 @@ on the training transits) and makes the rows.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -173,3 +173,25 @@ class ConditionInputs:
     def masked(self, values: np.ndarray, known: np.ndarray) -> np.ndarray:
         """Training inputs: (n, K) raw values told as ``known`` (n, K) 0/1 says → (n, 2K)."""
         return np.hstack([self.standardized(values) * known, known])
+
+
+class RowCache:
+    """The float32 (1, 2K) condition row of each run state, made once by ``build(state)``: a
+    run reads thousands of bursts with one state. Holds at most ``limit`` states (beyond them
+    a row is made on each call, never kept)."""
+
+    def __init__(self, build: Callable[[dict[str, float] | None], np.ndarray], limit: int = 64) -> None:
+        self._build = build
+        self._limit = int(limit)
+        self._rows: dict = {}
+
+    def row(self, state: dict[str, float] | None) -> np.ndarray:
+        """The row of ``state`` (None and {} are distinct keys, as the builder may treat them
+        so); whatever ``build`` raises, raised."""
+        key = None if state is None else tuple(sorted(state.items()))
+        row = self._rows.get(key)
+        if row is None:
+            row = np.asarray(self._build(state), dtype=np.float32)
+            if len(self._rows) < self._limit:
+                self._rows[key] = row
+        return row

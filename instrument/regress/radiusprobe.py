@@ -68,6 +68,7 @@ from angvel.instrument.regress.conditions import (
     RUN_CONDITION_NAMES,
     TRANSFORMS,
     ConditionInputs,
+    RowCache,
     declared_conditions,
 )
 
@@ -186,7 +187,7 @@ class RadiusProbe:
         except Exception as exc:  # onnxruntime raises its own types for a bad graph
             raise ParameterError(f"the card's radius probe is not a loadable ONNX graph: {exc}") from exc
         self.n_features = int(self._session.get_inputs()[0].shape[1])
-        self._extra_rows: dict = {}
+        self._rows = RowCache(lambda st: self.extra_inputs(st, 1))
 
     def extra_inputs(self, state: dict[str, float] | None, n: int) -> np.ndarray:
         """The (n, 2K) condition inputs: (standardized value × known, known) per condition of
@@ -205,13 +206,7 @@ class RadiusProbe:
         x = np.atleast_2d(np.asarray(features, dtype=np.float64))
         if x.shape[1] != self.n_features:
             raise ParameterError(f"the radius probe reads rows of {self.n_features} features, got {x.shape}")
-        key = None if state is None else tuple(sorted(state.items()))
-        row = self._extra_rows.get(key)
-        if row is None:  # a run reads thousands of bursts with one state: its row is made once
-            row = self.extra_inputs(state, 1).astype(np.float32)
-            if len(self._extra_rows) < 64:
-                self._extra_rows[key] = row
-        extra = np.repeat(row, x.shape[0], axis=0)
+        extra = np.repeat(self._rows.row(state), x.shape[0], axis=0)
         return self._session.run(None, {"features": x.astype(np.float32), "extra": extra})[0].astype(np.float64)
 
     def response(self, radius: float, known: bool) -> float:

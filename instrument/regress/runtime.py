@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument.errors import ParameterError
-from angvel.instrument.regress.conditions import ConditionInputs
+from angvel.instrument.regress.conditions import ConditionInputs, RowCache
 from angvel.instrument.regress.envelope import EnvelopeVerdict, FeatureDensity, check_scene_against_card
 from angvel.instrument.regress.errors import ModelError, ModelMismatchError
 from angvel.instrument.regress.onnx_graph import FeatureTransform
@@ -115,7 +115,8 @@ class OmegaModel:
             if width != self.conditions.width:
                 raise ModelError(f"model file {str(self.path)!r} takes {width} condition inputs, its card "
                                  f"describes {self.conditions.width}")
-        self._extra_rows: dict = {}
+        inputs = self.conditions
+        self._rows = None if inputs is None else RowCache(lambda st: inputs.rows(st, 1))
         self.density: FeatureDensity | None = None
         self._density_transform: FeatureTransform | None = None
         if "feature_density" in self.card:
@@ -173,15 +174,9 @@ class OmegaModel:
         :data:`~angvel.instrument.regress.conditions.TRANSFORMS`, any subset; None: none),
         or None for a model that is not told conditions. Made once per state. Raises
         ParameterError for an unknown condition or a value with no finite transform."""
-        if self.conditions is None:
+        if self._rows is None:
             return None
-        key = tuple(sorted((state or {}).items()))
-        row = self._extra_rows.get(key)
-        if row is None:
-            row = self.conditions.rows(state, 1).astype(np.float32)
-            if len(self._extra_rows) < 64:
-                self._extra_rows[key] = row
-        return row
+        return self._rows.row(state or {})
 
     def predict_rows(self, features: np.ndarray, state: dict[str, float] | None = None
                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
