@@ -113,7 +113,7 @@ def test_training_masks_mix_all_none_and_half():
 def waist_set(n: int, rng: np.random.Generator) -> TrainingSet:
     """Transits whose burst lasts ∝ waist¹⁰ / Ω (the waist U(0.96, 1.04), 10 % of noise): a
     network told the waist reads Ω to 10 %, one not told it to 25 % (the waist's spread, 2.3 %,
-    times 10, and the noise). (The network's σ of ln Ω cannot fall below 5 %: ln σ² = 6 tanh(·/6).)"""
+    times 10, and the noise)."""
     omega = np.exp(rng.uniform(math.log(50.0), math.log(1040.0), n))
     cond = paper_lab_conditions(np.full(n, 20.0), rng)
     x = rng.normal(0.0, 1.0, (n, len(NAMES)))

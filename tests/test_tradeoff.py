@@ -19,6 +19,7 @@ from angvel.instrument.cli import build_parser, main
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.dataset import DatasetSpec, build_dataset, first_parameterizations, load_dataset
 from angvel.instrument.regress.errors import ModelMismatchError
+from angvel.instrument.regress.onnx_graph import LEGACY_LOG_VARIANCE_RANGE, bounded_log_variance
 from angvel.instrument.regress.runtime import resolve_model
 from angvel.instrument.regress.tradeoff import (ROW_KEYS, TradeoffPlan, TradeoffRow,
                                                 format_table, member_subset, pareto_front, run_tradeoff,
@@ -153,8 +154,9 @@ def test_the_command_is_registered_with_seed_1001_and_live_off_by_default():
     assert args.live is True and args.live_trial_seconds == 3.0
 
 
-def _numpy_member(proto, k: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(Ω, σ_Ω) of member ``k`` of a gaussian-head graph, computed in numpy from its weights."""
+def _numpy_member(proto, k: int, x: np.ndarray, log_variance_range=LEGACY_LOG_VARIANCE_RANGE) -> tuple[np.ndarray, np.ndarray]:
+    """(Ω, σ_Ω) of member ``k`` of a gaussian-head graph, computed in numpy from its weights
+    (``log_variance_range``: the card's bounds on ln σ²)."""
     from onnx import numpy_helper
 
     w = {t.name: numpy_helper.to_array(t).astype(np.float64) for t in proto.graph.initializer}
@@ -166,7 +168,7 @@ def _numpy_member(proto, k: int, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]
         if f"m{k}_W{j + 1}" in w:
             h = np.maximum(h, 0)
         j += 1
-    mu, lv = h[:, 0], 6 * np.tanh(h[:, 1] / 6)
+    mu, lv = h[:, 0], bounded_log_variance(h[:, 1], log_variance_range)
     om = np.exp(mu)
     return om, om * np.sqrt(np.exp(lv)) * float(w["calib"])
 
@@ -187,7 +189,8 @@ def test_a_one_member_cut_runs_member_zero_alone_and_all_members_is_the_model(tm
     names = {t.name for t in onnx.load(str(one.path)).graph.initializer}
     assert not any(n.startswith("m1_") for n in names) and "m0_W0" in names
     om, sd, _ = one.predict_rows(x)
-    want_om, want_sd = _numpy_member(onnx.load(str(model.path)), 0, x.astype(np.float32).astype(np.float64))
+    want_om, want_sd = _numpy_member(onnx.load(str(model.path)), 0, x.astype(np.float32).astype(np.float64),
+                                     model.card.get("log_variance_range", LEGACY_LOG_VARIANCE_RANGE))
     np.testing.assert_allclose(om, want_om, rtol=1e-4)
     np.testing.assert_allclose(sd, want_sd, rtol=1e-3)
     assert not np.allclose(om, model.predict_rows(x)[0], rtol=1e-6)

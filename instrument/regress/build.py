@@ -30,6 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from angvel.instrument.regress.errors import DatasetError
+from angvel.instrument.regress.onnx_graph import LOG_VARIANCE_RANGE
 from angvel.instrument.sim.scene import load_scene
 
 #: Seed offset of the held-out evaluation set (never a training seed).
@@ -43,8 +44,9 @@ class BuildPlan:
     set's and the network's seed (the held-out set uses seed + :data:`EVAL_SEED_OFFSET`);
     preset, n_reparam, schema_version: the features (the live default preset, 3
     parameterizations, schema 4); arch, members, hidden, batch, max_epochs, patience: the
-    network (:func:`~angvel.instrument.regress.train.train_model`); name: the model's name
-    (default: the file's stem). Raises DatasetError for a value out of range."""
+    network (:func:`~angvel.instrument.regress.train.train_model`), log_variance_range its
+    bounds on ln σ² of ln Ω; name: the model's name (default: the file's stem). Raises
+    DatasetError for a value out of range."""
 
     scene: str
     out: Path
@@ -60,6 +62,7 @@ class BuildPlan:
     batch: int = 1024
     max_epochs: int = 60
     patience: int = 8
+    log_variance_range: tuple[float, float] = LOG_VARIANCE_RANGE
     name: str | None = None
 
     def __post_init__(self) -> None:
@@ -69,6 +72,10 @@ class BuildPlan:
                 raise DatasetError(f"model build: {key} must be an integer >= 1, got {v!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise DatasetError(f"model build: seed must be an integer >= 0, got {self.seed!r}")
+        lo, hi = self.log_variance_range
+        if not float(lo) < float(hi):
+            raise DatasetError(f"model build: --log-variance-range must be LOW HIGH with LOW < HIGH, "
+                               f"got {tuple(self.log_variance_range)!r}")
         if Path(self.out).suffix != ".onnx":
             raise DatasetError(f"model build: --out must name an .onnx file, got {str(self.out)!r}")
 
@@ -151,10 +158,13 @@ def build_model(plan: BuildPlan, scheduler=None, workers: int | None = None,
 
         t0 = time.perf_counter()
         res = train_model(ts, plan.arch, seed=plan.seed, max_epochs=plan.max_epochs, patience=plan.patience,
-                          members=plan.members, hidden=plan.hidden, batch=plan.batch, log=on_log)
+                          members=plan.members, hidden=plan.hidden, batch=plan.batch,
+                          log_variance_range=tuple(plan.log_variance_range), log=on_log)
         times["training"] = time.perf_counter() - t0
         command = (f"angvel model build --scene {plan.scene} --out {plan.out} --n-bursts {plan.n_bursts} "
-                   f"--seed {plan.seed}")
+                   f"--seed {plan.seed}"
+                   + ("" if tuple(plan.log_variance_range) == LOG_VARIANCE_RANGE
+                      else " --log-variance-range {:g} {:g}".format(*plan.log_variance_range)))
         card = make_card(plan.model_name, ts, res.card, command, str(train_path))
         onnx.save(res.onnx_model, trained)
         write_card(card, trained)

@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from angvel.instrument.errors import ParameterError
+from angvel.instrument.regress.onnx_graph import LOG_VARIANCE_RANGE
 
 
 def cmd_dataset(args: argparse.Namespace) -> int:
@@ -55,6 +56,7 @@ def cmd_train(args: argparse.Namespace) -> int:
     res = train_model(ts, args.arch, seed=args.seed, max_epochs=args.max_epochs, patience=args.patience,
                       members=args.members, hidden=args.hidden, batch=args.batch,
                       lr_schedule=args.lr_schedule, conditions=args.conditions,
+                      log_variance_range=tuple(args.log_variance_range),
                       log=None if args.quiet else lambda s: print(s, file=sys.stderr))
     out = Path(args.out)
     command = "angvel " + " ".join(shlex.quote(a) for a in sys.argv[1:])
@@ -191,7 +193,7 @@ def cmd_model_build(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else user_model_dir() / f"{args.name or scene.name}.onnx"
     plan = BuildPlan(args.scene, out, n_bursts=args.n_bursts, eval_bursts=args.eval_bursts, seed=args.seed,
                      preset=args.preset, members=args.members, hidden=args.hidden, max_epochs=args.max_epochs,
-                     patience=args.patience, name=args.name)
+                     patience=args.patience, log_variance_range=tuple(args.log_variance_range), name=args.name)
     bars: dict[str, tqdm] = {}
 
     def progress(stage: str, done: int, total: int) -> None:
@@ -357,6 +359,10 @@ def add_subcommands(sub, float_type) -> None:
                    help="default arch: tell the network each transit's per-run conditions (noise, gain, offset, "
                         "beam imperfections, pixel snap; the sets must store them), so that a run's scene that "
                         "fixes them gives estimates for that run rather than for the mixture of all runs")
+    t.add_argument("--log-variance-range", type=float, nargs=2, default=list(LOG_VARIANCE_RANGE),
+                   metavar=("LOW", "HIGH"),
+                   help="default arch: the bounds on the network's ln σ² of ln Ω (default %(default)s: σ of ln Ω "
+                        "from 0.4 %% up; -6 6 rebuilds the models trained before, whose σ could not fall below 5 %%)")
     t.add_argument("--name", default=None)
     t.add_argument("--quiet", action="store_true")
     t.set_defaults(func=cmd_train, command_line="angvel train …")
@@ -396,6 +402,8 @@ def add_subcommands(sub, float_type) -> None:
     b.add_argument("--hidden", type=int, default=256, help="units per hidden layer (default 256)")
     b.add_argument("--max-epochs", type=int, default=60)
     b.add_argument("--patience", type=int, default=8)
+    b.add_argument("--log-variance-range", type=float, nargs=2, default=list(LOG_VARIANCE_RANGE),
+                   metavar=("LOW", "HIGH"), help="the network's bounds on ln σ² of ln Ω (as angvel train's)")
     add_scheduler_arguments(b)
     b.add_argument("--quiet", action="store_true")
     b.set_defaults(func=cmd_model_build)

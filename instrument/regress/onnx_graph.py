@@ -8,8 +8,10 @@ outputs ``omega`` (rad/s), ``omega_std`` (rad/s) and ``R`` (px), each [N].
 Two heads are supported:
 - ``"mse"`` (the paper's network): each member outputs (Ω̂, R̂) in scaled units; outputs are
   un-scaled; ``omega_std`` is 0 here and supplied by the model card's calibration table.
-- ``"gaussian"``: each member outputs (μ, r, R̂) with μ = the mean of ln Ω and ln σ² = 6 tanh(r/6); members are
-  combined as a mixture in ln Ω (μ̄ = mean μ_i, var = mean(σ_i² + μ_i²) − μ̄²), then
+- ``"gaussian"``: each member outputs (μ, r, R̂) with μ = the mean of ln Ω and ln σ² bounded to a
+  range [a, b] by c + h tanh(r/h) (c = (a + b)/2, h = (b − a)/2; :func:`bounded_log_variance`); members are
+  combined as a mixture in ln Ω (μ̄ = mean μ_i, var = mean σ_i² + mean (μ_i − μ̄)²; the legacy
+  range's graphs compute it as mean(σ_i² + μ_i²) − μ̄², as they were saved), then
   Ω = exp(μ̄) and σ_Ω = Ω · sqrt(var) · calibration (a scalar fitted on validation data).
 """
 
@@ -18,6 +20,28 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+
+
+LEGACY_LOG_VARIANCE_RANGE = (-6.0, 6.0)
+"""The ln σ² range of the models trained before the range was a card entry (a card without
+``log_variance_range`` has it): σ of ln Ω ≥ e⁻³ ≈ 5 %, which held clean, bright bursts' σ_Ω above
+their error (paper-lab validation: the fifth of bursts nearest that floor covered 80 %)."""
+
+LOG_VARIANCE_RANGE = (-11.0, 3.0)
+"""The ln σ² range of a model trained today: σ of ln Ω from e^-5.5 ≈ 0.4 % (below the ≈ 1 %
+information bound of a paper-scene burst, so the floor never decides σ_Ω) to e^1.5 ≈ 4.5."""
+
+
+def bounded_log_variance(raw, log_variance_range: tuple[float, float] = LEGACY_LOG_VARIANCE_RANGE, tanh=np.tanh):
+    """ln σ² of the network's raw second output: c + h·tanh(raw/h) with c, h the range's
+    centre and half-width — bounded like a clamp, but the gradient never dies. ``tanh`` is
+    numpy's or torch's, so training and the numpy checks use the graph's formula.
+    Raises ValueError for a range whose low end is not below its high end."""
+    lo, hi = (float(v) for v in log_variance_range)
+    if not lo < hi:
+        raise ValueError(f"log_variance_range must be (low, high) with low < high, got {log_variance_range!r}")
+    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    return c + h * tanh(raw / h)
 
 
 @dataclass(frozen=True)
@@ -70,8 +94,12 @@ def build_onnx(
     std_calibration: float = 1.0,
     metadata: dict[str, str] | None = None,
     n_extra: int = 0,
+    log_variance_range: tuple[float, float] = LEGACY_LOG_VARIANCE_RANGE,
 ):
     """The ONNX ModelProto of the regressor (see the module docstring).
+
+    log_variance_range: the "gaussian" head's bounds on ln σ² of ln Ω (:func:`bounded_log_variance`);
+    the legacy (−6, 6) builds the graph those models were saved with, node for node.
 
     omega_scale, r_scale: the "mse" head predicts Ω/omega_scale and R/r_scale; the "gaussian"
     head predicts R/r_scale in its third output. With ``n_extra`` > 0 the graph has a second
@@ -128,18 +156,47 @@ def build_onnx(
         mu = col(0, "mu")
         lv = col(1, "logvar")
         rr = col(2, "r_s")
+        lo, hi = (float(v) for v in log_variance_range)
+        if not lo < hi:
+            raise ValueError(f"log_variance_range must be (low, high) with low < high, got {log_variance_range!r}")
+        if (lo, hi) == LEGACY_LOG_VARIANCE_RANGE:
+            nodes += [
+                helper.make_node("Mul", [lv, const("inv_six", 1.0 / 6.0)], ["lv_s"]),
+                helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
+                helper.make_node("Mul", ["lv_t", const("six", 6.0)], ["lv_b"]),
+            ]
+        else:
+            centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+            nodes += [
+                helper.make_node("Mul", [lv, const("lv_inv_half", 1.0 / half)], ["lv_s"]),
+                helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
+                helper.make_node("Mul", ["lv_t", const("lv_half", half)], ["lv_h"]),
+                helper.make_node("Add", ["lv_h", const("lv_centre", centre)], ["lv_b"]),
+            ]
         nodes += [
-            helper.make_node("Mul", [lv, const("inv_six", 1.0 / 6.0)], ["lv_s"]),
-            helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
-            helper.make_node("Mul", ["lv_t", const("six", 6.0)], ["lv_b"]),
             helper.make_node("Exp", ["lv_b"], ["var_i"]),
-            helper.make_node("Mul", [mu, mu], ["mu2"]),
-            helper.make_node("Add", ["var_i", "mu2"], ["second"]),
             helper.make_node("ReduceMean", [mu, "ax0"], ["mu_bar"], keepdims=0),
-            helper.make_node("ReduceMean", ["second", "ax0"], ["second_bar"], keepdims=0),
-            helper.make_node("Mul", ["mu_bar", "mu_bar"], ["mu_bar2"]),
-            helper.make_node("Sub", ["second_bar", "mu_bar2"], ["var_raw"]),
-            helper.make_node("Relu", ["var_raw"], ["var"]),
+        ]
+        if (lo, hi) == LEGACY_LOG_VARIANCE_RANGE:
+            nodes += [
+                helper.make_node("Mul", [mu, mu], ["mu2"]),
+                helper.make_node("Add", ["var_i", "mu2"], ["second"]),
+                helper.make_node("ReduceMean", ["second", "ax0"], ["second_bar"], keepdims=0),
+                helper.make_node("Mul", ["mu_bar", "mu_bar"], ["mu_bar2"]),
+                helper.make_node("Sub", ["second_bar", "mu_bar2"], ["var_raw"]),
+                helper.make_node("Relu", ["var_raw"], ["var"]),
+            ]
+        else:
+            # mean σᵢ² + mean (μᵢ − μ̄)²: the same mixture variance, but E[μ²] − μ̄² in float32
+            # loses σ² ≲ 1e-4 against μ² ≈ 45 (ln 800²) — several % of a 1 % σ
+            nodes += [
+                helper.make_node("ReduceMean", ["var_i", "ax0"], ["var_within"], keepdims=0),
+                helper.make_node("Sub", [mu, "mu_bar"], ["mu_dev"]),
+                helper.make_node("Mul", ["mu_dev", "mu_dev"], ["mu_dev2"]),
+                helper.make_node("ReduceMean", ["mu_dev2", "ax0"], ["var_between"], keepdims=0),
+                helper.make_node("Add", ["var_within", "var_between"], ["var"]),
+            ]
+        nodes += [
             helper.make_node("Sqrt", ["var"], ["sd_log"]),
             helper.make_node("Exp", ["mu_bar"], ["omega"]),
             helper.make_node("Mul", ["omega", "sd_log"], ["om_sd_raw"]),

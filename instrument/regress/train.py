@@ -9,7 +9,8 @@ Two architectures:
   The paper gives no uncertainty per estimate: σ_Ω comes from a calibration table of the
   validation residuals' spread against the predicted Ω, stored in the model card.
 - ``default`` — a deep ensemble of 5 MLPs (29 → 128 → 128 → 128 → 3, ReLU) predicting the mean
-  and log-variance of ln Ω and R, trained by Gaussian negative log-likelihood (+ 0.1 × MSE on R);
+  and log-variance of ln Ω (bounded to a range the card records, ``log_variance_range``) and R,
+  trained by Gaussian negative log-likelihood (+ 0.1 × MSE on R);
   time-like and SNR inputs enter as logarithms; members are combined as a mixture; σ_Ω is scaled
   by one factor fitted on the validation split so that ±σ_Ω covers 68.3 % there. At inference the
   estimates of a burst's re-parameterizations are averaged (the paper's suggestion).
@@ -35,7 +36,14 @@ from angvel.instrument.regress.conditions import (
 from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
-from angvel.instrument.regress.onnx_graph import FeatureTransform, MLPWeights, build_onnx
+from angvel.instrument.regress.onnx_graph import (
+    LEGACY_LOG_VARIANCE_RANGE,
+    LOG_VARIANCE_RANGE,
+    FeatureTransform,
+    MLPWeights,
+    bounded_log_variance,
+    build_onnx,
+)
 from angvel.instrument.regress.runcheck import SNR_BINS, uncertain_by_noise_table, uncertain_rate_table
 from angvel.instrument.signal.features import FeatureSchema
 
@@ -183,6 +191,7 @@ def train_model(
     log: Callable[[str], None] | None = None,
     lr_schedule: str = "plateau",
     conditions: bool = False,
+    log_variance_range: tuple[float, float] = LOG_VARIANCE_RANGE,
 ) -> TrainResult:
     """Train ``arch`` ("paper" or "default") on a training set; returns the exportable model.
     ``lr_schedule`` (one of :data:`LR_SCHEDULES`) sets how the ``default`` network's step size
@@ -191,8 +200,12 @@ def train_model(
     (:mod:`angvel.instrument.regress.conditions`): two inputs per condition, the mask of which
     are told drawn afresh for every mini-batch (all, none, or each with probability ½), so
     that a run may state all, none or some of them (the ONNX graph's second input ``extra``).
+    ``log_variance_range`` bounds the ``default`` network's ln σ² of ln Ω
+    (:func:`~angvel.instrument.regress.onnx_graph.bounded_log_variance`; the card records it):
+    the legacy (−6, 6) rebuilds the models trained before it was a choice.
 
-    Raises DatasetError for an unknown architecture or schedule, an empty set, ``conditions``
+    Raises DatasetError for an unknown architecture or schedule, a log-variance range whose low
+    end is not below its high end, an empty set, ``conditions``
     with the paper network or with a set that does not store its transits' conditions, or
     missing torch.
     """
@@ -200,6 +213,8 @@ def train_model(
         raise DatasetError(f"unknown --arch {arch!r}; choose one of {ARCHS}")
     if lr_schedule not in LR_SCHEDULES:
         raise DatasetError(f"unknown --lr-schedule {lr_schedule!r}; choose one of {LR_SCHEDULES}")
+    if not float(log_variance_range[0]) < float(log_variance_range[1]):
+        raise DatasetError(f"--log-variance-range must be LOW HIGH with LOW < HIGH, got {tuple(log_variance_range)!r}")
     if conditions and arch != "default":
         raise DatasetError("the paper network cannot be told a run's conditions (only --arch default)")
     if conditions and ts.conditions is None:
@@ -295,8 +310,7 @@ def train_model(
         xv, yv = torch.tensor(zv, dtype=torch.float32), torch.tensor(y[va], dtype=torch.float32)
 
         def nll(out, target):
-            # ln σ² = 6 tanh(raw / 6): bounded like a clamp, but the gradient never dies.
-            mu, logvar = out[:, 0], 6.0 * torch.tanh(out[:, 1] / 6.0)
+            mu, logvar = out[:, 0], bounded_log_variance(out[:, 1], log_variance_range, torch.tanh)
             g = 0.5 * (logvar + (target[:, 0] - mu) ** 2 / torch.exp(logvar))
             return g.mean() + 0.1 * torch.nn.functional.mse_loss(out[:, 2], target[:, 1])
 
@@ -319,7 +333,8 @@ def train_model(
                             f"member{m}", after_epoch=after_epoch, clip=5.0, augment=augment)
             mw.append(_weights(net))
             nets.append(net)
-        raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0, n_extra=n_extra)
+        raw = build_onnx(transform, mw, "gaussian", om_max, r_max, 1.0, n_extra=n_extra,
+                         log_variance_range=log_variance_range)
         vb = ts.burst[va]
         if cond is None:
             om_v, sd_v, _ = run_onnx(raw, x[va])
@@ -329,7 +344,8 @@ def train_model(
         true_b = target_om[va][rows]
         ratio = np.abs(om_b - true_b) / np.maximum(sd_b, 1e-12)
         calib = float(np.quantile(ratio, 0.6827))  # so that ±σ covers 68.3 % of validation bursts
-        model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib, n_extra=n_extra)
+        model = build_onnx(transform, mw, "gaussian", om_max, r_max, calib, n_extra=n_extra,
+                           log_variance_range=log_variance_range)
         told: dict = {}
         if cond is not None:
             # what the calibrated model gives told everything and told nothing; the trust limit
@@ -371,8 +387,11 @@ def train_model(
                 z_t = torch.tensor(z_n, dtype=torch.float32)
                 outs = torch.stack([n(z_t) for n in nets])  # [M, N, 3]
                 mu_bar = outs[:, :, 0].mean(0)
-                logvar = 6.0 * torch.tanh(outs[:, :, 1] / 6.0)
-                var = (torch.exp(logvar) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
+                logvar = bounded_log_variance(outs[:, :, 1], log_variance_range, torch.tanh)
+                if tuple(log_variance_range) == LEGACY_LOG_VARIANCE_RANGE:  # as the legacy graph computes it
+                    var = (torch.exp(logvar) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
+                else:
+                    var = torch.exp(logvar).mean(0) + ((outs[:, :, 0] - mu_bar) ** 2).mean(0)
                 om = torch.exp(mu_bar)
                 sd = om * torch.sqrt(torch.clamp(var, min=0.0)) * calib
                 r = outs[:, :, 2].mean(0) * r_max
@@ -385,6 +404,7 @@ def train_model(
             "hidden": [hidden] * 3,
             "trainable_weights": int(members * sum(W.size + b.size for l in mw[:1] for W, b in l.layers)),
             "std_calibration": calib,
+            "log_variance_range": [float(v) for v in log_variance_range],
             "trust_relative_sigma": trust_limit,
             "trust_quantile": TRUST_QUANTILE,
             **({"uncertain_by_snr": by_snr} if by_snr is not None else {}),
