@@ -21,8 +21,8 @@ BEYOND = {p.label: p.scene for p in load_panel("beyond")}
 #: of its readings, 0.14 of ln r against at most 0.128 for the model's tracers at the run check's
 #: full window of 500 bursts — 30 s of this flow, so that the verdict does not rest on the first
 #: few hundred bursts. It is caught on this flow, whose orbits span the model's whole prior; on
-#: flows about one axis (solid body, free vortex) the spread is 0.09 and an l = 3 beam is not
-#: recognised (models/README.md).
+#: flows about one axis (solid body, free vortex) the spread is 0.09, and an l = 3 beam is caught
+#: only when the run states its flow, by the bursts' shapes against the simulated flow's.
 DURATION_S = {"l = 3": 30}
 
 
@@ -92,11 +92,12 @@ def test_a_stated_flow_does_not_hide_a_run_beyond_the_envelope(tmp_path, shared_
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason=(
-    "issue 11 open: an l = 3 beam on a flow about one axis is not recognised — its bursts read as "
-    "tracers of 16.9 px with a spread of 0.09 of ln r, inside the radius probe's bounds, and the flow's "
-    "Ω comes out 459 rad/s for 400 (models/README.md)"))
 def test_an_l3_beam_on_a_flow_about_one_axis_is_warned_about(tmp_path, shared_flow_cache_home):
     """The l = 3 beam of the beyond panel under a solid-body flow at 400 rad/s, the rig declaring
-    the paper scene: the run check should warn; today it does not (the xfail's reason)."""
-    measure_changed_bench(tmp_path, "l = 3", 8, stated_flow=True, cache_home=shared_flow_cache_home)
+    the paper scene and stating the flow: its bursts read as tracers inside the envelope (16.9 px,
+    spread 0.09 of ln r), but they are not shaped as the stated flow's, simulated through the
+    declared scene (the mean of a shape input 0.9 of its spread off): the run check warns by
+    name. 12 s: about 200 bursts, past the 100 the shape comparison waits for."""
+    warned, summary = measure_changed_bench(tmp_path, "l = 3", 12, stated_flow=True, cache_home=shared_flow_cache_home)
+    assert "not shaped as the stated flow's" in warned[0] and "train a model for this scene" in warned[0]
+    assert summary["run_warning"] and "not shaped as the stated flow's" in summary["run_warning"]

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from angvel.instrument.acquire.results import flag_bits
-from angvel.instrument.regress.runcheck import ModelExpectation, RunCheck
+from angvel.instrument.regress.runcheck import FlowShape, ModelExpectation, RunCheck
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.envelope import EnvelopeVerdict
 from angvel.instrument.regress.conditions import declared_conditions
@@ -143,12 +143,13 @@ class ModelPredictor:
                         self.name, scene_name, "; ".join(verdict.outside))
         return verdict
 
-    def expect_flow(self, rate: float, n: int, kind: str) -> None:
+    def expect_flow(self, rate: float, n: int, kind: str, shape: FlowShape | None = None) -> None:
         """From now on the run check expects ``rate`` of estimates less certain than the trust
         limit — a simulated ``kind`` flow's (``n`` estimates; :meth:`ModelExpectation.for_flow`)
-        — instead of the model's own scene's. Call after :meth:`check_scene` (which starts a
-        new run). Raises ParameterError for a rate outside [0, 1] or n < 1."""
-        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card, self._scene).for_flow(rate, n, kind))
+        — instead of the model's own scene's, and, with ``shape``, bursts shaped as the
+        simulated flow's. Call after :meth:`check_scene` (which starts a new run). Raises
+        ParameterError for a rate outside [0, 1] or n < 1."""
+        self.run_check = RunCheck(ModelExpectation.from_card(self.model.card, self._scene).for_flow(rate, n, kind, shape))
 
     def predict(
         self,

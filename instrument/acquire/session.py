@@ -447,7 +447,7 @@ class LiveSession:
             return
         self.flow_simulation, self.flow_point = sim, point
         if point.n_estimates and hasattr(self._predictor, "expect_flow"):
-            self._predictor.expect_flow(point.uncertain_fraction, point.n_estimates, sim.kind)
+            self._predictor.expect_flow(point.uncertain_fraction, point.n_estimates, sim.kind, point.shape)
         log.info("the stated %s flow simulated at %g rad/s (%d transits, %.1f s): %.0f %% of its estimates are "
                  "less certain than the model's trust limit", sim.kind, point.omega, point.n_transits,
                  point.seconds, 100 * point.uncertain_fraction)

@@ -63,6 +63,7 @@ import numpy as np
 from angvel.instrument import __version__
 from angvel.instrument.errors import ParameterError
 from angvel.instrument.regress.errors import ModelError
+from angvel.instrument.regress.runcheck import FlowShape
 from angvel.instrument.sim.flow import FlowField
 from angvel.instrument.sim.scene import Scene, scene_toml
 
@@ -139,7 +140,9 @@ class FlowPoint:
     unflagged estimates carried to the probe (:func:`carried_to_probe`; 0 when n is 0); uncertain: estimates less certain than the model's
     trust limit on σ_Ω/Ω (their count); mean_all, std_all: of every estimate, flagged ones
     too, carried the same way (a run's flow Ω with ``--include-flagged``; :meth:`over_all`); seconds: how long the
-    point took (0 from the cache).
+    point took (0 from the cache); shape_names, shape_mean, shape_var, shape_n: the mean and
+    variance of the schema's own-scale shape inputs over the ``shape_n`` simulated bursts
+    (:attr:`shape`; empty for a schema without them).
     """
 
     omega: float
@@ -152,6 +155,22 @@ class FlowPoint:
     mean_all: float = 0.0
     std_all: float = 0.0
     seconds: float = 0.0
+    shape_names: tuple[str, ...] = ()
+    shape_mean: tuple[float, ...] = ()
+    shape_var: tuple[float, ...] = ()
+    shape_n: int = 0
+
+    def __post_init__(self) -> None:
+        # a point read back from its JSON cache holds lists
+        for name in ("shape_names", "shape_mean", "shape_var"):
+            object.__setattr__(self, name, tuple(getattr(self, name)))
+
+    @property
+    def shape(self) -> FlowShape | None:
+        """The simulated bursts' shape statistics for the run check, or None without them."""
+        if not self.shape_names or self.shape_n < 2:
+            return None
+        return FlowShape(self.shape_names, self.shape_mean, self.shape_var, self.shape_n)
 
     def over_all(self) -> "FlowPoint":
         """This point with every estimate as its statistic (n, mean, std over all of them), so
@@ -182,7 +201,8 @@ class FlowPoint:
         return {"omega": self.omega, "n_transits": self.n_transits, "n_estimates": self.n_estimates,
                 "n_unflagged": self.n, "mean_estimate": self.mean, "std": self.std,
                 "mean_all": self.mean_all, "std_all": self.std_all,
-                "uncertain_fraction": self.uncertain_fraction, "seconds": self.seconds}
+                "uncertain_fraction": self.uncertain_fraction, "seconds": self.seconds,
+                "shape_bursts": self.shape_n}
 
 
 @dataclass(frozen=True)
@@ -233,7 +253,7 @@ class FlowSimulation:
         ident = getattr(self.model, "identity", {}) or {}
         blob = json.dumps({"scene": scene.content_hash(), "detector": self.detector_scene.content_hash(),
                            "model": ident.get("sha256"), "preset": self.preset, "n": self.n_transits,
-                           "seed": self.seed, "version": __version__, "point": 3}, sort_keys=True)
+                           "seed": self.seed, "version": __version__, "point": 4}, sort_keys=True)
         return hashlib.sha256(blob.encode()).hexdigest()[:20]
 
     def carry(self, omega: np.ndarray | float, R: np.ndarray | float) -> np.ndarray:
@@ -286,6 +306,7 @@ class FlowSimulation:
         data = build_dataset(spec, where / f"flow-{key}.h5", workers=self.workers)
         ts = load_dataset(data)
         ids, first = np.unique(ts.burst, return_index=True)
+        shape = FlowShape.of(ts.features[first], list(schema.names))  # the run check's reference
         # told what the flow's scene fixes, as the live run's model is (conditions.declared_conditions)
         est = self.model.estimate([ts.features[ts.burst == i] for i in ids],  # type: ignore[attr-defined]
                                   n_samples=[int(ts.core_samples[j]) for j in first],
@@ -302,7 +323,9 @@ class FlowSimulation:
                          mean=float(good.mean()) if good.size else 0.0,
                          std=float(good.std(ddof=1)) if good.size > 1 else 0.0, uncertain=int(uncertain),
                          mean_all=float(every.mean()) if every.size else 0.0,
-                         std_all=float(every.std(ddof=1)) if every.size > 1 else 0.0)
+                         std_all=float(every.std(ddof=1)) if every.size > 1 else 0.0,
+                         **({} if shape is None else {"shape_names": shape.names, "shape_mean": shape.mean,
+                                                      "shape_var": shape.var, "shape_n": shape.n}))
 
 
 @dataclass(frozen=True)

@@ -31,7 +31,8 @@ the model was trained on:
   orbits of its own scene: no per-estimate flag sees them, and the model is confidently wrong
   (unflagged coverage 44–47 %). Bursts of an l = 3 beam read as tracers of a size inside the
   envelope but disagree among themselves (spread 0.14 against at most 0.128 over 500 bursts of
-  orbits spanning the model's prior — on a flow about one axis they do not: 0.09);
+  orbits spanning the model's prior — on a flow about one axis they do not: 0.09, and only a
+  stated flow's shapes, below, see it);
 - the fraction of estimates less certain than the model's trust limit on σ_Ω/Ω: by its
   definition 1 − ``trust_quantile`` (10 %) of the validation bursts are, but a noisy, dim run
   inside the envelope has more of them (23 % in a paper-lab run at noise σ 6.8, gain × 0.56) and
@@ -52,7 +53,19 @@ the model was trained on:
   px, φ = π/4); when the run states its flow, the rate is that flow's, simulated
   (:mod:`angvel.instrument.regress.flowcal`, :meth:`ModelExpectation.for_flow`), and the
   bound adds the simulation's own binomial variance, rate + Z · √(rate (1 − rate) (1/n + 1/N)),
-  N the estimates simulated.
+  N the estimates simulated;
+- the bursts' shapes, when the run states its flow about one axis: every particle of such a flow
+  crosses the probe on one family of paths, so the mean of each of the burst's own-scale shape
+  inputs (``shape_1`` … ``shape_32``: the core resampled on its own time and amplitude scale, so
+  neither Ω nor gain nor noise moves them much) is the simulated flow's (:class:`FlowShape`,
+  :attr:`~angvel.instrument.regress.flowcal.FlowPoint.shape_mean`). Once
+  :data:`SHAPE_MIN_BURSTS` are in, the window's mean of input j must lie within
+  :data:`BINOMIAL_Z` standard errors of the simulation's, z_j = (m̄_j − m̂_j) / √(s_j²/n + ŝ_j²/N).
+  An l = 3 beam declared as the paper's l = 2 scene under a stated solid-body flow reads as
+  tracers of 16.9 px with a spread inside the radius probe's bound, but its mean shape differs by
+  0.9 of a shape input's spread (z ≈ 12 for 500 bursts against 300 simulated); within the
+  envelope the paper scene's nuisances (waist − 3 %, petal imbalance, noise × 3, tracers − 10 %)
+  and Ω 400 → 900 rad/s move it by at most 0.14 of the spread (z ≤ 2).
 
 A run is judged once :data:`MIN_BURSTS` bursts are in; a fraction above :data:`MAX_FRACTION`
 — a hundred times what the model's own scene gives — or a median noise outside the range makes
@@ -85,6 +98,9 @@ WINDOW = 500
 BINOMIAL_Z = 6.0
 #: Bins of ln(peak SNR), equally filled by the validation bursts, of the card's ``uncertain_by_snr``.
 SNR_BINS = 10
+#: Bursts needed before the window's mean shape is compared with a stated flow's simulated one
+#: (the mean of a shape input over fewer is not yet near-normal enough for a 6-σ bound).
+SHAPE_MIN_BURSTS = 100
 
 
 def _sorted_median(values: list[float]) -> float:
@@ -192,7 +208,8 @@ class ModelExpectation:
     radius_probe: the card's :class:`~angvel.instrument.regress.radiusprobe.RadiusProbe`, or
     None; radius_state: the per-run conditions the run's declared scene states
     (:func:`~angvel.instrument.regress.radiusprobe.declared_state`; None: it draws some);
-    radius_spread: the sd of ln r of the model's scene's tracers (0 for one size).
+    radius_spread: the sd of ln r of the model's scene's tracers (0 for one size); flow_shape:
+    the stated flow's simulated mean shape (:meth:`for_flow`; None: no flow stated).
     """
 
     model: str
@@ -208,6 +225,7 @@ class ModelExpectation:
     radius_probe: Any = None
     radius_state: dict[str, float] | None = None
     radius_spread: float = 0.0
+    flow_shape: "FlowShape | None" = None
 
     def read_radius(self, features: np.ndarray) -> np.ndarray | None:
         """The radius probe's readings of rows ``features`` (n, F), told the run's stated
@@ -225,10 +243,11 @@ class ModelExpectation:
         ln = math.log(peak_snr) if peak_snr > 0 else -math.inf
         return rates[bisect.bisect_right(edges, ln)]
 
-    def for_flow(self, rate: float, n: int, kind: str) -> "ModelExpectation":
+    def for_flow(self, rate: float, n: int, kind: str, shape: "FlowShape | None" = None) -> "ModelExpectation":
         """This expectation with the rate of uncertain estimates of a simulated ``kind`` flow
-        (``rate`` of ``n`` simulated estimates, :mod:`angvel.instrument.regress.flowcal`).
-        Raises ParameterError for a rate outside [0, 1] or n < 1."""
+        (``rate`` of ``n`` simulated estimates, :mod:`angvel.instrument.regress.flowcal`) and,
+        when given, the simulated bursts' mean ``shape``. Raises ParameterError for a rate
+        outside [0, 1] or n < 1."""
         from dataclasses import replace
 
         from angvel.instrument.errors import ParameterError
@@ -238,7 +257,7 @@ class ModelExpectation:
         if not (isinstance(n, int) and n >= 1):
             raise ParameterError(f"the simulated estimates behind a rate must be >= 1, got {n!r}")
         return replace(self, uncertain_rate=float(rate), uncertain_n=n, uncertain_by_snr=None,
-                       uncertain_source=f"for the stated {kind} flow, simulated")
+                       uncertain_source=f"for the stated {kind} flow, simulated", flow_shape=shape)
 
     @classmethod
     def from_card(cls, card: dict, scene: Any = None) -> "ModelExpectation":
@@ -288,11 +307,55 @@ class ModelExpectation:
 
 
 @dataclass(frozen=True)
+class FlowShape:
+    """The mean and variance of a simulated flow's shape inputs over its ``n`` bursts.
+
+    names: the inputs (the schema's ``shape_*``); mean, var: per input (dimensionless: the
+    burst's own scale). Raises ParameterError for lengths that differ, a negative or non-finite
+    value, or n < 2.
+    """
+
+    names: tuple[str, ...]
+    mean: tuple[float, ...]
+    var: tuple[float, ...]
+    n: int
+
+    def __post_init__(self) -> None:
+        from angvel.instrument.errors import ParameterError
+
+        if not (len(self.names) == len(self.mean) == len(self.var)) or not self.names:
+            raise ParameterError(f"a flow's shape needs one mean and one variance per input, got {len(self.names)} "
+                                 f"names, {len(self.mean)} means, {len(self.var)} variances")
+        if not (isinstance(self.n, int) and self.n >= 2):
+            raise ParameterError(f"a flow's shape needs at least 2 simulated bursts, got {self.n!r}")
+        if not all(math.isfinite(m) for m in self.mean) or not all(math.isfinite(v) and v >= 0 for v in self.var):
+            raise ParameterError("a flow's shape has a non-finite mean or a negative or non-finite variance")
+
+    @classmethod
+    def of(cls, features: np.ndarray, feature_names: list[str]) -> "FlowShape | None":
+        """The shape statistics of rows ``features`` (n, F) of a schema with ``feature_names``;
+        None when the schema has no shape inputs or there are fewer than 2 rows."""
+        idx = shape_columns(feature_names)
+        x = np.asarray(features, dtype=np.float64)
+        if not idx or x.ndim != 2 or x.shape[0] < 2:
+            return None
+        cols = x[:, idx]
+        return cls(tuple(feature_names[i] for i in idx), tuple(float(v) for v in cols.mean(axis=0)),
+                   tuple(float(v) for v in cols.var(axis=0, ddof=1)), int(x.shape[0]))
+
+
+def shape_columns(feature_names: list[str]) -> list[int]:
+    """The indices of a schema's own-scale shape inputs (``shape_1`` …; empty without them)."""
+    return [i for i, n in enumerate(feature_names) if n.startswith("shape_")]
+
+
+@dataclass(frozen=True)
 class BurstSummary:
     """What the run check needs of one accepted burst: noise σ (V), peak SNR, duration (s),
     samples in the burst, whether its features were unlike the training set, whether its
-    estimate was less certain than the model's trust limit, and the radius probe's reading of
-    it (ln units; None without a probe)."""
+    estimate was less certain than the model's trust limit, the radius probe's reading of
+    it (ln units; None without a probe), and its shape inputs (None unless a stated flow's
+    shape is compared)."""
 
     noise_sigma: float
     peak_snr: float
@@ -301,6 +364,7 @@ class BurstSummary:
     unlike: bool = False
     uncertain: bool = False
     radius_reading: float | None = None
+    shape: tuple[float, ...] | None = None
 
 
 def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain: bool = False,
@@ -310,11 +374,15 @@ def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain
     probe of ``expect`` when it has one."""
     b, f = result.burst, result.features
     reading = None if expect is None else expect.read_radius(np.asarray(f)[None, :])
+    shape = None
+    if expect is not None and expect.flow_shape is not None:
+        shape = tuple(float(f[feature_names.index(n)]) for n in expect.flow_shape.names)
     return BurstSummary(
         noise_sigma=float(b.noise_sigma), peak_snr=float(f[feature_names.index("peak_snr")]),
         duration=float(f[feature_names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
         unlike=unlike, uncertain=uncertain,
         radius_reading=None if reading is None else float(reading[0]),
+        shape=shape,
     )
 
 
@@ -339,6 +407,10 @@ class RunCheck:
         self._expected: deque[float] = deque()  # each kept burst's expected rate of uncertain estimates
         self._p_sum = 0.0  # Σ p_i over the window
         self._pq_sum = 0.0  # Σ p_i (1 − p_i)
+        k = 0 if expect.flow_shape is None else len(expect.flow_shape.names)
+        self._shape_sum = np.zeros(k)  # Σ and Σ² of the window's shape inputs
+        self._shape_sq = np.zeros(k)
+        self._shape_n = 0
         self.warning: str | None = None
         self.seen = 0  # bursts added over the run
 
@@ -364,7 +436,20 @@ class RunCheck:
                 p = self._expected.popleft()
                 self._p_sum -= p
                 self._pq_sum -= p * (1.0 - p)
+            if old.shape is not None and self._shape_n:
+                v = np.asarray(old.shape)
+                self._shape_sum -= v
+                self._shape_sq -= v * v
+                self._shape_n -= 1
         self._bursts.append(burst)
+        if burst.shape is not None and len(burst.shape) == self._shape_sum.size:
+            v = np.asarray(burst.shape, dtype=np.float64)
+            self._shape_sum += v
+            self._shape_sq += v * v
+            self._shape_n += 1
+            if (self.seen + 1) % (self._bursts.maxlen or 1) == 0:  # once a window, the sums afresh (no drift)
+                rows = np.array([b.shape for b in self._bursts if b.shape is not None], dtype=np.float64)
+                self._shape_sum, self._shape_sq, self._shape_n = rows.sum(axis=0), (rows * rows).sum(axis=0), len(rows)
         p_new = self.expect.expected_uncertain(float(burst.peak_snr))
         if p_new is not None:
             self._expected.append(p_new)
@@ -418,6 +503,9 @@ class RunCheck:
         radius = self._radius_problem()
         if radius is not None:
             out.append(radius)
+        shape = self._shape_problem()
+        if shape is not None:
+            out.append(shape)
         unlike = self._counts[3] / n
         if unlike > MAX_FRACTION:
             out.append(f"{100 * unlike:.0f} % of bursts have features unlike the model's training set")
@@ -437,6 +525,34 @@ class RunCheck:
                            f"({e.uncertain_source} {100 * rate:.0f} %)")
         return out
 
+
+    def shape_z(self) -> np.ndarray | None:
+        """z_j of the window's mean shape input j against the stated flow's simulated one
+        (module docstring); None without a stated flow's shape or before
+        :data:`SHAPE_MIN_BURSTS` bursts with a shape."""
+        fs, n = self.expect.flow_shape, self._shape_n
+        if fs is None or n < max(SHAPE_MIN_BURSTS, 2):
+            return None
+        mean = self._shape_sum / n
+        var = np.maximum(self._shape_sq / n - mean * mean, 0.0) * n / (n - 1)
+        se2 = var / n + np.asarray(fs.var) / fs.n
+        diff = mean - np.asarray(fs.mean)
+        # an input constant here and in the simulation (se 0) says nothing
+        return np.where(se2 > 1e-24, diff / np.sqrt(np.maximum(se2, 1e-300)), 0.0)
+
+    def _shape_problem(self) -> str | None:
+        """Why the window's bursts are not shaped as the stated flow's (:meth:`shape_z` beyond
+        :data:`BINOMIAL_Z`), or None."""
+        z = self.shape_z()
+        fs = self.expect.flow_shape
+        if z is None or fs is None or not z.size:
+            return None
+        j = int(np.argmax(np.abs(z)))
+        if abs(z[j]) <= BINOMIAL_Z:
+            return None
+        return (f"the bursts are not shaped as the stated flow's, simulated: the mean of {fs.names[j]} differs by "
+                f"{abs(z[j]):.1f} standard errors ({self._shape_n} bursts against {fs.n} simulated): another beam "
+                "or probe than the declared scene's?")
 
     def tracer_radius(self) -> float | None:
         """The tracers' radius (px) the radius probe reads from the window's median, once
