@@ -126,7 +126,7 @@ def test_a_burst_summary_carries_the_shape_inputs_the_flow_compares():
 
     rng = np.random.default_rng(2)
     b = burst_summary(Result(), NAMES, False, expect=expectation(simulated(50, rng)))
-    assert b.shape == tuple(float(v) for v in range(2, 10))
+    np.testing.assert_array_equal(b.shape, np.arange(2, 10, dtype=np.float64))
     assert burst_summary(Result(), NAMES, False, expect=expectation(None)).shape is None
 
 

@@ -364,7 +364,7 @@ class BurstSummary:
     unlike: bool = False
     uncertain: bool = False
     radius_reading: float | None = None
-    shape: tuple[float, ...] | None = None
+    shape: np.ndarray | tuple[float, ...] | None = None
 
 
 def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain: bool = False,
@@ -376,7 +376,9 @@ def burst_summary(result: Any, feature_names: list[str], unlike: bool, uncertain
     reading = None if expect is None else expect.read_radius(np.asarray(f)[None, :])
     shape = None
     if expect is not None and expect.flow_shape is not None:
-        shape = tuple(float(f[feature_names.index(n)]) for n in expect.flow_shape.names)
+        idx = shape_columns(feature_names)  # FlowShape.of's columns of the same schema
+        if len(idx) == len(expect.flow_shape.names):
+            shape = np.asarray(f, dtype=np.float64)[idx]
     return BurstSummary(
         noise_sigma=float(b.noise_sigma), peak_snr=float(f[feature_names.index("peak_snr")]),
         duration=float(f[feature_names.index("duration_10_90")]), n_samples=int(b.core_stop - b.core_start),
