@@ -89,7 +89,7 @@ def two_precision_set(n: int, rng: np.random.Generator) -> TrainingSet:
     )
 
 
-def _coverage_of_the_clean_half(ts: TrainingSet, log_variance_range) -> tuple[float, float, dict]:
+def _coverage_of_the_clean_half(ts: TrainingSet, log_variance_range, epochs: int = 50) -> tuple[float, float, dict]:
     pytest.importorskip("torch")
     import torch
 
@@ -98,7 +98,7 @@ def _coverage_of_the_clean_half(ts: TrainingSet, log_variance_range) -> tuple[fl
     threads = torch.get_num_threads()
     torch.set_num_threads(1)  # a 32-unit network: one thread is faster than two
     try:
-        res = train_model(ts, "default", seed=1, max_epochs=50, patience=50, members=1, hidden=32, batch=64,
+        res = train_model(ts, "default", seed=1, max_epochs=epochs, patience=epochs, members=1, hidden=32, batch=64,
                           lr_schedule="cosine", log_variance_range=log_variance_range)
     finally:
         torch.set_num_threads(threads)
@@ -119,7 +119,8 @@ def test_a_clean_burst_gets_a_sigma_as_small_as_its_error_not_the_legacy_five_pe
     # (σ's head learns slowly; 50 epochs of 63 steps) and covers less than 90 %
     assert rel_new < 0.025
     assert cov_new < 0.9
-    cov_old, rel_old, card_old = _coverage_of_the_clean_half(ts, LEGACY_LOG_VARIANCE_RANGE)
+    # (the floor shows after a few epochs already: 12 keep the suite short)
+    cov_old, rel_old, card_old = _coverage_of_the_clean_half(ts, LEGACY_LOG_VARIANCE_RANGE, epochs=12)
     assert card_old["log_variance_range"] == list(LEGACY_LOG_VARIANCE_RANGE)
     # the legacy floor: σ of ln Ω ≥ 5 % before the one calibration factor, which is fitted over
     # both halves, so the clean half's σ_Ω is several times its error and covers it all
