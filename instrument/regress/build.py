@@ -30,7 +30,7 @@ from dataclasses import asdict, dataclass
 from pathlib import Path
 
 from angvel.instrument.regress.errors import DatasetError
-from angvel.instrument.regress.onnx_graph import LOG_VARIANCE_RANGE
+from angvel.instrument.regress.onnx_graph import LOG_VARIANCE_RANGE, log_variance_bounds
 from angvel.instrument.sim.scene import load_scene
 
 #: Seed offset of the held-out evaluation set (never a training seed).
@@ -72,10 +72,10 @@ class BuildPlan:
                 raise DatasetError(f"model build: {key} must be an integer >= 1, got {v!r}")
         if not isinstance(self.seed, int) or self.seed < 0:
             raise DatasetError(f"model build: seed must be an integer >= 0, got {self.seed!r}")
-        lo, hi = self.log_variance_range
-        if not float(lo) < float(hi):
-            raise DatasetError(f"model build: --log-variance-range must be LOW HIGH with LOW < HIGH, "
-                               f"got {tuple(self.log_variance_range)!r}")
+        try:
+            log_variance_bounds(self.log_variance_range)
+        except ValueError as exc:
+            raise DatasetError(f"model build: --log-variance-range: {exc}") from exc
         if Path(self.out).suffix != ".onnx":
             raise DatasetError(f"model build: --out must name an .onnx file, got {str(self.out)!r}")
 

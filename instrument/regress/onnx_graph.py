@@ -32,15 +32,26 @@ LOG_VARIANCE_RANGE = (-11.0, 3.0)
 information bound of a paper-scene burst, so the floor never decides σ_Ω) to e^1.5 ≈ 4.5."""
 
 
-def bounded_log_variance(raw, log_variance_range: tuple[float, float] = LEGACY_LOG_VARIANCE_RANGE, tanh=np.tanh):
-    """ln σ² of the network's raw second output: c + h·tanh(raw/h) with c, h the range's
-    centre and half-width — bounded like a clamp, but the gradient never dies. ``tanh`` is
-    numpy's or torch's, so training and the numpy checks use the graph's formula.
-    Raises ValueError for a range whose low end is not below its high end."""
+def log_variance_bounds(log_variance_range: tuple[float, float]) -> tuple[float, float]:
+    """(centre c, half-width h) of a ln σ² range (low, high). Raises ValueError for a range
+    whose low end is not below its high end."""
     lo, hi = (float(v) for v in log_variance_range)
     if not lo < hi:
-        raise ValueError(f"log_variance_range must be (low, high) with low < high, got {log_variance_range!r}")
-    c, h = 0.5 * (lo + hi), 0.5 * (hi - lo)
+        raise ValueError(f"log_variance_range must be (low, high) with low < high, got {tuple(log_variance_range)!r}")
+    return 0.5 * (lo + hi), 0.5 * (hi - lo)
+
+
+def is_legacy_log_variance(log_variance_range: tuple[float, float]) -> bool:
+    """Whether a range is :data:`LEGACY_LOG_VARIANCE_RANGE` (whose graphs keep their old nodes)."""
+    return tuple(float(v) for v in log_variance_range) == LEGACY_LOG_VARIANCE_RANGE
+
+
+def bounded_log_variance(raw, log_variance_range: tuple[float, float] = LEGACY_LOG_VARIANCE_RANGE, tanh=np.tanh):
+    """ln σ² of the network's raw second output: c + h·tanh(raw/h) with c, h the range's
+    centre and half-width (:func:`log_variance_bounds`) — bounded like a clamp, but the gradient
+    never dies. ``tanh`` is numpy's or torch's, so training and the numpy checks use the graph's
+    formula. Raises ValueError for a range whose low end is not below its high end."""
+    c, h = log_variance_bounds(log_variance_range)
     return c + h * tanh(raw / h)
 
 
@@ -156,17 +167,15 @@ def build_onnx(
         mu = col(0, "mu")
         lv = col(1, "logvar")
         rr = col(2, "r_s")
-        lo, hi = (float(v) for v in log_variance_range)
-        if not lo < hi:
-            raise ValueError(f"log_variance_range must be (low, high) with low < high, got {log_variance_range!r}")
-        if (lo, hi) == LEGACY_LOG_VARIANCE_RANGE:
+        centre, half = log_variance_bounds(log_variance_range)
+        legacy = is_legacy_log_variance(log_variance_range)
+        if legacy:
             nodes += [
                 helper.make_node("Mul", [lv, const("inv_six", 1.0 / 6.0)], ["lv_s"]),
                 helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
                 helper.make_node("Mul", ["lv_t", const("six", 6.0)], ["lv_b"]),
             ]
         else:
-            centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
             nodes += [
                 helper.make_node("Mul", [lv, const("lv_inv_half", 1.0 / half)], ["lv_s"]),
                 helper.make_node("Tanh", ["lv_s"], ["lv_t"]),
@@ -177,7 +186,7 @@ def build_onnx(
             helper.make_node("Exp", ["lv_b"], ["var_i"]),
             helper.make_node("ReduceMean", [mu, "ax0"], ["mu_bar"], keepdims=0),
         ]
-        if (lo, hi) == LEGACY_LOG_VARIANCE_RANGE:
+        if legacy:
             nodes += [
                 helper.make_node("Mul", [mu, mu], ["mu2"]),
                 helper.make_node("Add", ["var_i", "mu2"], ["second"]),

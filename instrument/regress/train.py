@@ -37,12 +37,13 @@ from angvel.instrument.regress.dataset import TrainingSet
 from angvel.instrument.regress.errors import DatasetError
 from angvel.instrument.regress.envelope import feature_density
 from angvel.instrument.regress.onnx_graph import (
-    LEGACY_LOG_VARIANCE_RANGE,
     LOG_VARIANCE_RANGE,
     FeatureTransform,
     MLPWeights,
     bounded_log_variance,
     build_onnx,
+    is_legacy_log_variance,
+    log_variance_bounds,
 )
 from angvel.instrument.regress.runcheck import SNR_BINS, uncertain_by_noise_table, uncertain_rate_table
 from angvel.instrument.signal.features import FeatureSchema
@@ -213,8 +214,10 @@ def train_model(
         raise DatasetError(f"unknown --arch {arch!r}; choose one of {ARCHS}")
     if lr_schedule not in LR_SCHEDULES:
         raise DatasetError(f"unknown --lr-schedule {lr_schedule!r}; choose one of {LR_SCHEDULES}")
-    if not float(log_variance_range[0]) < float(log_variance_range[1]):
-        raise DatasetError(f"--log-variance-range must be LOW HIGH with LOW < HIGH, got {tuple(log_variance_range)!r}")
+    try:
+        log_variance_bounds(log_variance_range)
+    except ValueError as exc:
+        raise DatasetError(f"--log-variance-range: {exc}") from exc
     if conditions and arch != "default":
         raise DatasetError("the paper network cannot be told a run's conditions (only --arch default)")
     if conditions and ts.conditions is None:
@@ -388,7 +391,7 @@ def train_model(
                 outs = torch.stack([n(z_t) for n in nets])  # [M, N, 3]
                 mu_bar = outs[:, :, 0].mean(0)
                 logvar = bounded_log_variance(outs[:, :, 1], log_variance_range, torch.tanh)
-                if tuple(log_variance_range) == LEGACY_LOG_VARIANCE_RANGE:  # as the legacy graph computes it
+                if is_legacy_log_variance(log_variance_range):  # as the legacy graph computes it
                     var = (torch.exp(logvar) + outs[:, :, 0] ** 2).mean(0) - mu_bar**2
                 else:
                     var = torch.exp(logvar).mean(0) + ((outs[:, :, 0] - mu_bar) ** 2).mean(0)
